@@ -142,7 +142,7 @@ def make_env(env_id: str, render_mode: str | None = None) -> gym.Env:
         close = difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.6)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
         raise UsageError(f"unknown --env {env_id!r}{hint}")
-    env = gym.make(env_id, render_mode=render_mode)
+    env = gym.make(env_id, **({"render_mode": render_mode} if render_mode else {}))
     if not isinstance(env.action_space, gym.spaces.Box):
         env.close()
         raise UsageError(f"--env {env_id}: TD3 needs a continuous (Box) action space, "
@@ -321,19 +321,28 @@ class TD3:
         s = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
         return actor_forward(self.actor.p, s, self.scale, self.shift)[0].cpu().numpy()
 
+    @torch.no_grad()
+    def target_action(self, s2: torch.Tensor) -> torch.Tensor:
+        """Target policy smoothing: a~ = actor_target(s') + clip(N(0, policy_noise), -noise_clip, noise_clip),
+        clamped to the action bounds."""
+        noise = torch.randn_like(s2[:, :self.low.shape[0]]) * self.policy_noise
+        noise = torch.max(torch.min(noise, self.noise_clip), -self.noise_clip)
+        a2 = actor_forward(self.actor_target.p, s2, self.scale, self.shift) + noise
+        return torch.max(torch.min(a2, self.high), self.low)
+
+    @torch.no_grad()
+    def td_target(self, r: torch.Tensor, not_done: torch.Tensor, s2: torch.Tensor) -> torch.Tensor:
+        """y = r + discount * not_done * min_i Q_i'(s', a~): clipped double Q-learning."""
+        sa2 = torch.cat((s2, self.target_action(s2)), 1)
+        q_next = critic_forward(self.critic_target.p, sa2, 0)
+        for c in range(1, self.n_critics):
+            q_next = torch.min(q_next, critic_forward(self.critic_target.p, sa2, c))
+        return r + self.cfg.discount * not_done * q_next
+
     def update(self, sa, s, a, r, not_done, s2):
         """One critic step; every policy_freq-th call also one actor step and the Polyak averages.
         Returns (critic_loss, actor_loss or None) as 0-d tensors, never synced to the host here."""
-        with torch.no_grad():
-            noise = torch.max(torch.min(torch.randn_like(a) * self.policy_noise, self.noise_clip),
-                              -self.noise_clip)
-            a2 = actor_forward(self.actor_target.p, s2, self.scale, self.shift) + noise
-            a2 = torch.max(torch.min(a2, self.high), self.low)
-            sa2 = torch.cat((s2, a2), 1)
-            q_next = critic_forward(self.critic_target.p, sa2, 0)
-            for c in range(1, self.n_critics):  # the twin: keep the smaller estimate
-                q_next = torch.min(q_next, critic_forward(self.critic_target.p, sa2, c))
-            y = r + self.cfg.discount * not_done * q_next
+        y = self.td_target(r, not_done, s2)
         critic_loss = sum(F.mse_loss(critic_forward(self.critic.p, sa, c), y) for c in range(self.n_critics))
         self.critic.grad.zero_()
         critic_loss.backward()
@@ -907,9 +916,10 @@ def _real(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = _Parser(description=__doc__.split("\n\n")[0])
     for f in dataclasses.fields(Config):
-        kw = {"help": f.metadata["help"], "default": argparse.SUPPRESS}
+        shown = "" if f.default is None else f" (default: {' '.join(map(str, f.default)) if f.name == 'hidden' else f.default})"
+        kw = {"help": f.metadata["help"] + shown, "default": argparse.SUPPRESS}
         if f.type in ("bool", bool):
             kw["action"] = argparse.BooleanOptionalAction
         elif f.name == "hidden":

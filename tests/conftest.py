@@ -1,0 +1,86 @@
+"""Shared helpers: run td3_ant.py as a user does (a subprocess), read what it wrote, tiny envs."""
+import csv
+import os
+import subprocess
+import sys
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCRIPT = os.path.join(ROOT, "td3_ant.py")
+sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+
+# A short Ant run with small networks: the same code paths as the paper's run, seconds instead of hours.
+TINY = ["--max_timesteps", "2000", "--start_timesteps", "500", "--eval_freq", "500", "--eval_episodes", "1",
+        "--hidden", "32", "32", "--batch_size", "32"]
+
+
+def run_cli(*args, timeout=300):
+    return subprocess.run([sys.executable, SCRIPT, *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)
+
+
+def start_cli(*args):
+    return subprocess.Popen([sys.executable, SCRIPT, *map(str, args)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
+
+
+def csv_rows(out, name="TD3_AntBulletEnv-v0_0"):
+    with open(os.path.join(out, "results", name + ".csv")) as f:
+        return list(csv.DictReader(f))
+
+
+def rewards(out, name="TD3_AntBulletEnv-v0_0"):
+    return [(int(r["timesteps"]), r["avg_reward"]) for r in csv_rows(out, name)]
+
+
+def log_lines(out, name="TD3_AntBulletEnv-v0_0"):
+    """The log without its comment lines and progress lines (those hold wall times)."""
+    with open(os.path.join(out, "results", name + ".log")) as f:
+        return [x for x in f.read().splitlines() if not x.startswith(("#", "Progress:"))]
+
+
+def wait_for_step(out, step, proc, name="TD3_AntBulletEnv-v0_0", timeout=120):
+    """Block until the run's log shows an episode ending at or after `step`."""
+    path = os.path.join(out, "results", name + ".log")
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        assert proc.poll() is None, "the run ended before the kill"
+        if os.path.exists(path):
+            with open(path) as f:
+                steps = [int(x.split()[2]) for x in f if x.startswith("Total Timesteps:")]
+            if steps and steps[-1] >= step:
+                return
+        time.sleep(0.05)
+    raise AssertionError(f"no step {step} within {timeout} s")
+
+
+class CountingEnv(gym.Env):
+    """obs = [steps so far]; terminates after `terminate_at` steps (0: never). For the not_done tests."""
+
+    def __init__(self, terminate_at=0):
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (1,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.terminate_at, self.n = terminate_at, 0
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.n = 0
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        self.n += 1
+        return np.array([self.n], np.float32), 1.0, self.n == self.terminate_at, False, {}
+
+
+gym.register("Terminating-v0", entry_point=CountingEnv, kwargs={"terminate_at": 5}, max_episode_steps=100)
+gym.register("Truncating-v0", entry_point=CountingEnv, kwargs={"terminate_at": 0}, max_episode_steps=7)
+
+
+@pytest.fixture
+def out(tmp_path):
+    return str(tmp_path / "run")

@@ -1,0 +1,40 @@
+"""td3_ant's fast update computes what the straightforward TD3 computes (benchmarks/plain_td3.py)."""
+import numpy as np
+import torch
+
+import td3_ant
+from plain_td3 import PlainTD3
+
+
+def test_fast_update_matches_the_plain_reference_weight_for_weight():
+    torch.manual_seed(1)
+    plain = PlainTD3(28, 8)  # the paper's sizes: 400-300, batch 100, Adam lr 1e-3, policy_freq 2
+    cfg = td3_ant.Config(twin=True, policy_noise=0.2, policy_freq=2)
+    fast = td3_ant.TD3(28, 8, -np.ones(8), np.ones(8), cfg, torch.device("cpu"))
+    with torch.no_grad():  # the same initial weights: critic1 is l1-l3, critic2 l4-l6
+        for k, v in plain.actor.state_dict().items():
+            fast.actor.p[k].copy_(v)
+        for c, critic in enumerate((plain.critic1, plain.critic2)):
+            for k, v in critic.state_dict().items():
+                layer, kind = k.split(".")
+                fast.critic.p[f"l{3 * c + int(layer[1])}.{kind}"].copy_(v)
+        fast.actor_target.flat.copy_(fast.actor.flat)
+        fast.critic_target.flat.copy_(fast.critic.flat)
+    gen = torch.Generator().manual_seed(2)
+    for u in range(7):  # three delayed actor steps among them
+        s, a, s2 = torch.randn(100, 28, generator=gen), torch.rand(100, 8, generator=gen) * 2 - 1, torch.randn(100, 28, generator=gen)
+        r, nd = torch.randn(100, 1, generator=gen), (torch.rand(100, 1, generator=gen) > 0.1).float()
+        torch.manual_seed(100 + u)  # both draw the target noise as randn_like(a) * 0.2 from this seed
+        plain.train_on(s, a, r, s2, nd)
+        torch.manual_seed(100 + u)
+        fast.update(torch.cat((s, a), 1), s, a, r, nd, s2)
+
+    def close(mine, module_params):
+        ref = torch.cat([p.detach().reshape(-1) for p in module_params])
+        torch.testing.assert_close(mine, ref, rtol=0, atol=1e-5)
+
+    close(fast.actor.flat, plain.actor.parameters())
+    close(fast.actor_target.flat, plain.actor_target.parameters())
+    close(fast.critic.flat, [*plain.critic1.parameters(), *plain.critic2.parameters()])
+    close(fast.critic_target.flat, [*plain.critic1_target.parameters(), *plain.critic2_target.parameters()])
+    assert not torch.equal(fast.actor_target.flat, fast.actor.flat)  # the targets did move, and lag
