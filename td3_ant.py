@@ -33,8 +33,26 @@ import torch.nn.functional as F
 warnings.filterwarnings("ignore", module="gymnasium")  # its env checker's noise drowns the log
 import gymnasium as gym  # noqa: E402
 
+
+@contextlib.contextmanager
+def _c_output_silenced(fd: int):
+    """pybullet's C code prints to the process's fd 1 and 2 ('argv[0]=' on every connect, its build time
+    on import); keep that out of the log and out of the one-line error messages."""
+    (sys.stdout if fd == 1 else sys.stderr).flush()
+    saved, devnull = os.dup(fd), os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, fd)
+    try:
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+        os.close(devnull)
+
+
 try:  # registers AntBulletEnv-v0 and the other Bullet envs in gymnasium
-    import pybullet_envs_gymnasium  # noqa: F401, E402
+    with _c_output_silenced(2):
+        import pybullet  # noqa: F401, E402  (imported here, where its build-time banner is silenced)
+        import pybullet_envs_gymnasium  # noqa: F401, E402
 except ImportError:  # pragma: no cover - the other gymnasium envs still work
     pybullet_envs_gymnasium = None
 
@@ -150,24 +168,10 @@ def make_env(env_id: str, render_mode: str | None = None) -> gym.Env:
     return env
 
 
-@contextlib.contextmanager
-def _c_stdout_silenced():
-    """pybullet's C code prints 'argv[0]=' to fd 1 on every connect; keep that out of the log."""
-    sys.stdout.flush()
-    saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 1)
-    try:
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
-
-
 def fresh_env(env_id: str, seed: int, render_mode: str | None = None) -> tuple[gym.Env, np.ndarray]:
     """A new env and its first observation after reset(seed): identical in any process."""
     env = make_env(env_id, render_mode)
-    with _c_stdout_silenced():
+    with _c_output_silenced(1):
         obs, _ = env.reset(seed=seed)
     return env, obs
 
@@ -662,8 +666,13 @@ class Trainer:
     def explore_action(self) -> np.ndarray:
         if self.t < self.cfg.start_timesteps:
             return self.rng.uniform(self.low, self.high).astype(np.float32)
+        action = self.agent.act(self.obs)
+        if not np.isfinite(action).all():  # diverged weights: name the loss that went first
+            self.check_finite()
+            raise DivergedError(f"non-finite action at step {self.t + 1}; the last good checkpoint is kept in "
+                                f"{self.paths.ckpt_dir}")
         noise = self.rng.normal(0.0, self.cfg.expl_noise * (self.high - self.low) / 2)
-        return (self.agent.act(self.obs) + noise).clip(self.low, self.high).astype(np.float32)
+        return (action + noise).clip(self.low, self.high).astype(np.float32)
 
     # -- evaluation bookkeeping
     def launch_eval(self) -> None:
@@ -723,6 +732,10 @@ class Trainer:
         not with the buffer."""
         self.check_finite()
         t0 = time.perf_counter()
+        self._write_checkpoint()
+        return time.perf_counter() - t0
+
+    def _write_checkpoint(self) -> None:
         os.makedirs(self.paths.chunks, exist_ok=True)
         if self.buffer.count > self.saved_count:
             rows = self.buffer.rows_of(self.saved_count, self.buffer.count)
@@ -747,7 +760,6 @@ class Trainer:
         for name in os.listdir(self.paths.chunks):
             if name not in wanted:
                 os.unlink(os.path.join(self.paths.chunks, name))
-        return time.perf_counter() - t0
 
     def _restore(self, st: dict) -> None:
         try:
@@ -970,6 +982,19 @@ def config_for_resume(cfg: Config, given: dict, st: dict) -> Config:
     return Config(**merged)
 
 
+def other_runs_hint(cfg: Config) -> str:
+    """Name what differs when --out holds a run of another env, seed or policy."""
+    folder = os.path.join(cfg.out, "checkpoints")
+    for name in sorted(os.listdir(folder)) if os.path.isdir(folder) else []:
+        try:
+            saved = read_checkpoint(os.path.join(folder, name, "state.pt"))["config"]
+        except (UsageError, KeyError):
+            continue
+        diffs = [f"--{k} {saved[k]}, not {getattr(cfg, k)}" for k in ("env", "seed", "policy") if saved[k] != getattr(cfg, k)]
+        return f"; --out holds the run {name} ({'; '.join(diffs)})"
+    return ""
+
+
 def pick_device(name: str) -> torch.device:
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"
@@ -987,7 +1012,7 @@ def main(argv: list[str] | None = None) -> int:
         paths = RunPaths(cfg)
         if cfg.resume:
             if not os.path.isfile(paths.state):
-                raise UsageError(f"--resume: no checkpoint at {paths.state}")
+                raise UsageError(f"--resume: no checkpoint at {paths.state}{other_runs_hint(cfg)}")
             st = read_checkpoint(paths.state)
             cfg = config_for_resume(cfg, given, st)
             validate(cfg)
@@ -1011,6 +1036,9 @@ def main(argv: list[str] | None = None) -> int:
     except DivergedError as e:
         sys.stderr.write(f"td3_ant.py: diverged: {e}\n")
         return 3
+    except OSError as e:  # the disk refused a write: every write is atomic, so the last checkpoint is intact
+        sys.stderr.write(f"td3_ant.py: error: cannot write under --out: {e}; the last checkpoint there is kept\n")
+        return 1
 
 
 def eval_only(cfg: Config, device: torch.device) -> int:

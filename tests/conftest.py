@@ -45,15 +45,16 @@ def log_lines(out, name="TD3_AntBulletEnv-v0_0"):
 
 
 def wait_for_step(out, step, proc, name="TD3_AntBulletEnv-v0_0", timeout=120):
-    """Block until the run's log shows an episode ending at or after `step`."""
+    """Block until the run's log shows an episode or an evaluation at or after `step`."""
     path = os.path.join(out, "results", name + ".log")
     deadline = time.time() + timeout
     while time.time() < deadline:
         assert proc.poll() is None, "the run ended before the kill"
         if os.path.exists(path):
             with open(path) as f:
-                steps = [int(x.split()[2]) for x in f if x.startswith("Total Timesteps:")]
-            if steps and steps[-1] >= step:
+                steps = [int(x.split()[2]) if x.startswith("Total") else int(x.split()[1].split("/")[0])
+                         for x in f if x.startswith(("Total Timesteps:", "Progress:"))]
+            if steps and max(steps) >= step:
                 return
         time.sleep(0.05)
     raise AssertionError(f"no step {step} within {timeout} s")

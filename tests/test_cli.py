@@ -1,0 +1,107 @@
+"""Bad input: one clear line on stderr, exit code 2, no traceback, nothing written."""
+import os
+
+import numpy as np
+import pytest
+import torch
+
+import td3_ant
+from conftest import run_cli
+
+
+def call(argv, capsys):
+    try:
+        code = td3_ant.main([str(a) for a in argv])
+    except SystemExit as e:  # argparse's errors
+        code = e.code
+    return code, capsys.readouterr().err
+
+
+BAD = [
+    (["--env", "AntBulletEnv-v9"], "unknown --env 'AntBulletEnv-v9'; did you mean AntBulletEnv-v0"),
+    (["--env", "CartPole-v1"], "needs a continuous (Box) action space"),
+    (["--max_timesteps", "0"], "--max_timesteps must be positive"),
+    (["--start_timesteps", "-5"], "--start_timesteps must be positive"),
+    (["--eval_freq", "0"], "--eval_freq must be positive"),
+    (["--batch_size", "-1"], "--batch_size must be positive"),
+    (["--batch_size", "200", "--buffer_size", "100"], "--batch_size (200) exceeds --buffer_size (100)"),
+    (["--expl_noise", "-0.1"], "--expl_noise must be >= 0"),
+    (["--policy_noise", "-1"], "--policy_noise must be >= 0"),
+    (["--noise_clip", "-0.5"], "--noise_clip must be >= 0"),
+    (["--tau", "0"], "--tau must be in (0, 1]"),
+    (["--tau", "1.5"], "--tau must be in (0, 1]"),
+    (["--discount", "1.01"], "--discount must be in [0, 1]"),
+    (["--tau", "abc"], "argument --tau: not a number: 'abc'"),
+    (["--max_timesteps", "5e5.5"], "argument --max_timesteps: not a number"),
+    (["--batch_size", "2.5"], "argument --batch_size: not a whole number: '2.5'"),
+    (["--lr", "nan"], "argument --lr: not a finite number"),
+    (["--policy", "SAC"], "argument --policy: invalid choice: 'SAC'"),
+    (["--load_model", "/nonexistent/TD3_x"], "--load_model: no actor file /nonexistent/TD3_x_actor.pth"),
+    (["--eval_only"], "--eval_only needs --load_model"),
+    (["--video", "x.gif"], "--video needs --eval_only"),
+]
+
+
+@pytest.mark.parametrize("argv, message", BAD, ids=[" ".join(a) for a, _ in BAD])
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(argv, message, tmp_path, capsys):
+    out = tmp_path / "run"
+    code, err = call([*argv, "--out", out], capsys)
+    assert code == 2
+    assert err.count("\n") == 1 and err.startswith("td3_ant.py: error: ")
+    assert message in err
+    assert not out.exists()
+
+
+def test_the_process_prints_no_traceback():
+    for argv in (["--tau", "abc"], ["--env", "Nope-v0"], ["--max_timesteps", "-1"]):
+        r = run_cli(*argv, "--out", "/nonexistent/never")
+        assert r.returncode == 2 and "Traceback" not in r.stderr
+        assert r.stderr.count("\n") == 1 and r.stderr.startswith("td3_ant.py: error: "), r.stderr
+
+
+def save_pendulum_models(prefix):
+    cfg = td3_ant.Config(env="Pendulum-v1", twin=True, policy_noise=0.2, policy_freq=2)
+    td3_ant.TD3(3, 1, np.array([-2.0]), np.array([2.0]), cfg, torch.device("cpu")).save_models(prefix)
+
+
+def test_load_model_of_the_wrong_shapes(tmp_path, capsys):
+    prefix = str(tmp_path / "TD3_Pendulum-v1_0")
+    save_pendulum_models(prefix)
+    code, err = call(["--load_model", prefix, "--out", tmp_path / "run"], capsys)
+    assert code == 2 and "l1.weight has shape (400, 3), this env needs (400, 28)" in err
+    assert not (tmp_path / "run").exists()
+    code, err = call(["--load_model", prefix + "_actor.pth", "--eval_only"], capsys)  # the file itself works too
+    assert code == 2 and "this env needs (400, 28)" in err
+
+
+def test_load_model_of_a_file_that_is_not_a_model(tmp_path, capsys):
+    prefix = str(tmp_path / "junk")
+    (tmp_path / "junk_actor.pth").write_bytes(b"not a torch file")
+    code, err = call(["--load_model", prefix, "--eval_only"], capsys)
+    assert code == 2 and "cannot read" in err and err.count("\n") == 1
+
+
+def test_video_needs_an_existing_folder_and_a_gif(tmp_path, capsys):
+    prefix = str(tmp_path / "TD3_Pendulum-v1_0")
+    save_pendulum_models(prefix)
+    code, err = call(["--env", "Pendulum-v1", "--load_model", prefix, "--eval_only", "--video",
+                      tmp_path / "no" / "such" / "a.gif"], capsys)
+    assert code == 2 and "--video: folder" in err
+    code, err = call(["--env", "Pendulum-v1", "--load_model", prefix, "--eval_only", "--video", "a.mp4"], capsys)
+    assert code == 2 and "must name a .gif" in err
+
+
+def test_paper_notation_counts_are_accepted():
+    cfg, given = td3_ant.config_from_args(["--max_timesteps", "5e5", "--start_timesteps", "1e4"])
+    assert (cfg.max_timesteps, cfg.start_timesteps) == (500_000, 10_000)
+    assert given == {"max_timesteps": 500_000, "start_timesteps": 10_000}
+
+
+def test_policy_presets_and_explicit_values():
+    td3, _ = td3_ant.config_from_args([])
+    assert (td3.twin, td3.policy_noise, td3.policy_freq, td3.buffer_size) == (True, 0.2, 2, 1_000_000)
+    ddpg, _ = td3_ant.config_from_args(["--policy", "DDPG"])
+    assert (ddpg.twin, ddpg.policy_noise, ddpg.policy_freq) == (False, 0.0, 1)
+    mixed, _ = td3_ant.config_from_args(["--policy", "DDPG", "--policy_freq", "2", "--twin"])
+    assert (mixed.twin, mixed.policy_noise, mixed.policy_freq) == (True, 0.0, 2)
+    assert td3_ant.run_name(ddpg) == "DDPG_AntBulletEnv-v0_0"
