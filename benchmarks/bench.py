@@ -1,0 +1,128 @@
+#!/usr/bin/env python3
+"""How fast td3_ant.py is, as ratios against a plain TD3 timed in the same process.
+
+    python benchmarks/bench.py                  # 1 and 2 threads; about 2 minutes
+    python benchmarks/bench.py --threads 1 --updates 200 --e2e_steps 1000
+
+Prints, per thread count: ms per update of (a) the plain TD3 of benchmarks/plain_td3.py (nn.Module critics,
+default Adam, Python Polyak loop, numpy batch converted every update) and (b) td3_ant.py's update, timed
+alternately, and their ratio; the time of the matrix products inside one td3_ant update (the floor);
+env-only steps/s of the environment; and end-to-end learning-phase steps/s of td3_ant.py itself.
+"""
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+import time
+
+import numpy as np
+import torch
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, HERE)
+import td3_ant  # noqa: E402
+from plain_td3 import NumpyBuffer, PlainTD3  # noqa: E402
+
+OBS, ACT, BATCH, FILLED = 28, 8, 100, 100_000  # AntBulletEnv-v0's sizes, Table 1's batch
+
+
+def project_update():
+    cfg = td3_ant.Config(twin=True, policy_noise=0.2, policy_freq=2)
+    agent = td3_ant.TD3(OBS, ACT, -np.ones(ACT), np.ones(ACT), cfg, torch.device("cpu"))
+    buf = td3_ant.ReplayBuffer(OBS, ACT, 1_000_000, torch.device("cpu"))
+    buf.rows[:FILLED] = torch.randn(FILLED, buf.width)
+    buf.count = FILLED
+    return lambda: agent.update(*buf.sample(BATCH))
+
+
+def plain_update():
+    agent, buf = PlainTD3(OBS, ACT), NumpyBuffer(OBS, ACT, 1_000_000)
+    buf.fill_random(FILLED, np.random.default_rng(0))
+
+    def step():
+        s, a, r, s2, nd = buf.sample(BATCH)
+        agent.train_on(s, a, r, s2, nd)
+    return step
+
+
+def ms_per_call(fn, n):
+    t = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - t) / n * 1e3
+
+
+def matmul_ms(fn, n=100):
+    """Self time of the matrix-product kernels inside `fn`, per call (torch profiler)."""
+    from torch.profiler import profile
+    with profile() as prof:
+        for _ in range(n):
+            fn()
+    kernels = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")
+    return sum(e.self_cpu_time_total for e in prof.key_averages() if e.key in kernels) / n / 1e3
+
+
+def env_steps_per_s(n=3000):
+    env, _ = td3_ant.fresh_env("AntBulletEnv-v0", 0)
+    rng = np.random.default_rng(0)
+    t = time.perf_counter()
+    for _ in range(n):
+        _, _, term, trunc, _ = env.step(rng.uniform(-1, 1, ACT).astype(np.float32))
+        if term or trunc:
+            env.reset()
+    rate = n / (time.perf_counter() - t)
+    env.close()
+    return rate
+
+
+def end_to_end_steps_per_s(steps):
+    """td3_ant.py's own loop, paper settings, learning phase only: from the evaluation walls at
+    start_timesteps and at start_timesteps + steps (evaluations run in their worker meanwhile)."""
+    out = tempfile.mkdtemp(prefix="td3_bench_")
+    try:
+        cfg = td3_ant.Config(max_timesteps=1000 + steps, start_timesteps=1000, eval_freq=1000 if steps % 1000 == 0
+                             else steps, eval_episodes=1, save_model=False, out=out, twin=True,
+                             policy_noise=0.2, policy_freq=2)
+        trainer = td3_ant.Trainer(cfg, torch.device("cpu"))
+        with open(os.devnull, "w") as quiet:
+            stdout, sys.stdout = sys.stdout, quiet
+            try:
+                trainer.train()
+            finally:
+                sys.stdout = stdout
+        walls = {s: w for s, _, w in trainer.history}
+        return steps / (walls[1000 + steps] - walls[1000])
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
+    parser.add_argument("--updates", type=int, default=300, help="updates per timing round")
+    parser.add_argument("--rounds", type=int, default=3, help="alternating rounds of (a) and (b)")
+    parser.add_argument("--e2e_steps", type=int, default=2000, help="learning steps of the end-to-end run")
+    args = parser.parse_args()
+    print(f"torch {torch.__version__}, {os.cpu_count()} CPUs; batch {BATCH}, 400-300 networks, Ant sizes")
+    print(f"env only: AntBulletEnv-v0 {env_steps_per_s():.0f} steps/s (random actions)")
+    for threads in map(int, args.threads.split(",")):
+        torch.set_num_threads(threads)
+        torch.manual_seed(0)
+        fast, plain = project_update(), plain_update()
+        ms_per_call(fast, 30), ms_per_call(plain, 30)  # warm-up
+        t_fast, t_plain = [], []
+        for _ in range(args.rounds):
+            t_plain.append(ms_per_call(plain, args.updates))
+            t_fast.append(ms_per_call(fast, args.updates))
+        a, b = np.median(t_plain), np.median(t_fast)
+        mm = matmul_ms(fast)
+        e2e = end_to_end_steps_per_s(args.e2e_steps)
+        print(f"threads {threads}: speed-up (a)/(b) {a / b:.2f}x | (a) plain TD3 update {a:.2f} ms | "
+              f"(b) td3_ant update {b:.2f} ms | matrix products inside (b) {mm:.2f} ms (the floor, "
+              f"{100 * mm / b:.0f}% of it) | td3_ant.py learning phase end to end {e2e:.0f} steps/s")
+
+
+if __name__ == "__main__":
+    main()
