@@ -995,6 +995,14 @@ def other_runs_hint(cfg: Config) -> str:
     return ""
 
 
+def configure_torch(threads: int) -> None:
+    """Thread count (part of what makes a log reproducible) and flush-to-zero: trained weights and Adam's
+    second moments hold denormal floats, which made the CPU update 1.9x slower (7.9 vs 4.2 ms measured
+    at step 110k); flushing values below 1.2e-38 to zero changes nothing a TD3 run can notice."""
+    torch.set_num_threads(threads)
+    torch.set_flush_denormal(True)
+
+
 def pick_device(name: str) -> torch.device:
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"
@@ -1005,7 +1013,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg, given = config_from_args(sys.argv[1:] if argv is None else argv)
         validate(cfg)
-        torch.set_num_threads(cfg.threads)
+        configure_torch(cfg.threads)
         device = pick_device(cfg.device)
         if cfg.eval_only:
             return eval_only(cfg, device)

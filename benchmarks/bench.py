@@ -108,7 +108,7 @@ def main():
     print(f"torch {torch.__version__}, {os.cpu_count()} CPUs; batch {BATCH}, 400-300 networks, Ant sizes")
     print(f"env only: AntBulletEnv-v0 {env_steps_per_s():.0f} steps/s (random actions)")
     for threads in map(int, args.threads.split(",")):
-        torch.set_num_threads(threads)
+        td3_ant.configure_torch(threads)
         torch.manual_seed(0)
         fast, plain = project_update(), plain_update()
         ms_per_call(fast, 30), ms_per_call(plain, 30)  # warm-up
