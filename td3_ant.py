@@ -101,12 +101,13 @@ class Config:
                           runtime=True)
     eval_only: bool = _hp(False, "evaluate --load_model's actor and exit, no training", runtime=True)
     video: str = _hp("", "with --eval_only: render one episode to this .gif", runtime=True)
+    video_steps: int = _hp(1000, "with --video: steps of the episode to render", runtime=True)
 
 
 PRESETS = {"TD3": dict(twin=True, policy_noise=0.2, policy_freq=2),
            "DDPG": dict(twin=False, policy_noise=0.0, policy_freq=1)}
 COUNTS = ("start_timesteps", "eval_freq", "max_timesteps", "batch_size", "buffer_size", "eval_episodes",
-          "policy_freq")
+          "policy_freq", "video_steps")
 
 
 class UsageError(Exception):
@@ -418,9 +419,10 @@ class TD3:
 
 # ============================================================================ evaluation
 def evaluate(actor_flat: torch.Tensor, shapes: dict, env_id: str, seed: int, episodes: int,
-             video: str = "") -> float:
+             video: str = "", video_steps: int = 0) -> float:
     """Mean return of the deterministic actor (no noise) over `episodes` episodes of a fresh env seeded
-    seed + 100. Depends only on its arguments, so it gives the same number in any process."""
+    seed + 100. Depends only on its arguments, so it gives the same number in any process.
+    With `video`, every VIDEO_EVERY-th frame of the first `video_steps` steps goes to a GIF."""
     actor = FlatParams({k: v for k, v in _views(actor_flat, shapes).items()}, trainable=False)
     env, first_obs = fresh_env(env_id, seed + 100, render_mode="rgb_array" if video else None)
     low, high = (torch.as_tensor(b, dtype=torch.float32) for b in (env.action_space.low, env.action_space.high))
@@ -429,10 +431,11 @@ def evaluate(actor_flat: torch.Tensor, shapes: dict, env_id: str, seed: int, epi
     with torch.no_grad():
         for ep in range(episodes):
             obs = first_obs if ep == 0 else env.reset()[0]
-            done = False
-            while not done:
-                if video:
+            done, steps = False, 0
+            while not done and not (video and steps >= video_steps):
+                if video and steps % VIDEO_EVERY == 0:
                     frames.append(env.render())
+                steps += 1
                 a = actor_forward(actor.p, torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0), scale, shift)
                 obs, reward, terminated, truncated, _ = env.step(a[0].numpy())
                 total += float(reward)
@@ -452,12 +455,14 @@ def _views(flat: torch.Tensor, shapes: dict) -> dict[str, torch.Tensor]:
     return out
 
 
-def write_gif(frames: list, path: str, every: int = 2) -> None:
+VIDEO_EVERY = 3  # Ant's step is 16.5 ms: every 3rd frame at 50 ms plays in real time
+
+
+def write_gif(frames: list, path: str) -> None:
     from PIL import Image
-    images = [Image.fromarray(f) for f in frames[::every]]
-    tmp = path + ".tmp"
-    images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=33 * every, loop=0)
-    os.replace(tmp, path)
+    images = [Image.fromarray(f) for f in frames]
+    atomic_write(path, lambda f: images[0].save(f, format="GIF", save_all=True, append_images=images[1:],
+                                                duration=50, loop=0))
 
 
 def _eval_worker_main(inbox, outbox) -> None:
@@ -874,7 +879,7 @@ class Trainer:
         self.log(f"# td3_ant.py {run_name(cfg)}: torch {torch.__version__}, {torch.get_num_threads()} threads, "
                  f"device {self.device}, obs {self.obs_dim}, act {self.act_dim}")
         self.log("# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items()
-                                 if k not in ("resume", "eval_only", "video")))
+                                 if k not in ("resume", "eval_only", "video", "video_steps")))
 
     def _install_signal_handlers(self) -> None:
         def handler(signum, _frame):
@@ -1059,9 +1064,12 @@ def eval_only(cfg: Config, device: torch.device) -> int:
     if cfg.video and not os.path.isdir(os.path.dirname(os.path.abspath(cfg.video))):
         raise UsageError(f"--video: folder of {cfg.video} does not exist")
     episodes = 1 if cfg.video else cfg.eval_episodes
-    avg = evaluate(agent.actor.flat.detach().cpu(), agent.actor.shapes, cfg.env, cfg.seed, episodes, cfg.video)
-    print(f"Average Reward over the Evaluation Step: {avg:.6f}" + (f" (1 episode, video {cfg.video})" if cfg.video else
-                                                                  f" ({episodes} episodes)"))
+    avg = evaluate(agent.actor.flat.detach().cpu(), agent.actor.shapes, cfg.env, cfg.seed, episodes, cfg.video,
+                   cfg.video_steps)
+    if cfg.video:
+        print(f"Return of the rendered episode: {avg:.6f} (at most {cfg.video_steps} steps, video {cfg.video})")
+    else:
+        print(f"Average Reward over the Evaluation Step: {avg:.6f} ({episodes} episodes)")
     return 0
 
 
