@@ -666,7 +666,7 @@ class Trainer:
             self.env, self.obs = fresh_env(self.cfg.env, self.episode_seed)
         else:
             self.obs, _ = self.env.reset(seed=self.episode_seed)
-        self.episode_reward, self.episode_steps = 0.0, 0
+        self.episode_reward = 0.0
 
     def explore_action(self) -> np.ndarray:
         if self.t < self.cfg.start_timesteps:
@@ -847,7 +847,6 @@ class Trainer:
             buffer.add(self.obs, action, reward, 0.0 if terminated else 1.0, next_obs)
             self.obs = next_obs
             self.episode_reward += float(reward)
-            self.episode_steps += 1
             self.t += 1
             if self.t > cfg.start_timesteps:
                 critic_loss, actor_loss = agent.update(*buffer.sample(cfg.batch_size))
