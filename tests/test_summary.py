@@ -1,0 +1,41 @@
+"""plot_results.py: the statistics it reports, and byte-for-byte reproducible outputs."""
+import os
+
+import plot_results
+
+
+def write_run(root, name, rows, max_timesteps=20):
+    folder = os.path.join(root, name, "results")
+    os.makedirs(folder)
+    prefix = os.path.join(folder, "TD3_AntBulletEnv-v0_0")
+    with open(prefix + ".csv", "w") as f:
+        f.write("timesteps,avg_reward,wall_seconds\n" + "".join(f"{s},{r},{w}\n" for s, r, w in rows))
+    with open(prefix + ".log", "w") as f:
+        f.write(f"# td3_ant.py ...\n# env=AntBulletEnv-v0 seed=0 max_timesteps={max_timesteps}\n")
+
+
+def test_statistics_and_reproducible_files(tmp_path):
+    runs = str(tmp_path / "runs")
+    write_run(runs, "td3_seed0", [(0, 1.0, 0.1), (10, 2500.0, 60.0), (20, 2100.0, 120.0)])
+    write_run(runs, "td3_seed1", [(0, 3.0, 0.1), (10, 1500.0, 60.0), (20, 1900.0, 90.0)])
+    write_run(runs, "ddpg_seed0", [(0, 0.0, 0.1), (10, 800.0, 50.0)])  # still running: 10 of 20 steps
+    readme = tmp_path / "README.md"
+    readme.write_text(f"intro\n{plot_results.MARK_START}\nold\n{plot_results.MARK_END}\nrest\n")
+    out = str(tmp_path / "out")
+    assert plot_results.main(["--runs", runs, "--out", out, "--readme", str(readme)]) == 0
+    summary = open(os.path.join(out, "summary.md")).read()
+    assert "| td3_seed0 | 20 | 2500.00 (10) | 2100.00 | 10 | 2.0 min |" in summary
+    assert "| td3_seed1 | 20 | 1900.00 (20) | 1900.00 | - | 1.5 min |" in summary
+    assert "| ddpg_seed0 | 10 (running, of 20) | 800.00 (10) |" in summary
+    assert "| TD3 (the paper's setting) | 2 (2 finished) | 2200.00 +- 424.26 | 2000.00 +- 141.42 | 1/2 runs, mean step 10 |" in summary
+    assert "| the paper (one seed) | 1 | 2364.48 (near step 450,323) | 2271.71 | - |" in summary
+    text = readme.read_text()
+    assert text.startswith("intro\n") and text.endswith("rest\n") and "old" not in text and "td3_seed1" in text
+    first = {n: open(os.path.join(out, n), "rb").read() for n in ("summary.md", "ant_td3.png", "ablations.png")}
+    assert plot_results.main(["--runs", runs, "--out", out, "--readme", str(readme)]) == 0
+    assert {n: open(os.path.join(out, n), "rb").read() for n in first} == first
+
+
+def test_no_runs_is_an_error(tmp_path, capsys):
+    assert plot_results.main(["--runs", str(tmp_path), "--out", str(tmp_path / "o"), "--readme", "none"]) == 2
+    assert "no run CSVs" in capsys.readouterr().err
