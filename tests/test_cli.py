@@ -52,6 +52,12 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(argv, message, tmp_p
     assert not out.exists()
 
 
+@pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has a GPU")
+def test_device_cuda_without_a_gpu(tmp_path, capsys):
+    code, err = call(["--device", "cuda", "--out", tmp_path / "run"], capsys)
+    assert code == 2 and "--device cuda: no CUDA device here" in err and not (tmp_path / "run").exists()
+
+
 def test_the_process_prints_no_traceback():
     for argv in (["--tau", "abc"], ["--env", "Nope-v0"], ["--max_timesteps", "-1"]):
         r = run_cli(*argv, "--out", "/nonexistent/never")
