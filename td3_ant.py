@@ -467,7 +467,7 @@ def write_gif(frames: list, path: str) -> None:
 
 def _eval_worker_main(inbox, outbox) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and checkpoints
-    torch.set_num_threads(1)
+    configure_torch(1)  # as the parent computes (denormals flushed), so inline and worker agree
     while (job := inbox.get()) is not None:
         step, flat, shapes, env_id, seed, episodes = job
         outbox.put((step, evaluate(flat, shapes, env_id, seed, episodes)))
