@@ -16,6 +16,7 @@ import argparse
 import contextlib
 import dataclasses
 import difflib
+import hashlib
 import math
 import multiprocessing as mp
 import os
@@ -875,8 +876,10 @@ class Trainer:
 
     def _log_header(self) -> None:
         cfg = self.cfg
-        self.log(f"# td3_ant.py {run_name(cfg)}: torch {torch.__version__}, {torch.get_num_threads()} threads, "
-                 f"device {self.device}, obs {self.obs_dim}, act {self.act_dim}")
+        with open(os.path.abspath(__file__), "rb") as f:
+            script = hashlib.sha256(f.read()).hexdigest()[:12]
+        self.log(f"# td3_ant.py (sha256 {script}) {run_name(cfg)}: torch {torch.__version__}, "
+                 f"{torch.get_num_threads()} threads, device {self.device}, obs {self.obs_dim}, act {self.act_dim}")
         self.log("# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items()
                                  if k not in ("resume", "eval_only", "video", "video_steps")))
 
