@@ -3,6 +3,7 @@
 
     python benchmarks/bench.py                  # 1 and 2 threads; about 2 minutes
     python benchmarks/bench.py --threads 1 --updates 200 --e2e_steps 1000
+    python benchmarks/bench.py --checkpoint results/runs/td3_seed0/checkpoints/TD3_AntBulletEnv-v0_0/state.pt
 
 Prints, per thread count: ms per update of (a) the plain TD3 of benchmarks/plain_td3.py (nn.Module critics,
 default Adam, Python Polyak loop, numpy batch converted every update) and (b) td3_ant.py's update, timed
@@ -98,12 +99,34 @@ def end_to_end_steps_per_s(steps):
         shutil.rmtree(out, ignore_errors=True)
 
 
+def trained_update_ms(checkpoint, n=200):
+    """td3_ant's update on a trained run's weights, Adam state and buffer, with denormals flushed and not."""
+    st = td3_ant.read_checkpoint(checkpoint)
+    cfg = td3_ant.Config(**dict(st["config"], hidden=tuple(st["config"]["hidden"])))
+    with open(os.devnull, "w") as quiet:
+        stdout, sys.stdout = sys.stdout, quiet
+        try:
+            trainer = td3_ant.Trainer(cfg, torch.device("cpu"), resume_state=st)
+        finally:
+            sys.stdout = stdout
+    agent, buf = trainer.agent, trainer.buffer
+    out = {}
+    for flush in (True, False):
+        torch.set_flush_denormal(flush)
+        ms_per_call(lambda: agent.update(*buf.sample(cfg.batch_size)), 20)
+        out[flush] = ms_per_call(lambda: agent.update(*buf.sample(cfg.batch_size)), n)
+    torch.set_flush_denormal(True)
+    return st["t"], out[True], out[False]
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
     parser.add_argument("--updates", type=int, default=300, help="updates per timing round")
     parser.add_argument("--rounds", type=int, default=3, help="alternating rounds of (a) and (b)")
     parser.add_argument("--e2e_steps", type=int, default=2000, help="learning steps of the end-to-end run")
+    parser.add_argument("--checkpoint", default="", help="a run's checkpoints/<run>/state.pt: also time the "
+                        "update on its trained weights, denormals flushed and not")
     args = parser.parse_args()
     print(f"torch {torch.__version__}, {os.cpu_count()} CPUs; batch {BATCH}, 400-300 networks, Ant sizes")
     print(f"env only: AntBulletEnv-v0 {env_steps_per_s():.0f} steps/s (random actions)")
@@ -122,6 +145,11 @@ def main():
         print(f"threads {threads}: speed-up (a)/(b) {a / b:.2f}x | (a) plain TD3 update {a:.2f} ms | "
               f"(b) td3_ant update {b:.2f} ms | matrix products inside (b) {mm:.2f} ms (the floor, "
               f"{100 * mm / b:.0f}% of it) | td3_ant.py learning phase end to end {e2e:.0f} steps/s")
+    if args.checkpoint:
+        td3_ant.configure_torch(1)
+        step, flushed, raw = trained_update_ms(args.checkpoint)
+        print(f"trained weights (step {step}), 1 thread: td3_ant update {flushed:.2f} ms with denormals flushed, "
+              f"{raw:.2f} ms without ({raw / flushed:.2f}x)")
 
 
 if __name__ == "__main__":
