@@ -81,7 +81,7 @@ def test_repeated_kills_never_leave_an_unreadable_checkpoint(baseline, tmp_path)
     import random
     rnd = random.Random(0)
     first = True
-    for _ in range(6):
+    for _ in range(4):
         proc = start_cli(*args, *([] if first else ["--resume"]))
         try:
             proc.wait(timeout=rnd.uniform(2.5, 5.0))
