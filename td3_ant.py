@@ -627,6 +627,7 @@ class Trainer:
         self.episode_seed = None
         self.env = None
         self.stop_signal = None
+        self.resumed: dict | None = None  # log offset, threads and max_timesteps of the checkpoint resumed from
         if resume_state is not None:
             self._restore(resume_state)
         elif cfg.load_model:
@@ -785,8 +786,8 @@ class Trainer:
                 self.buffer.put_rows(start, rows)
             self.buffer.count = self.saved_count = st["buffer_count"]
             self.chunks = [tuple(c) for c in st["chunks"]]
-            self._resume_offset = st["log_offset"]
-            self._resume_threads = st["threads"]
+            self.resumed = {"log_offset": st["log_offset"], "threads": st["threads"],
+                            "max_timesteps": st["config"]["max_timesteps"]}
         except UsageError:
             raise
         except Exception as e:
@@ -796,18 +797,18 @@ class Trainer:
     # -- the loop
     def train(self) -> int:
         cfg = self.cfg
-        resumed = hasattr(self, "_resume_offset")
+        resumed = self.resumed
         self._t0 = time.perf_counter()
-        self._open_log(self._resume_offset if resumed else None)
+        self._open_log(resumed["log_offset"] if resumed else None)
         self._install_signal_handlers()
         self.evaluator = EvalWorker() if cfg.async_eval else InlineEvaluator()
         try:
             if resumed:
                 self.log(f"# resumed at step {self.t} from {self.paths.state}"
-                         + (f"; extending the run from {self.extended_from} to {cfg.max_timesteps} steps"
-                            if getattr(self, "extended_from", cfg.max_timesteps) != cfg.max_timesteps else "")
-                         + (f" (checkpoint made with {self._resume_threads} threads, now {torch.get_num_threads()}:"
-                            " not bit-identical)" if self._resume_threads != torch.get_num_threads() else ""))
+                         + (f"; extending the run from {resumed['max_timesteps']} to {cfg.max_timesteps} steps"
+                            if resumed["max_timesteps"] != cfg.max_timesteps else "")
+                         + (f" (checkpoint made with {resumed['threads']} threads, now {torch.get_num_threads()}:"
+                            " not bit-identical)" if resumed["threads"] != torch.get_num_threads() else ""))
                 for step, (snapshot, _) in sorted(self.pending.items()):
                     self.evaluator.submit(step, snapshot, self.agent.actor.shapes, cfg.env, cfg.seed,
                                           cfg.eval_episodes)
@@ -1036,7 +1037,6 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"td3_ant.py: the run under {cfg.out} already has {trainer.t} steps; "
                       "pass a larger --max_timesteps to extend it")
                 return 0
-            trainer.extended_from = st["config"]["max_timesteps"]
         else:
             if paths.existing():
                 raise UsageError(f"a run already exists under --out {cfg.out} ({paths.existing()[0]}): "
