@@ -99,10 +99,11 @@ def end_to_end_steps_per_s(steps):
         shutil.rmtree(out, ignore_errors=True)
 
 
-def trained_update_ms(checkpoint, n=200):
+def trained_update_ms(checkpoint, n=300):
     """td3_ant's update on a trained run's weights, Adam state and buffer, with denormals flushed and not."""
     st = td3_ant.read_checkpoint(checkpoint)
-    cfg = td3_ant.Config(**dict(st["config"], hidden=tuple(st["config"]["hidden"])))
+    run_folder = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(checkpoint))))
+    cfg = td3_ant.Config(**dict(st["config"], hidden=tuple(st["config"]["hidden"]), out=run_folder))
     with open(os.devnull, "w") as quiet:
         stdout, sys.stdout = sys.stdout, quiet
         try:
