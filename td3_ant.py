@@ -967,17 +967,16 @@ def config_from_args(argv: list[str]) -> tuple[Config, dict]:
 
 def config_for_resume(cfg: Config, given: dict, st: dict) -> Config:
     """The checkpoint's config; what the user gave must agree with it, except runtime options and a
-    larger --max_timesteps."""
+    larger --max_timesteps. Options not given are taken from the checkpoint."""
     saved = st.get("config")
     if not isinstance(saved, dict):
         raise UsageError("--resume: the checkpoint has no config")
     saved = dict(saved, hidden=tuple(saved["hidden"]))
-    for name in STRUCTURAL:
-        if getattr(cfg, name) != saved[name]:
-            raise UsageError(f"--resume: --{name} is {getattr(cfg, name)!r} but the run under --out was made with "
-                             f"{saved[name]!r}")
     runtime = {f.name for f in dataclasses.fields(Config) if f.metadata.get("runtime")}
-    for name, value in given.items():
+    for name, value in given.items():  # what is not given comes from the checkpoint
+        if name in STRUCTURAL and value != saved[name]:
+            raise UsageError(f"--resume: --{name} is {value!r} but the run under --out was made with "
+                             f"{saved[name]!r}")
         if name in runtime or name in STRUCTURAL or name == "max_timesteps":
             continue
         if value != saved[name]:
@@ -1020,18 +1019,19 @@ def pick_device(name: str) -> torch.device:
 def main(argv: list[str] | None = None) -> int:
     try:
         cfg, given = config_from_args(sys.argv[1:] if argv is None else argv)
+        paths = RunPaths(cfg)
+        st = None
+        if cfg.resume and not cfg.eval_only:
+            if not os.path.isfile(paths.state):
+                raise UsageError(f"--resume: no checkpoint at {paths.state}{other_runs_hint(cfg)}")
+            st = read_checkpoint(paths.state)
+            cfg = config_for_resume(cfg, given, st)
         validate(cfg)
         configure_torch(cfg.threads)
         device = pick_device(cfg.device)
         if cfg.eval_only:
             return eval_only(cfg, device)
-        paths = RunPaths(cfg)
-        if cfg.resume:
-            if not os.path.isfile(paths.state):
-                raise UsageError(f"--resume: no checkpoint at {paths.state}{other_runs_hint(cfg)}")
-            st = read_checkpoint(paths.state)
-            cfg = config_for_resume(cfg, given, st)
-            validate(cfg)
+        if st is not None:
             trainer = Trainer(cfg, device, resume_state=st)
             if trainer.t >= cfg.max_timesteps and not trainer.pending:
                 print(f"td3_ant.py: the run under {cfg.out} already has {trainer.t} steps; "
@@ -1043,8 +1043,7 @@ def main(argv: list[str] | None = None) -> int:
                                  "continue it with --resume, or choose another --out")
             make_env(cfg.env).close()  # a bad env id fails here, before any file is written
             trainer = Trainer(cfg, device)
-        code = trainer.train()
-        return code
+        return trainer.train()
     except UsageError as e:
         sys.stderr.write(f"td3_ant.py: error: {e}\n")
         return 2

@@ -113,6 +113,13 @@ def test_sigterm_checkpoints_and_resume_finishes(tmp_path):
     assert lines.count("-" * 39) == 10
 
 
+def test_resume_needs_only_the_run_name_and_out(baseline, tmp_path):
+    out = copy_of(baseline, tmp_path)  # made with --hidden 32 32 --batch_size 32: not repeated here
+    r = run_cli("--out", out, "--resume", "--max_timesteps", "2500")
+    assert r.returncode == 0, r.stderr
+    assert [s for s, _ in rewards(out)] == [0, 500, 1000, 1500, 2000, 2500]
+
+
 def test_a_finished_run_can_be_extended(baseline, tmp_path):
     out = copy_of(baseline, tmp_path)
     r = run_cli(*TINY, "--out", out, "--resume")
