@@ -1004,8 +1004,9 @@ def other_runs_hint(cfg: Config) -> str:
 
 def configure_torch(threads: int) -> None:
     """Thread count (part of what makes a log reproducible) and flush-to-zero: trained weights and Adam's
-    second moments hold denormal floats, which made the CPU update 1.9x slower (7.9 vs 4.2 ms measured
-    at step 110k); flushing values below 1.2e-38 to zero changes nothing a TD3 run can notice."""
+    second moments accumulate denormal floats, which made the CPU update ~1.9x slower (7.9 vs 4.2 ms on an
+    unflushed run's state at step 110k, measured when this was added); flushing values below 1.2e-38 to
+    zero changes nothing a TD3 run can notice."""
     torch.set_num_threads(threads)
     torch.set_flush_denormal(True)
 
