@@ -297,10 +297,6 @@ def critic_forward(p: dict, sa: torch.Tensor, c: int = 0) -> torch.Tensor:
     return F.linear(h, *w(3))
 
 
-def n_critics(p: dict) -> int:
-    return len(p) // 6
-
-
 # ============================================================================ TD3 update
 class TD3:
     """Actor, twin critics, their targets and Adam optimizers; `update` is the paper's Algorithm 1."""
@@ -424,7 +420,7 @@ def evaluate(actor_flat: torch.Tensor, shapes: dict, env_id: str, seed: int, epi
     """Mean return of the deterministic actor (no noise) over `episodes` episodes of a fresh env seeded
     seed + 100. Depends only on its arguments, so it gives the same number in any process.
     With `video`, every VIDEO_EVERY-th frame of the first `video_steps` steps goes to a GIF."""
-    actor = FlatParams({k: v for k, v in _views(actor_flat, shapes).items()}, trainable=False)
+    actor = _views(actor_flat, shapes)  # the snapshot itself, viewed as the actor's tensors
     env, first_obs = fresh_env(env_id, seed + 100, render_mode="rgb_array" if video else None)
     low, high = (torch.as_tensor(b, dtype=torch.float32) for b in (env.action_space.low, env.action_space.high))
     scale, shift = (high - low) / 2, (high + low) / 2
@@ -437,7 +433,7 @@ def evaluate(actor_flat: torch.Tensor, shapes: dict, env_id: str, seed: int, epi
                 if video and steps % VIDEO_EVERY == 0:
                     frames.append(env.render())
                 steps += 1
-                a = actor_forward(actor.p, torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0), scale, shift)
+                a = actor_forward(actor, torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0), scale, shift)
                 obs, reward, terminated, truncated, _ = env.step(a[0].numpy())
                 total += float(reward)
                 done = terminated or truncated
@@ -569,7 +565,6 @@ class RunPaths:
 
     def __init__(self, cfg: Config):
         name = run_name(cfg)
-        self.out = cfg.out
         self.results = os.path.join(cfg.out, "results")
         self.csv = os.path.join(self.results, name + ".csv")
         self.npy = os.path.join(self.results, name + ".npy")
@@ -624,7 +619,6 @@ class Trainer:
         self.elapsed_before = 0.0  # wall seconds of earlier sessions of this run
         self.loss_ring = torch.zeros((1000, 2), device=device)  # (critic, actor) loss of recent updates
         self.ring_checked = 0
-        self.episode_seed = None
         self.env = None
         self.stop_signal = None
         self.resumed: dict | None = None  # log offset, threads and max_timesteps of the checkpoint resumed from
@@ -661,13 +655,13 @@ class Trainer:
     def start_episode(self, fresh: bool) -> None:
         """A reused pybullet env is not bit-identical to a fresh one after reset(seed), so the env is
         rebuilt right after every checkpoint: a resumed run starts from exactly the same env state."""
-        self.episode_seed = int(self.rng.integers(2**31))
+        seed = int(self.rng.integers(2**31))
         if fresh or self.env is None:
             if self.env is not None:
                 self.env.close()
-            self.env, self.obs = fresh_env(self.cfg.env, self.episode_seed)
+            self.env, self.obs = fresh_env(self.cfg.env, seed)
         else:
-            self.obs, _ = self.env.reset(seed=self.episode_seed)
+            self.obs, _ = self.env.reset(seed=seed)
         self.episode_reward = 0.0
 
     def explore_action(self) -> np.ndarray:
