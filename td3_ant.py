@@ -24,6 +24,7 @@ import queue
 import signal
 import sys
 import time
+import traceback
 import warnings
 from dataclasses import dataclass, field
 
@@ -117,6 +118,11 @@ class UsageError(Exception):
 
 class DivergedError(Exception):
     """A loss went non-finite: the run stops with exit code 3, its last good checkpoint kept."""
+
+
+class EvalError(Exception):
+    """An evaluation failed or its worker process died: the run stops with exit code 1, its last
+    checkpoint kept (a resume runs the evaluation again)."""
 
 
 def validate(cfg: Config) -> None:
@@ -466,8 +472,17 @@ def _eval_worker_main(inbox, outbox) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and checkpoints
     configure_torch(1)  # as the parent computes (denormals flushed), so inline and worker agree
     while (job := inbox.get()) is not None:
-        step, flat, shapes, env_id, seed, episodes = job
-        outbox.put((step, evaluate(flat, shapes, env_id, seed, episodes)))
+        step = job[0]
+        try:
+            outbox.put((step, evaluate(*job[1:]), None))
+        except BaseException as e:  # sent to the parent, which stops the run cleanly with it
+            outbox.put((step, None, (_one_line(e), traceback.format_exc())))
+            return
+
+
+def _one_line(e: BaseException) -> str:
+    text = str(e).strip().splitlines()
+    return f"{type(e).__name__}: {text[0][:200]}" if text else type(e).__name__
 
 
 class EvalWorker:
@@ -483,19 +498,32 @@ class EvalWorker:
         self.inbox.put((step, flat, shapes, env_id, seed, episodes))
 
     def results(self, block: bool = False) -> list[tuple[int, float]]:
-        """Finished evaluations, in order; with block, wait for at least one."""
+        """Finished evaluations, in order; with block, wait for at least one. Called only while an
+        evaluation is pending, so an empty queue and a dead worker mean it will never come."""
         out = []
-        while block and not out:
-            try:
-                out.append(self.outbox.get(timeout=5))
-            except queue.Empty:
-                if not self.proc.is_alive():
-                    raise RuntimeError("the evaluation worker died") from None
         while True:
             try:
-                out.append(self.outbox.get_nowait())
+                out.append(self.outbox.get(timeout=5) if block and not out else self.outbox.get_nowait())
+                continue
             except queue.Empty:
-                return out
+                if not out and not self.proc.is_alive():
+                    out.append(self._last_words())
+            if out or not block:
+                break
+        for step, _, failure in out:
+            if failure is not None:
+                raise EvalError(f"the evaluation of step {step} failed: {failure[0]}", failure[1])
+        return [(step, avg) for step, avg, _ in out]
+
+    def _last_words(self):
+        """What a worker found dead sent before it exited (a failure report), or an EvalError."""
+        try:
+            return self.outbox.get(timeout=1)
+        except queue.Empty:
+            code = self.proc.exitcode
+            how = f"exit code {code}" if code >= 0 else f"killed by signal {-code}" + (
+                f" ({signal.Signals(-code).name})" if -code in set(signal.Signals) else "")
+            raise EvalError(f"the evaluation worker process died ({how})") from None
 
     def close(self) -> None:
         if self.proc.is_alive():
@@ -512,7 +540,10 @@ class InlineEvaluator:
         self.done: list[tuple[int, float]] = []
 
     def submit(self, step, flat, shapes, env_id, seed, episodes):
-        self.done.append((step, evaluate(flat, shapes, env_id, seed, episodes)))
+        try:
+            self.done.append((step, evaluate(flat, shapes, env_id, seed, episodes)))
+        except Exception as e:
+            raise EvalError(f"the evaluation of step {step} failed: {_one_line(e)}", traceback.format_exc()) from None
 
     def results(self, block: bool = False):
         out, self.done = self.done, []
@@ -581,6 +612,14 @@ class RunPaths:
     def existing(self) -> list[str]:
         return [p for p in (self.state, self.csv, self.log) if os.path.exists(p)]
 
+    def stopped_before_first_checkpoint(self) -> bool:
+        """A run killed in its first seconds (the first checkpoint is written at step 0, before the CSV)
+        leaves only a log of '#' header lines: nothing trained, nothing to lose by starting again."""
+        if os.path.exists(self.state) or os.path.exists(self.csv) or not os.path.isfile(self.log):
+            return False
+        with open(self.log, errors="replace") as f:
+            return all(line.startswith("#") for line in f)
+
 
 def read_checkpoint(path: str) -> dict:
     st = _torch_load(path, "--resume")
@@ -621,6 +660,7 @@ class Trainer:
         self.ring_checked = 0
         self.env = None
         self.stop_signal = None
+        self.header_note = ""     # a first log line, if main has something to say
         self.resumed: dict | None = None  # log offset, threads and max_timesteps of the checkpoint resumed from
         if resume_state is not None:
             self._restore(resume_state)
@@ -808,6 +848,8 @@ class Trainer:
                                           cfg.eval_episodes)
             else:
                 self._log_header()
+                if self.header_note:
+                    self.log(self.header_note)
                 self.launch_eval()           # the untrained policy, as the reference does
                 self.save_checkpoint()
             self.write_results()
@@ -824,6 +866,10 @@ class Trainer:
                      f"Continue with: python td3_ant.py --out {cfg.out} --env {cfg.env} --seed {cfg.seed}"
                      f"{'' if cfg.policy == 'TD3' else ' --policy ' + cfg.policy} --resume")
             return 128 + e.signum
+        except EvalError as e:  # the traceback goes to the log, one line to stderr (main)
+            for line in (e.args[1] if len(e.args) > 1 else "").splitlines():
+                self.log("# " + line)
+            raise
         finally:
             self.evaluator.close()
             if self.env is not None:
@@ -1018,7 +1064,9 @@ def main(argv: list[str] | None = None) -> int:
         st = None
         if cfg.resume and not cfg.eval_only:
             if not os.path.isfile(paths.state):
-                raise UsageError(f"--resume: no checkpoint at {paths.state}{other_runs_hint(cfg)}")
+                raise UsageError(f"--resume: no checkpoint at {paths.state}" + (
+                    ": the run there stopped before its first checkpoint, nothing was trained; start it again "
+                    "without --resume" if paths.stopped_before_first_checkpoint() else other_runs_hint(cfg)))
             st = read_checkpoint(paths.state)
             cfg = config_for_resume(cfg, given, st)
         validate(cfg)
@@ -1033,11 +1081,14 @@ def main(argv: list[str] | None = None) -> int:
                       "pass a larger --max_timesteps to extend it")
                 return 0
         else:
-            if paths.existing():
+            restart = paths.stopped_before_first_checkpoint()
+            if paths.existing() and not restart:
                 raise UsageError(f"a run already exists under --out {cfg.out} ({paths.existing()[0]}): "
                                  "continue it with --resume, or choose another --out")
             make_env(cfg.env).close()  # a bad env id fails here, before any file is written
             trainer = Trainer(cfg, device)
+            if restart:
+                trainer.header_note = "# started again: the run here had stopped before its first checkpoint"
         return trainer.train()
     except UsageError as e:
         sys.stderr.write(f"td3_ant.py: error: {e}\n")
@@ -1045,6 +1096,10 @@ def main(argv: list[str] | None = None) -> int:
     except DivergedError as e:
         sys.stderr.write(f"td3_ant.py: diverged: {e}\n")
         return 3
+    except EvalError as e:
+        sys.stderr.write(f"td3_ant.py: error: {e.args[0]}; the last checkpoint is kept in {RunPaths(cfg).ckpt_dir}: "
+                         "continue with --resume (the evaluation runs again)\n")
+        return 1
     except OSError as e:  # the disk refused a write: every write is atomic, so the last checkpoint is intact
         sys.stderr.write(f"td3_ant.py: error: cannot write under --out: {e}; the last checkpoint there is kept\n")
         return 1

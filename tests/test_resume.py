@@ -215,3 +215,70 @@ def test_atomic_write_killed_midway_leaves_the_old_file(tmp_path):
         proc.kill()
         proc.wait()
         assert path.read_bytes() in (b"old", b"x" * 100_000)
+
+
+def eval_worker_pid(parent):
+    """The spawned evaluation worker among the run's child processes (not multiprocessing's tracker)."""
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            stat = open(f"/proc/{pid}/stat").read()
+            cmdline = open(f"/proc/{pid}/cmdline").read()
+        except OSError:
+            continue
+        if int(stat.rsplit(")", 1)[1].split()[1]) == parent and "spawn_main" in cmdline:
+            return int(pid)
+    raise AssertionError("no evaluation worker found")
+
+
+def test_a_dead_evaluation_worker_stops_the_run_cleanly_and_resume_finishes_it(baseline, tmp_path):
+    out = str(tmp_path / "run")
+    proc = start_cli(*TINY, "--out", out)
+    wait_for_step(out, 700, proc)
+    os.kill(eval_worker_pid(proc.pid), signal.SIGKILL)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err
+    assert re.fullmatch(r"td3_ant.py: error: the evaluation worker process died \(killed by signal 9 \(SIGKILL\)\); "
+                        r"the last checkpoint is kept in .*: continue with --resume \(the evaluation runs again\)\n", err)
+    r = run_cli(*TINY, "--out", out, "--resume")
+    assert r.returncode == 0, r.stderr
+    assert rewards(out) == rewards(baseline) and log_lines(out) == log_lines(baseline)
+
+
+@pytest.mark.parametrize("evaluator", ["worker", "inline"])
+def test_a_failing_evaluation_is_one_error_with_its_traceback(evaluator):
+    flat, shapes = torch.zeros(3), {"w": (3,)}
+    ev = td3_ant.EvalWorker() if evaluator == "worker" else td3_ant.InlineEvaluator()
+    try:
+        with pytest.raises(td3_ant.EvalError) as e:
+            ev.submit(5000, flat, shapes, "NoSuchEnv-v0", 0, 1)
+            ev.results(block=True)
+    finally:
+        ev.close()
+    assert e.value.args[0] == "the evaluation of step 5000 failed: UsageError: unknown --env 'NoSuchEnv-v0'"
+    assert "Traceback" in e.value.args[1] and "make_env" in e.value.args[1]
+
+
+def test_a_run_killed_before_its_first_checkpoint_starts_again(baseline, tmp_path):
+    """The first seconds leave only a log header; a plain rerun starts over, --resume says so."""
+    out = str(tmp_path / "run")
+    os.makedirs(os.path.join(out, "results"))
+    header = [x for x in open(os.path.join(baseline, "results", NAME + ".log")) if x.startswith("#")][:2]
+    open(os.path.join(out, "results", NAME + ".log"), "w").writelines(header)
+    r = run_cli(*TINY, "--out", out, "--resume")
+    assert r.returncode == 2 and "stopped before its first checkpoint" in r.stderr and "without --resume" in r.stderr
+    r = run_cli(*TINY, "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert "# started again: the run here had stopped before its first checkpoint" in r.stdout
+    assert rewards(out) == rewards(baseline) and log_lines(out) == log_lines(baseline)
+
+
+def test_results_without_a_checkpoint_are_never_overwritten(baseline, tmp_path):
+    """A clone of committed results has CSV and log but no checkpoint: still a run, kept."""
+    out = copy_of(baseline, tmp_path)
+    shutil.rmtree(os.path.join(out, "checkpoints"))
+    before = digest(out)
+    r = run_cli(*TINY, "--out", out)
+    assert r.returncode == 2 and "a run already exists" in r.stderr
+    r = run_cli(*TINY, "--out", out, "--resume")
+    assert r.returncode == 2 and "no checkpoint" in r.stderr and "stopped before" not in r.stderr
+    assert digest(out) == before
