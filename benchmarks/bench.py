@@ -56,13 +56,25 @@ def ms_per_call(fn, n):
 
 
 def matmul_ms(fn, n=100):
-    """Self time of the matrix-product kernels inside `fn`, per call (torch profiler)."""
+    """Self time (ms) and work (MFLOP) of the matrix-product kernels inside `fn`, per call (torch profiler)."""
     from torch.profiler import profile
-    with profile() as prof:
+    with profile(with_flops=True) as prof:
         for _ in range(n):
             fn()
-    kernels = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")
-    return sum(e.self_cpu_time_total for e in prof.key_averages() if e.key in kernels) / n / 1e3
+    kernels = [e for e in prof.key_averages() if e.key in ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")]
+    return sum(e.self_cpu_time_total for e in kernels) / n / 1e3, sum(e.flops for e in kernels) / n / 1e6
+
+
+def gemm_gflops(size=2048, n=10):
+    """What this CPU's float32 matrix product reaches on a large square product: the ceiling for the
+    update's small ones."""
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    for _ in range(2):
+        a @ b
+    t = time.perf_counter()
+    for _ in range(n):
+        a @ b
+    return 2 * size ** 3 * n / (time.perf_counter() - t) / 1e9
 
 
 def env_steps_per_s(n=3000):
@@ -141,11 +153,14 @@ def main():
             t_plain.append(ms_per_call(plain, args.updates))
             t_fast.append(ms_per_call(fast, args.updates))
         a, b = np.median(t_plain), np.median(t_fast)
-        mm = matmul_ms(fast)
+        mm, mflop = matmul_ms(fast)
+        peak = gemm_gflops()
         e2e = end_to_end_steps_per_s(args.e2e_steps)
         print(f"threads {threads}: speed-up (a)/(b) {a / b:.2f}x | (a) plain TD3 update {a:.2f} ms | "
               f"(b) td3_ant update {b:.2f} ms | matrix products inside (b) {mm:.2f} ms (the floor, "
-              f"{100 * mm / b:.0f}% of it) | td3_ant.py learning phase end to end {e2e:.0f} steps/s")
+              f"{100 * mm / b:.0f}% of it: {mflop:.0f} MFLOP at {mflop / mm:.0f} GFLOP/s; a 2048^3 product runs at "
+              f"{peak:.0f} GFLOP/s, so {mflop / peak:.2f} ms at best) | td3_ant.py learning phase end to end "
+              f"{e2e:.0f} steps/s")
     if args.checkpoint:
         td3_ant.configure_torch(1)
         step, flushed, raw = trained_update_ms(args.checkpoint)
