@@ -468,10 +468,18 @@ def write_gif(frames: list, path: str) -> None:
                                                 duration=50, loop=0))
 
 
-def _eval_worker_main(inbox, outbox) -> None:
+def _eval_worker_main(inbox, outbox, parent: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and checkpoints
     configure_torch(1)  # as the parent computes (denormals flushed), so inline and worker agree
-    while (job := inbox.get()) is not None:
+    while True:
+        try:
+            job = inbox.get(timeout=1.0)
+        except queue.Empty:
+            if os.getppid() != parent:  # the parent was SIGKILLed: nobody will ever send or read again
+                return
+            continue
+        if job is None:
+            return
         step = job[0]
         try:
             outbox.put((step, evaluate(*job[1:]), None))
@@ -491,7 +499,7 @@ class EvalWorker:
     def __init__(self):
         ctx = mp.get_context("spawn")  # fork after torch has started threads can deadlock
         self.inbox, self.outbox = ctx.Queue(), ctx.Queue()
-        self.proc = ctx.Process(target=_eval_worker_main, args=(self.inbox, self.outbox), daemon=True)
+        self.proc = ctx.Process(target=_eval_worker_main, args=(self.inbox, self.outbox, os.getpid()), daemon=True)
         self.proc.start()
 
     def submit(self, step: int, flat: torch.Tensor, shapes: dict, env_id: str, seed: int, episodes: int):

@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """How fast td3_ant.py is, as ratios against a plain TD3 timed in the same process.
 
-    python benchmarks/bench.py                  # 1 and 2 threads; about 2 minutes
-    python benchmarks/bench.py --threads 1 --updates 200 --e2e_steps 1000
+    python benchmarks/bench.py                  # 1 and 2 threads; about 5 minutes
+    python benchmarks/bench.py --threads 1 --updates 200
     python benchmarks/bench.py --checkpoint results/runs/td3_seed0/checkpoints/TD3_AntBulletEnv-v0_0/state.pt
 
 Prints, per thread count: ms per update of (a) the plain TD3 of benchmarks/plain_td3.py (nn.Module critics,
@@ -90,14 +90,15 @@ def env_steps_per_s(n=3000):
     return rate
 
 
-def end_to_end_steps_per_s(steps):
-    """td3_ant.py's own loop, paper settings, learning phase only: from the evaluation walls at
-    start_timesteps and at start_timesteps + steps (evaluations run in their worker meanwhile)."""
+def end_to_end_steps_per_s(async_eval: bool, start=1000, eval_freq=5000):
+    """td3_ant.py's own loop with the paper's evaluations (10 episodes every 5000 steps), learning phase only:
+    steps/s between the evaluations at eval_freq and 2 * eval_freq, the evaluation at eval_freq included
+    (in the worker process beside training, or in-process)."""
     out = tempfile.mkdtemp(prefix="td3_bench_")
     try:
-        cfg = td3_ant.Config(max_timesteps=1000 + steps, start_timesteps=1000, eval_freq=1000 if steps % 1000 == 0
-                             else steps, eval_episodes=1, save_model=False, out=out, twin=True,
-                             policy_noise=0.2, policy_freq=2)
+        cfg = td3_ant.Config(max_timesteps=2 * eval_freq, start_timesteps=start, eval_freq=eval_freq,
+                             save_model=False, out=out, twin=True, policy_noise=0.2, policy_freq=2,
+                             async_eval=async_eval, threads=torch.get_num_threads())
         trainer = td3_ant.Trainer(cfg, torch.device("cpu"))
         with open(os.devnull, "w") as quiet:
             stdout, sys.stdout = sys.stdout, quiet
@@ -106,7 +107,7 @@ def end_to_end_steps_per_s(steps):
             finally:
                 sys.stdout = stdout
         walls = {s: w for s, _, w in trainer.history}
-        return steps / (walls[1000 + steps] - walls[1000])
+        return eval_freq / (walls[2 * eval_freq] - walls[eval_freq])
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
@@ -137,7 +138,6 @@ def main():
     parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
     parser.add_argument("--updates", type=int, default=300, help="updates per timing round")
     parser.add_argument("--rounds", type=int, default=3, help="alternating rounds of (a) and (b)")
-    parser.add_argument("--e2e_steps", type=int, default=2000, help="learning steps of the end-to-end run")
     parser.add_argument("--checkpoint", default="", help="a run's checkpoints/<run>/state.pt: also time the "
                         "update on its trained weights, denormals flushed and not")
     args = parser.parse_args()
@@ -155,12 +155,14 @@ def main():
         a, b = np.median(t_plain), np.median(t_fast)
         mm, mflop = matmul_ms(fast)
         peak = gemm_gflops()
-        e2e = end_to_end_steps_per_s(args.e2e_steps)
+        e2e = end_to_end_steps_per_s(async_eval=True)
+        e2e_inline = end_to_end_steps_per_s(async_eval=False)
         print(f"threads {threads}: speed-up (a)/(b) {a / b:.2f}x | (a) plain TD3 update {a:.2f} ms | "
               f"(b) td3_ant update {b:.2f} ms | matrix products inside (b) {mm:.2f} ms (the floor, "
               f"{100 * mm / b:.0f}% of it: {mflop:.0f} MFLOP at {mflop / mm:.0f} GFLOP/s; a 2048^3 product runs at "
-              f"{peak:.0f} GFLOP/s, so {mflop / peak:.2f} ms at best) | td3_ant.py learning phase end to end "
-              f"{e2e:.0f} steps/s")
+              f"{peak:.0f} GFLOP/s, so {mflop / peak:.2f} ms at best) | td3_ant.py learning phase end to end, "
+              f"paper's evaluations included: {e2e:.0f} steps/s with the evaluation worker, {e2e_inline:.0f} with "
+              "--no-async_eval")
     if args.checkpoint:
         td3_ant.configure_torch(1)
         step, flushed, raw = trained_update_ms(args.checkpoint)

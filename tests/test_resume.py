@@ -6,6 +6,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 import torch
@@ -282,3 +283,19 @@ def test_results_without_a_checkpoint_are_never_overwritten(baseline, tmp_path):
     r = run_cli(*TINY, "--out", out, "--resume")
     assert r.returncode == 2 and "no checkpoint" in r.stderr and "stopped before" not in r.stderr
     assert digest(out) == before
+
+
+def test_the_evaluation_worker_does_not_outlive_a_killed_run(tmp_path):
+    out = str(tmp_path / "run")
+    proc = start_cli(*TINY, "--out", out)
+    wait_for_step(out, 600, proc)
+    worker = eval_worker_pid(proc.pid)
+    proc.kill()
+    proc.wait()
+    for _ in range(100):  # it notices within about a second, once its current evaluation is done
+        if not os.path.exists(f"/proc/{worker}") or open(f"/proc/{worker}/stat").read().split(") ")[1][0] == "Z":
+            break
+        time.sleep(0.1)
+    else:
+        os.kill(worker, signal.SIGKILL)
+        raise AssertionError("the evaluation worker outlived its run")
