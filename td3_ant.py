@@ -668,7 +668,7 @@ class Trainer:
         self.ring_checked = 0
         self.env = None
         self.stop_signal = None
-        self.header_note = ""     # a first log line, if main has something to say
+        self.header_note = ""     # a note for the log after its header, if main has something to say
         self.resumed: dict | None = None  # log offset, threads and max_timesteps of the checkpoint resumed from
         if resume_state is not None:
             self._restore(resume_state)
