@@ -118,36 +118,82 @@ def summary_markdown(groups: dict[str, list[dict]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot(groups: dict[str, list[dict]], path: str, names: list[str], title: str, seed0: bool) -> None:
+def draw_group(ax, runs: list[dict], color: str, name: str) -> None:
+    """Mean over the runs and a +-std band (none for one seed), on their common steps."""
+    n = min(len(r["rewards"]) for r in runs)
+    steps = runs[0]["steps"][:n]
+    stack = np.stack([r["rewards"][:n] for r in runs])
+    mean, std = stack.mean(0), stack.std(0, ddof=1) if len(runs) > 1 else np.zeros(n)
+    who = f"mean of {len(runs)} seeds" if len(runs) > 1 else f"seed {runs[0]['seed']}"
+    ax.plot(steps, mean, color=color, linewidth=1.2, label=f"{name}: {who}")
+    ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
+
+
+def short_title(group: str) -> str:
+    return GROUP_TITLES.get(group, group).split(" (`")[0]
+
+
+def finish_axes(ax, legend_size: int) -> None:
+    ax.axhline(PAPER["max"], color="gray", linestyle="--", linewidth=1, label=f"the paper's max, {PAPER['max']}")
+    ax.legend(loc="upper left", fontsize=legend_size)
+    ax.grid(alpha=0.3)
+
+
+def new_figure(**kw):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     plt.rcParams["svg.hashsalt"] = "td3_ant"
-    fig, ax = plt.subplots(figsize=(8, 4.8), dpi=100)
-    for i, g in enumerate(names):
-        runs = counted(groups.get(g, []))
-        if not runs:
-            continue
-        n = min(len(r["rewards"]) for r in runs)
-        steps = runs[0]["steps"][:n]
-        stack = np.stack([r["rewards"][:n] for r in runs])
-        mean, std = stack.mean(0), stack.std(0, ddof=1) if len(runs) > 1 else np.zeros(n)
-        color = f"C{i}"
-        who = f"mean of {len(runs)} seeds" if len(runs) > 1 else f"seed {runs[0]['seed']}"
-        ax.plot(steps, mean, color=color, label=f"{GROUP_TITLES.get(g, g).split(' (`')[0]}: {who}")
-        ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
-        zero = [r for r in runs if r["seed"] == 0]
-        if seed0 and zero:
-            ax.plot(zero[0]["steps"], zero[0]["rewards"], color="k", linewidth=0.8, label="seed 0")
-    ax.axhline(PAPER["max"], color="gray", linestyle="--", linewidth=1, label=f"the paper's max, {PAPER['max']}")
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("average evaluation reward (10 episodes)")
-    ax.set_title(title)
-    ax.legend(loc="upper left", fontsize=8)
-    ax.grid(alpha=0.3)
+    return plt, *plt.subplots(dpi=100, **kw)
+
+
+def save(plt, fig, path: str) -> None:
     fig.tight_layout()
     fig.savefig(path, metadata={"Software": None})
     plt.close(fig)
+
+
+def plot_td3(groups: dict[str, list[dict]], path: str) -> None:
+    """The paper's experiment over seeds, seed 0 (the paper's seed) on its own."""
+    plt, fig, ax = new_figure(figsize=(8, 4.8))
+    runs = counted(groups.get("td3", []))
+    if runs:
+        draw_group(ax, runs, "C0", short_title("td3"))
+        zero = [r for r in runs if r["seed"] == 0]
+        if zero:
+            ax.plot(zero[0]["steps"], zero[0]["rewards"], color="k", linewidth=0.8, label="seed 0")
+    finish_axes(ax, 8)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("average evaluation reward (10 episodes)")
+    ax.set_title("TD3 on AntBulletEnv-v0")
+    save(plt, fig, path)
+
+
+def plot_ablations(groups: dict[str, list[dict]], path: str) -> None:
+    """One panel per ablation, each beside TD3, on shared axes: six curves in one panel cannot be read."""
+    names = [g for g in GROUP_TITLES if g != "td3" and g in groups]
+    names += sorted(g for g in groups if g not in GROUP_TITLES)
+    cols = 3 if len(names) > 2 else max(len(names), 1)
+    rows = max(1, -(-len(names) // cols))
+    plt, fig, axes = new_figure(nrows=rows, ncols=cols, figsize=(4.4 * cols, 3.4 * rows), sharex=True,
+                                sharey=True, squeeze=False)
+    td3 = counted(groups.get("td3", []))
+    for i, ax in enumerate(axes.flat):
+        if i >= len(names):
+            ax.axis("off")
+            continue
+        if td3:
+            draw_group(ax, td3, "C0", "TD3")
+        draw_group(ax, counted(groups[names[i]]), "C3", short_title(names[i]))
+        finish_axes(ax, 7)
+        ax.set_title(short_title(names[i]), fontsize=10)
+        if i % cols == 0:
+            ax.set_ylabel("average evaluation reward")
+        if i + cols >= len(names):  # the lowest panel of its column: label it (sharex hid its ticks)
+            ax.set_xlabel("environment steps")
+            ax.xaxis.set_tick_params(labelbottom=True)
+    fig.suptitle("TD3 on AntBulletEnv-v0 and each ablation (mean and +-std band over seeds)")
+    save(plt, fig, path)
 
 
 def replace_between_markers(path: str, text: str) -> None:
@@ -178,9 +224,8 @@ def main(argv=None) -> int:
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "summary.md"), "w") as f:
         f.write("# Results\n\n" + text)
-    plot(groups, os.path.join(args.out, "ant_td3.png"), ["td3"], "TD3 on AntBulletEnv-v0", seed0=True)
-    ablations = [g for g in GROUP_TITLES if g in groups]
-    plot(groups, os.path.join(args.out, "ablations.png"), ablations, "TD3 and its components removed", seed0=False)
+    plot_td3(groups, os.path.join(args.out, "ant_td3.png"))
+    plot_ablations(groups, os.path.join(args.out, "ablations.png"))
     if os.path.exists(args.readme):
         replace_between_markers(args.readme, text)
     print(text, end="")

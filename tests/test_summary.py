@@ -39,6 +39,8 @@ def test_statistics_and_reproducible_files(tmp_path):
     assert "| the paper (one seed) | 1 | 2364.48 (near step 450,323) | 2271.71 | - | - |" in summary
     text = readme.read_text()
     assert text.startswith("intro\n") and text.endswith("rest\n") and "old" not in text and "td3_seed1" in text
+    from PIL import Image
+    assert Image.open(os.path.join(out, "ablations.png")).size == (3 * 440, 340)  # one panel per ablation: 3 here
     first = {n: open(os.path.join(out, n), "rb").read() for n in ("summary.md", "ant_td3.png", "ablations.png")}
     assert plot_results.main(["--runs", runs, "--out", out, "--readme", str(readme)]) == 0
     assert {n: open(os.path.join(out, n), "rb").read() for n in first} == first
