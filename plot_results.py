@@ -57,7 +57,7 @@ def read_run(folder: str) -> dict | None:
     return {"name": name, "group": m.group(1) if m else name, "seed": int(m.group(2)) if m else 0,
             "steps": steps, "rewards": rewards, "max": rewards[best], "max_step": int(steps[best]),
             "final": rewards[-1], "final_step": int(steps[-1]), "target": target,
-            "last10": float(rewards[-LAST:].mean()),
+            "last_mean": float(rewards[-LAST:].mean()),
             "reach2000": int(steps[reach[0]]) if len(reach) else None, "wall": walls[-1],
             "done": int(steps[-1]) >= target}
 
@@ -72,7 +72,7 @@ def run_table(runs: list[dict]) -> list[str]:
     for r in runs:
         state = "" if r["done"] else f" (running, of {r['target']:,})"
         out.append(f"| {r['name']} | {r['final_step']:,}{state} | {r['max']:.2f} ({r['max_step']:,}) | "
-                   f"{r['final']:.2f} | {r['last10']:.2f} | {fmt_steps(r['reach2000'])} | {r['wall'] / 60:.1f} min |")
+                   f"{r['final']:.2f} | {r['last_mean']:.2f} | {fmt_steps(r['reach2000'])} | {r['wall'] / 60:.1f} min |")
     return out
 
 
@@ -93,7 +93,7 @@ def group_line(title: str, runs: list[dict]) -> str:
         v = np.array([r[key] for r in runs], dtype=float)
         return (f"{v.mean():.2f} +- {v.std(ddof=1):.2f}" if len(v) > 1 else f"{v[0]:.2f}") + so_far
     reached = [r["reach2000"] for r in runs if r["reach2000"] is not None]
-    return (f"| {title} | {seeds} | {ms('max')} | {ms('final')} | {ms('last10')} | "
+    return (f"| {title} | {seeds} | {ms('max')} | {ms('final')} | {ms('last_mean')} | "
             f"{len(reached)}/{len(runs)} runs" + (f", mean step {np.mean(reached):,.0f}" if reached else "") + " |")
 
 

@@ -35,7 +35,7 @@ def test_statistics_and_reproducible_files(tmp_path):
     assert "| TD3 (the paper's setting) | 2 (+1 running, not counted) | 2200.00 +- 424.26 | 2000.00 +- 141.42 | 1334.00 +- 282.37 | 1/2 runs, mean step 10 |" in summary
     assert "| DDPG-style (`--policy DDPG`: one critic, no smoothing, no delay) | 0 (all still running) | 800.00 so far | 800.00 so far | 400.00 so far | 0/1 runs |" in summary
     assert "| no twin critic (`--no-twin`) | 1 | 1200.00 | 1100.00 | 766.67 | 0/1 runs |" in summary  # no "+- 0.00"
-    assert "| nodelay_seed0 | 20 | 1400.00 (14) | 0.00 | 900.00 |" in summary  # (600+...+1400)/10
+    assert "| nodelay_seed0 | 20 | 1400.00 (14) | 0.00 | 900.00 |" in summary  # (600+...+1400+0)/10
     assert "| the paper (one seed) | 1 | 2364.48 (near step 450,323) | 2271.71 | - | - |" in summary
     text = readme.read_text()
     assert text.startswith("intro\n") and text.endswith("rest\n") and "old" not in text and "td3_seed1" in text
