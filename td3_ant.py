@@ -433,7 +433,8 @@ def evaluate(actor_flat, shapes, env_id, seed, episodes, video="", video_steps=0
 
 
 def _worker_main(inbox, outbox, parent: int) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it checkpoints and stops us
+    for sig in STOPS:  # Ctrl-C (the process group's SIGINT) is the parent's: it checkpoints and stops us
+        signal.signal(sig, signal.SIG_IGN)
     configure_torch(1)  # as the parent computes (denormals flushed), so inline and worker agree
     while True:
         try:
@@ -505,11 +506,9 @@ class Evaluator:
                 self.waiting -= 1
         if not any(failure for _, _, failure in self.done):
             code = self.proc.exitcode
-            how = (
-                f"killed by signal {-code} ({signal.Signals(-code).name})"
-                if code < 0
-                else f"exit code {code}"
-            )
+            how = f"exit code {code}" if code >= 0 else f"killed by signal {-code}"
+            if code < 0 and -code in signal.valid_signals():
+                how += f" ({signal.Signals(-code).name})"
             raise EvalError(f"the evaluation worker process died ({how})")
 
     def close(self) -> None:
@@ -518,6 +517,8 @@ class Evaluator:
             self.proc.join(timeout=5)
             if self.proc.is_alive():
                 self.proc.kill()
+        if self.proc is not None:
+            self.inbox.cancel_join_thread()  # a job still in the pipe of a dead worker must not block our exit
 
 
 # ---------------------------------------------------------------------------- what a run reports
@@ -632,23 +633,21 @@ def load_file(path: str):
     """A torch file, read without running any code (weights_only). Raises ValueError naming the file."""
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as e:
-        if "Weights only load failed" in str(e):
-            raise ValueError(f"{path} is not a weights-only file (it would run code to load)") from None
-        raise ValueError(f"cannot read {path} ({one_line(e)[:160]})") from None
-    except Exception as e:  # truncated, corrupted or not a torch file at all
+    except Exception as e:  # truncated, corrupted, not a torch file, or a pickle that would call code
+        if isinstance(e, pickle.UnpicklingError) and "GLOBAL" in str(e):
+            raise ValueError(f"{path} is not a weights-only file (loading it would run code)") from None
         raise ValueError(f"cannot read {path} ({one_line(e)[:160]})") from None
 
 
 _hooks = {"writes": 0, "signal": os.environ.get("TD3_ANT_TEST_SIGNAL", "")}
 
 
-def _test_hook(where: str, n: int) -> None:
+def _test_hook(where: str, n: int, pid: int | None = None) -> None:
     """For the kill tests: TD3_ANT_TEST_SIGNAL=KILL@step:N sends this process SIGKILL as the loop reaches
-    step N; KILL@write:N inside its N-th atomic write (temp file complete, not yet renamed); TERM@ and
-    INT@ send those. Unset (always, outside the tests): nothing happens."""
+    step N; KILL@write:N inside its N-th atomic write (temp file complete, not yet renamed); KILL@worker:N
+    kills the evaluation worker at step N; TERM@ and INT@ send those signals. Unset: nothing happens."""
     if _hooks["signal"] and _hooks["signal"].split("@")[1] == f"{where}:{n}":
-        os.kill(os.getpid(), getattr(signal, "SIG" + _hooks["signal"].split("@")[0]))
+        os.kill(pid or os.getpid(), getattr(signal, "SIG" + _hooks["signal"].split("@")[0]))
 
 
 # ---------------------------------------------------------------------------- a run's folder and checkpoint
@@ -682,7 +681,7 @@ class RunPaths:
         return [p for p in (self.state, self.csv) if os.path.exists(p)]
 
 
-_held_lock = []  # the open lock file: kept for the life of the process
+_held_lock = []  # the open lock file, held until main returns: for a command, until the process exits
 
 
 def take_lock(paths: RunPaths) -> None:
@@ -740,7 +739,7 @@ def save_checkpoint(run: Run) -> float:
         "buffer_count": buffer.count, "chunks": list(run.chunks),
         "history": list(run.history), "train_rows": list(run.train_rows), "pending": dict(run.pending),
         "held": list(run.log.held), "elapsed": run.elapsed(), "log_offset": run.log.f.tell(),
-        "threads": torch.get_num_threads(), "version": torch.__version__,
+        "threads": torch.get_num_threads(), "version": str(torch.__version__),
     }  # fmt: skip
     atomic_torch_save(state, paths.state)
     run.saved_count = buffer.count
@@ -832,6 +831,8 @@ class Run:
 
     def stop_if_asked(self) -> None:
         _test_hook("step", self.t)
+        if self.evaluator.proc is not None:
+            _test_hook("worker", self.t, self.evaluator.proc.pid)
         if self.stop_signal is not None:
             raise Interrupted(self.stop_signal)
 
@@ -917,11 +918,11 @@ def run_training(run: Run) -> int:
         sig: signal.signal(sig, lambda signum, _: setattr(run, "stop_signal", signum)) for sig in STOPS
     }
     run.evaluator = Evaluator(worker=cfg.async_eval)
-    if cfg.tensorboard:
-        from torch.utils.tensorboard import SummaryWriter  # imported only when asked: it is slow to import
-
-        run.tensorboard = SummaryWriter(run.paths.tensorboard, purge_step=run.t + 1 if resumed else None)
     try:
+        if cfg.tensorboard:
+            from torch.utils.tensorboard import SummaryWriter  # imported only when asked: slow to import
+
+            run.tensorboard = SummaryWriter(run.paths.tensorboard, purge_step=run.t + 1 if resumed else None)
         if resumed:
             run.say(resume_note(run, resumed))
             for step, (snapshot, _, _) in sorted(run.pending.items()):
@@ -941,7 +942,8 @@ def run_training(run: Run) -> int:
         )
         return 0
     except Interrupted as e:
-        run.collect_evals()
+        with contextlib.suppress(EvalError):  # a failed evaluation is run again by the resume
+            run.collect_evals()
         secs = save_checkpoint(run)
         policy = "" if cfg.policy == "TD3" else f" --policy {cfg.policy}"
         run.say(
@@ -1095,9 +1097,15 @@ RUNTIME = tuple(f.name for f in dataclasses.fields(Config) if f.metadata.get("ru
 
 
 def config_for_resume(cfg: Config, given: dict, st: dict) -> Config:
-    """The checkpoint's config. What the user gave must agree with it, except runtime options and a
-    larger --max_timesteps; what was not given comes from the checkpoint."""
-    saved = dict(st["config"], hidden=tuple(st["config"]["hidden"]))
+    """The checkpoint's config. What the user gave must agree with it, except runtime options (always
+    this command's) and a larger --max_timesteps; what was not given comes from the checkpoint."""
+    try:
+        saved = dict(st["config"], hidden=tuple(st["config"]["hidden"]))
+        merged = Config(**(saved | {k: getattr(cfg, k) for k in RUNTIME}))
+    except (KeyError, TypeError) as e:
+        raise UsageError(
+            f"--resume: the checkpoint's config is damaged or incomplete ({one_line(e)})"
+        ) from None
     for name, value in given.items():
         if name not in (*RUNTIME, "max_timesteps") and value != saved[name]:
             raise UsageError(
@@ -1107,7 +1115,7 @@ def config_for_resume(cfg: Config, given: dict, st: dict) -> Config:
         raise UsageError(
             f"--resume: --max_timesteps {cfg.max_timesteps} is below the run's {saved['max_timesteps']}"
         )
-    return Config(**(saved | {k: getattr(cfg, k) for k in RUNTIME if k in given or k == "resume"}))
+    return dataclasses.replace(merged, max_timesteps=given.get("max_timesteps", saved["max_timesteps"]))
 
 
 COUNTS = ("start_timesteps", "eval_freq", "max_timesteps", "batch_size", "buffer_size", "eval_episodes")
@@ -1115,7 +1123,7 @@ CHECKS = [  # (holds, message) on a Config: the first that fails is the usage er
     *((lambda c, n=n: getattr(c, n) > 0, lambda c, n=n: f"--{n} must be positive, got {getattr(c, n)}")
       for n in (*COUNTS, "policy_freq", "video_steps", "threads")),
     *((lambda c, n=n: getattr(c, n) >= 0, lambda c, n=n: f"--{n} must be >= 0, got {getattr(c, n)}")
-      for n in ("expl_noise", "policy_noise", "noise_clip")),
+      for n in ("seed", "expl_noise", "policy_noise", "noise_clip")),
     (lambda c: c.start_timesteps <= c.max_timesteps or c.eval_only,
      lambda c: f"--start_timesteps ({c.start_timesteps}) exceeds --max_timesteps ({c.max_timesteps})"),
     (lambda c: c.batch_size <= c.buffer_size,
@@ -1172,13 +1180,11 @@ def main(argv: list[str] | None = None) -> int:
         paths, st = RunPaths(cfg), None
         if cfg.resume and not cfg.eval_only:
             if not os.path.isfile(paths.state):
-                others = (
-                    sorted(os.listdir(os.path.dirname(paths.ckpt_dir)))
-                    if os.path.isdir(paths.ckpt_dir + "/..")
-                    else []
+                folder = os.path.dirname(paths.ckpt_dir)
+                others = ", ".join(sorted(os.listdir(folder))) if os.path.isdir(folder) else ""
+                raise UsageError(
+                    f"--resume: no checkpoint at {paths.state}" + (others and f"; --out holds {others}")
                 )
-                hint = f"; --out holds the run {', '.join(others)}" if others else ""
-                raise UsageError(f"--resume: no checkpoint at {paths.state}{hint}")
             st = read_checkpoint(paths.state)
             cfg = config_for_resume(cfg, given, st)
         validate(cfg)
@@ -1186,15 +1192,7 @@ def main(argv: list[str] | None = None) -> int:
         device = torch.device(
             ("cuda" if torch.cuda.is_available() else "cpu") if cfg.device == "auto" else cfg.device
         )
-        if cfg.eval_only:
-            return eval_only(cfg, device)
-        make_env(cfg.env).close()  # a bad env id fails here, before any file is written
-        try:
-            os.makedirs(cfg.out, exist_ok=True)
-        except OSError as e:
-            raise UsageError(f"--out {cfg.out} cannot be created ({one_line(e)})") from None
-        take_lock(paths)
-        return start_or_resume(cfg, device, paths, st)
+        return eval_only(cfg, device) if cfg.eval_only else start_or_resume(cfg, device, paths, st)
     except ExitError as e:
         sys.stderr.write(f"td3_ant.py: {e.label}: {e}\n")
         return e.code
@@ -1203,24 +1201,34 @@ def main(argv: list[str] | None = None) -> int:
             f"td3_ant.py: error: cannot write under --out: {e}; the last checkpoint there is kept\n"
         )
         return 1
+    finally:
+        while _held_lock:
+            os.close(_held_lock.pop())
 
 
 def start_or_resume(cfg: Config, device: torch.device, paths: RunPaths, st: dict | None) -> int:
+    """Everything that can refuse the run comes before its first write: the env, --load_model, --out,
+    the lock (so a second writer is named), an existing run."""
+    run = Run(cfg, device)
+    if st is None and cfg.load_model:
+        with_models(run.agent, cfg)
+    try:
+        os.makedirs(cfg.out, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"--out {cfg.out} cannot be created ({one_line(e)})") from None
+    take_lock(paths)
     if st is None and paths.existing():
         raise UsageError(
             f"a run already exists under --out {cfg.out} ({paths.existing()[0]}): "
             "continue it with --resume, or choose another --out"
         )
-    run = Run(cfg, device)
     if st is not None:
-        restore(run, st)
+        restore(run, read_checkpoint(paths.state))  # read again under the lock: the latest one
         if run.t >= cfg.max_timesteps and not run.pending:
             print(
-                f"td3_ant.py: the run under {cfg.out} already has {run.t} steps; pass a larger --max_timesteps to extend it"
+                f"td3_ant.py: the run under {cfg.out} already has {run.t} steps; pass a larger --max_timesteps"
             )
             return 0
-    elif cfg.load_model:
-        with_models(run.agent, cfg)
     return run_training(run)
 
 

@@ -99,14 +99,14 @@ def end_to_end_steps_per_s(async_eval: bool, start=1000, eval_freq=5000):
         cfg = td3_ant.Config(max_timesteps=2 * eval_freq, start_timesteps=start, eval_freq=eval_freq,
                              save_model=False, out=out, twin=True, policy_noise=0.2, policy_freq=2,
                              async_eval=async_eval, threads=torch.get_num_threads())
-        trainer = td3_ant.Trainer(cfg, torch.device("cpu"))
+        run = td3_ant.Run(cfg, torch.device("cpu"))
         with open(os.devnull, "w") as quiet:
             stdout, sys.stdout = sys.stdout, quiet
             try:
-                trainer.train()
+                td3_ant.run_training(run)
             finally:
                 sys.stdout = stdout
-        walls = {s: w for s, _, w in trainer.history}
+        walls = {s: w for s, _, w in run.history}
         return eval_freq / (walls[2 * eval_freq] - walls[eval_freq])
     finally:
         shutil.rmtree(out, ignore_errors=True)
@@ -120,10 +120,11 @@ def trained_update_ms(checkpoint, n=300):
     with open(os.devnull, "w") as quiet:
         stdout, sys.stdout = sys.stdout, quiet
         try:
-            trainer = td3_ant.Trainer(cfg, torch.device("cpu"), resume_state=st)
+            run = td3_ant.Run(cfg, torch.device("cpu"))
+            td3_ant.restore(run, st)
         finally:
             sys.stdout = stdout
-    agent, buf = trainer.agent, trainer.buffer
+    agent, buf = run.agent, run.buffer
     out = {}
     for flush in (True, False):
         torch.set_flush_denormal(flush)

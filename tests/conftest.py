@@ -19,14 +19,23 @@ TINY = ["--max_timesteps", "2000", "--start_timesteps", "500", "--eval_freq", "5
         "--hidden", "32", "32", "--batch_size", "32"]
 
 
-def run_cli(*args, timeout=300):
+def hook_env(signal_at=None):
+    """The environment of a run; `signal_at` ("KILL@step:700", "TERM@step:900", "KILL@write:3") makes the
+    run send itself that signal there (td3_ant.py's test hook): kills land by step, never by time."""
+    env = {k: v for k, v in os.environ.items() if k != "TD3_ANT_TEST_SIGNAL"}
+    if signal_at:
+        env["TD3_ANT_TEST_SIGNAL"] = signal_at
+    return env
+
+
+def run_cli(*args, timeout=300, signal_at=None):
     return subprocess.run([sys.executable, SCRIPT, *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT)
+                          timeout=timeout, cwd=ROOT, env=hook_env(signal_at))
 
 
-def start_cli(*args):
+def start_cli(*args, signal_at=None):
     return subprocess.Popen([sys.executable, SCRIPT, *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT, env=hook_env(signal_at))
 
 
 def csv_rows(out, name="TD3_AntBulletEnv-v0_0"):
@@ -36,6 +45,11 @@ def csv_rows(out, name="TD3_AntBulletEnv-v0_0"):
 
 def rewards(out, name="TD3_AntBulletEnv-v0_0"):
     return [(int(r["timesteps"]), r["avg_reward"]) for r in csv_rows(out, name)]
+
+
+def train_rows(out, name="TD3_AntBulletEnv-v0_0"):
+    with open(os.path.join(out, "results", name + "_train.csv")) as f:
+        return list(csv.DictReader(f))
 
 
 def log_lines(out, name="TD3_AntBulletEnv-v0_0"):

@@ -67,7 +67,7 @@ def test_the_process_prints_no_traceback():
 
 def save_pendulum_models(prefix):
     cfg = td3_ant.Config(env="Pendulum-v1", twin=True, policy_noise=0.2, policy_freq=2)
-    td3_ant.TD3(3, 1, np.array([-2.0]), np.array([2.0]), cfg, torch.device("cpu")).save_models(prefix)
+    td3_ant.save_models(td3_ant.TD3(3, 1, np.array([-2.0]), np.array([2.0]), cfg, torch.device("cpu")), prefix)
 
 
 def test_load_model_of_the_wrong_shapes(tmp_path, capsys):
@@ -92,7 +92,7 @@ def test_video_needs_an_existing_folder_and_a_gif(tmp_path, capsys):
     save_pendulum_models(prefix)
     code, err = call(["--env", "Pendulum-v1", "--load_model", prefix, "--eval_only", "--video",
                       tmp_path / "no" / "such" / "a.gif"], capsys)
-    assert code == 2 and "--video: folder" in err
+    assert code == 2 and "--video: the folder of" in err
     code, err = call(["--env", "Pendulum-v1", "--load_model", prefix, "--eval_only", "--video", "a.mp4"], capsys)
     assert code == 2 and "must name a .gif" in err
 

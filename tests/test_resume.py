@@ -1,18 +1,18 @@
-"""Runs survive being killed: exact resume, atomic checkpoints, refusals, divergence guard."""
-import hashlib
+"""Runs survive being killed: exact resume, atomic checkpoints, refusals. Every kill is placed by step or
+inside a given write (td3_ant.py's test hook), never by time, and each test checks where it landed."""
+
 import os
+import random
 import re
 import shutil
-import signal
 import subprocess
 import sys
-import time
 
 import pytest
 import torch
 
 import td3_ant
-from conftest import ROOT, TINY, csv_rows, log_lines, rewards, run_cli, start_cli, wait_for_step
+from conftest import ROOT, TINY, hook_env, log_lines, rewards, run_cli, train_rows
 
 NAME = "TD3_AntBulletEnv-v0_0"
 
@@ -23,6 +23,8 @@ def baseline(tmp_path_factory):
     out = str(tmp_path_factory.mktemp("baseline") / "run")
     r = run_cli(*TINY, "--out", out)
     assert r.returncode == 0, r.stderr
+    with open(os.path.join(out, "results", NAME + ".log")) as f:
+        assert f.read() == r.stdout  # the log is what was printed
     return out
 
 
@@ -33,85 +35,106 @@ def copy_of(baseline, tmp_path):
 
 
 def digest(folder):
+    """Every file of the run but its lock file (which names the last process that held the run)."""
+    import hashlib
+
     h = hashlib.sha256()
     for root, _, files in sorted(os.walk(folder)):
-        for name in sorted(files):
+        for name in sorted(f for f in files if not f.endswith(".lock")):
             with open(os.path.join(root, name), "rb") as f:
                 h.update(name.encode() + f.read())
     return h.hexdigest()
 
 
+def checkpoint_step(out):
+    return td3_ant.read_checkpoint(os.path.join(out, "checkpoints", NAME, "state.pt"))["t"]
+
+
+def same_as(out, baseline):
+    """CSV rewards, log lines and the training statistics (all but wall-clock steps/s) of an uninterrupted run."""
+    assert rewards(out) == rewards(baseline)
+    assert log_lines(out) == log_lines(baseline)  # no line lost, none twice
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "steps_per_s"} for r in rows]  # noqa: E731
+    assert strip(train_rows(out)) == strip(train_rows(baseline))
+    return True
+
+
 def test_the_same_seed_twice_gives_the_same_csv_and_log(baseline, tmp_path):
     out = str(tmp_path / "again")
     assert run_cli(*TINY, "--out", out, "--no-async_eval").returncode == 0
-    assert rewards(out) == rewards(baseline)  # and evaluating in-process equals the worker process
-    assert log_lines(out) == log_lines(baseline)
+    assert same_as(out, baseline)  # and evaluating in-process equals the worker process
     assert len(rewards(out)) == 5 and len(set(r for _, r in rewards(out))) > 1
+
+
+def test_a_checkpoint_follows_every_evaluation_at_the_next_episode_end(baseline):
+    with open(os.path.join(baseline, "results", NAME + ".log")) as f:
+        text = f.read()
+    ends = [int(s) for s in re.findall(r"^Total Timesteps: (\d+) ", text, re.M)]
+    saved = [int(s) for s in re.findall(r"^# checkpoint at step (\d+) ", text, re.M)]
+    expected = sorted({min(e for e in ends if e >= ev) for ev in (500, 1000, 1500) if any(e >= ev for e in ends)})
+    expected = [s for s in expected if s < 2000]  # the end of the run has its own final save
+    assert saved == expected and saved
 
 
 @pytest.mark.parametrize("kill_at", [700, 1500])
 def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(baseline, tmp_path, kill_at):
     out = str(tmp_path / "run")
-    proc = start_cli(*TINY, "--out", out)
-    wait_for_step(out, kill_at, proc)
-    proc.kill()
-    proc.wait()
-    assert rewards(out) != rewards(baseline)  # it was really cut short
+    r = run_cli(*TINY, "--out", out, signal_at=f"KILL@step:{kill_at}")
+    assert r.returncode == -9  # killed where it was meant to be
+    assert all(step < kill_at for step, _ in rewards(out)) and len(rewards(out)) < 5
+    saved = checkpoint_step(out)
+    assert saved < kill_at and (kill_at < 1000 or saved > 0)  # past step 1000, a periodic checkpoint exists
     r = run_cli(*TINY, "--out", out, "--resume")
     assert r.returncode == 0, r.stderr
-    assert rewards(out) == rewards(baseline)
-    assert log_lines(out) == log_lines(baseline)  # no line lost, none twice
-    assert "# resumed at step" in r.stdout
+    assert f"# resumed at step {saved} from" in r.stdout
+    assert same_as(out, baseline)
 
 
-def checkpoint_is_readable(out):
-    path = os.path.join(out, "checkpoints", NAME, "state.pt")
-    if not os.path.exists(path):
-        return False
-    st = td3_ant.read_checkpoint(path)
-    for start, stop in st["chunks"]:
-        import numpy as np
-        assert np.load(os.path.join(out, "checkpoints", NAME, "buffer", f"{start:012d}-{stop:012d}.npy")).shape[0] == stop - start
-    return True
-
-
-def test_repeated_kills_never_leave_an_unreadable_checkpoint(baseline, tmp_path):
-    """Kill at many instants (checkpoints are frequent here), resume each time; the end is still exact."""
+def test_kill_soak_twenty_kills_by_step_and_inside_writes(baseline, tmp_path):
+    """20 SIGKILLs, 14 at steps and 6 inside atomic writes (checkpoint files among them), each followed by
+    a resume: the end is the uninterrupted run's."""
     out = str(tmp_path / "run")
-    args = [*TINY, "--out", out, "--no-async_eval"]
-    import random
     rnd = random.Random(0)
-    first = True
-    for _ in range(4):
-        proc = start_cli(*args, *([] if first else ["--resume"]))
-        try:
-            proc.wait(timeout=rnd.uniform(2.5, 5.0))
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        if proc.returncode == 0:
+    kills = [f"KILL@step:{s}" for s in sorted(rnd.sample(range(1, 2000), 14))]
+    for i in sorted(rnd.sample(range(20), 6)):
+        kills.insert(i, f"KILL@write:{rnd.randint(1, 12)}")
+    landed = 0
+    for spec in kills:
+        started = os.path.exists(os.path.join(out, "checkpoints", NAME, "state.pt"))
+        r = run_cli(*TINY, "--out", out, *(["--resume"] if started else []), signal_at=spec)
+        assert r.returncode in (-9, 0), r.stderr
+        landed += r.returncode == -9
+        if r.returncode == 0:  # a step kill before the checkpoint it resumed from: the run finished
             break
-        if checkpoint_is_readable(out):
-            first = False
-    r = run_cli(*args, *([] if first else ["--resume"]))
-    assert r.returncode == 0, r.stderr
-    assert rewards(out) == rewards(baseline)
+    assert landed >= 15
+    if rewards(out)[-1][0] != 2000:
+        assert run_cli(*TINY, "--out", out, "--resume").returncode == 0
+    assert same_as(out, baseline)
 
 
-def test_sigterm_checkpoints_and_resume_finishes(tmp_path):
+def test_the_ring_buffer_wrapping_across_checkpoints_resumes_exactly(tmp_path):
+    small = [*TINY, "--buffer_size", "300", "--no-async_eval"]  # wraps about 6 times in 2000 steps
+    whole, cut = str(tmp_path / "whole"), str(tmp_path / "cut")
+    assert run_cli(*small, "--out", whole).returncode == 0
+    assert run_cli(*small, "--out", cut, signal_at="KILL@step:1300").returncode == -9
+    assert checkpoint_step(cut) > 600  # the buffer had wrapped at the checkpoint
+    assert run_cli(*small, "--out", cut, "--resume", signal_at="KILL@step:1900").returncode == -9
+    assert run_cli(*small, "--out", cut, "--resume").returncode == 0
+    assert same_as(cut, whole)
+
+
+@pytest.mark.parametrize("sig, code", [("TERM", 143), ("INT", 130)])
+def test_a_signal_checkpoints_and_the_printed_command_continues(tmp_path, sig, code):
     out = str(tmp_path / "run")
-    proc = start_cli(*TINY, "--out", out)
-    wait_for_step(out, 900, proc)
-    proc.send_signal(signal.SIGTERM)
-    stdout, _ = proc.communicate(timeout=60)
-    assert proc.returncode == 143
-    assert "stopped by SIGTERM" in stdout and "--resume" in stdout
-    r = run_cli(*TINY, "--out", out, "--resume")
+    r = run_cli(*TINY, "--out", out, signal_at=f"{sig}@step:900")
+    assert r.returncode == code, r.stderr
+    assert f"# stopped by SIG{sig} at step 900;" in r.stdout and checkpoint_step(out) == 900
+    command = r.stdout.split("Continue with: ")[1].split()
+    assert command[:2] == ["python", "td3_ant.py"] and command[-1] == "--resume"
+    r = subprocess.run([sys.executable, *command[1:]], capture_output=True, text=True, cwd=ROOT, env=hook_env())
     assert r.returncode == 0, r.stderr
-    steps = [s for s, _ in rewards(out)]
-    assert steps == [0, 500, 1000, 1500, 2000]  # no evaluation lost or written twice
-    lines = log_lines(out)
-    assert lines.count("-" * 39) == 10
+    assert [s for s, _ in rewards(out)] == [0, 500, 1000, 1500, 2000]  # no evaluation lost or written twice
+    assert log_lines(out).count("-" * 39) == 10
 
 
 def test_resume_needs_only_the_run_name_and_out(baseline, tmp_path):
@@ -142,15 +165,16 @@ def test_an_existing_run_is_never_overwritten(baseline, tmp_path):
 @pytest.mark.parametrize("change, message", [
     (["--buffer_size", "5000"], "--buffer_size is 5000 but the run under --out was made with 1000000"),
     (["--hidden", "64", "64"], "--hidden is (64, 64) but the run under --out was made with (32, 32)"),
-    (["--seed", "1"], "--out holds the run TD3_AntBulletEnv-v0_0 (--seed 0, not 1)"),
-    (["--tau", "0.01"], "--tau 0.01 differs from the run's 0.005"),
+    (["--seed", "1"], "no checkpoint at"),
+    (["--tau", "0.01"], "--tau is 0.01 but the run under --out was made with 0.005"),
     (["--max_timesteps", "1000"], "--max_timesteps 1000 is below the run's 2000"),
-])
-def test_resume_refuses_structural_differences(baseline, tmp_path, change, message):
+])  # fmt: skip
+def test_resume_refuses_differences(baseline, tmp_path, change, message):
     out = copy_of(baseline, tmp_path)
     before = digest(out)
     r = run_cli(*TINY, *change, "--out", out, "--resume")
     assert r.returncode == 2 and message in r.stderr, r.stderr
+    assert r.stderr.count("\n") == 1
     assert digest(out) == before
 
 
@@ -171,9 +195,9 @@ def test_a_bad_checkpoint_is_refused_and_nothing_overwritten(baseline, tmp_path,
     before = digest(out)
     r = run_cli(*TINY, "--out", out, "--resume")
     assert r.returncode == 2, r.stderr
-    assert r.stderr.strip().startswith("td3_ant.py: error: --resume:") and "Traceback" not in r.stderr
-    assert ("not a td3_ant.py checkpoint" if damage == "foreign" else
-            "damaged or incomplete" if damage == "missing chunk" else "cannot read") in r.stderr
+    assert r.stderr.startswith("td3_ant.py: error: --resume:") and r.stderr.count("\n") == 1
+    expected = {"foreign": "not a td3_ant.py checkpoint", "missing chunk": "damaged or incomplete"}
+    assert expected.get(damage, "cannot read") in r.stderr
     assert digest(out) == before
 
 
@@ -181,96 +205,73 @@ def test_divergence_stops_with_exit_3_and_keeps_the_last_good_checkpoint(tmp_pat
     out = str(tmp_path / "run")
     r = run_cli(*TINY, "--lr", "1e30", "--out", out, "--no-async_eval")
     assert r.returncode == 3
-    assert re.fullmatch(r"td3_ant.py: diverged: non-finite critic loss at step 5\d\d; the last good checkpoint is kept in .*\n",
-                        r.stderr), r.stderr
+    assert re.fullmatch(r"td3_ant.py: diverged: non-finite critic loss at step 5\d\d; "
+                        r"the last good checkpoint is kept in .*\n", r.stderr), r.stderr  # fmt: skip
     st = td3_ant.read_checkpoint(os.path.join(out, "checkpoints", NAME, "state.pt"))
     assert st["t"] <= 500 and bool(torch.isfinite(st["agent"]["critic"]).all())
 
 
-def test_a_disk_error_while_saving_keeps_the_previous_checkpoint(baseline, tmp_path, monkeypatch, capsys):
+def test_a_disk_error_inside_a_checkpoint_save_keeps_the_previous_checkpoint(baseline, tmp_path, monkeypatch, capsys):
     out = copy_of(baseline, tmp_path)
-    state = os.path.join(out, "checkpoints", NAME, "state.pt")
-    before = open(state, "rb").read()
+    folder = os.path.join(out, "checkpoints", NAME)
+    before = open(os.path.join(folder, "state.pt"), "rb").read()
+    saving = td3_ant.atomic_torch_save
 
-    def refuse(path, write):
-        raise OSError(28, "No space left on device")
-    monkeypatch.setattr(td3_ant, "atomic_write", refuse)
+    def full_disk(obj, path):
+        if not path.endswith("state.pt"):
+            return saving(obj, path)
+
+        def half_then_fail(f):
+            f.write(b"x" * 1000)
+            raise OSError(28, "No space left on device")
+
+        td3_ant.atomic_write(path, half_then_fail)
+
+    monkeypatch.setattr(td3_ant, "atomic_torch_save", full_disk)
     code = td3_ant.main([*TINY[2:], "--max_timesteps", "2500", "--out", out, "--resume", "--no-async_eval"])
     err = capsys.readouterr().err
     assert code == 1 and "No space left on device" in err and "the last checkpoint there is kept" in err
-    assert open(state, "rb").read() == before
+    assert rewards(out)[-1][0] == 2500  # the run got as far as its final save
+    assert open(os.path.join(folder, "state.pt"), "rb").read() == before
+    assert not [n for n in os.listdir(folder) if ".tmp" in n]  # the half-written temp file is gone
 
 
 def test_atomic_write_killed_midway_leaves_the_old_file(tmp_path):
     path = tmp_path / "f.bin"
     path.write_bytes(b"old")
-    code = ("import sys, time; sys.path.insert(0, %r); import td3_ant\n"
-            "def slow(f):\n    for _ in range(100):\n        f.write(b'x' * 1000); f.flush(); time.sleep(0.01)\n"
-            "td3_ant.atomic_write(%r, slow)\n") % (ROOT, str(path))
-    for delay in (0.3, 0.6, 0.9):
-        proc = subprocess.Popen([sys.executable, "-c", code])
-        try:
-            proc.wait(timeout=delay + 2.0)  # imports take a while; the write itself takes ~1 s
-        except subprocess.TimeoutExpired:
-            pass
-        proc.kill()
-        proc.wait()
-        assert path.read_bytes() in (b"old", b"x" * 100_000)
+    code = f"import sys; sys.path.insert(0, {ROOT!r}); import td3_ant; td3_ant.atomic_write({str(path)!r}, lambda f: f.write(b'new'))"
+    r = subprocess.run([sys.executable, "-c", code], env=hook_env("KILL@write:1"))
+    assert r.returncode == -9
+    assert path.read_bytes() == b"old"
+    temps = [p for p in tmp_path.iterdir() if ".tmp" in p.name]
+    assert len(temps) == 1 and temps[0].read_bytes() == b"new"  # the kill landed between write and rename
 
 
-def eval_worker_pid(parent):
-    """The spawned evaluation worker among the run's child processes (not multiprocessing's tracker)."""
-    for pid in filter(str.isdigit, os.listdir("/proc")):
-        try:
-            stat = open(f"/proc/{pid}/stat").read()
-            cmdline = open(f"/proc/{pid}/cmdline").read()
-        except OSError:
-            continue
-        if int(stat.rsplit(")", 1)[1].split()[1]) == parent and "spawn_main" in cmdline:
-            return int(pid)
-    raise AssertionError("no evaluation worker found")
+def test_a_kill_inside_the_first_checkpoint_write_starts_again_cleanly(baseline, tmp_path):
+    """Killed while writing its step-0 state: no checkpoint, no CSV, only a log header; a plain rerun
+    starts the run again and gives the uninterrupted run."""
+    out = str(tmp_path / "run")
+    r = run_cli(*TINY, "--out", out, "--no-async_eval", signal_at="KILL@write:5")  # 4 model files first
+    assert r.returncode == -9
+    folder = os.path.join(out, "checkpoints", NAME)
+    assert [n for n in os.listdir(folder) if n.startswith(".state.pt.tmp")] and not os.path.exists(os.path.join(folder, "state.pt"))
+    r = run_cli(*TINY, "--out", out, "--resume")
+    assert r.returncode == 2 and "no checkpoint at" in r.stderr
+    assert run_cli(*TINY, "--out", out).returncode == 0
+    assert same_as(out, baseline)
 
 
 def test_a_dead_evaluation_worker_stops_the_run_cleanly_and_resume_finishes_it(baseline, tmp_path):
     out = str(tmp_path / "run")
-    proc = start_cli(*TINY, "--out", out)
-    wait_for_step(out, 700, proc)
-    os.kill(eval_worker_pid(proc.pid), signal.SIGKILL)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 1, err
+    r = run_cli(*TINY, "--out", out, signal_at="KILL@worker:700")
+    assert r.returncode == 1, r.stderr
     assert re.fullmatch(r"td3_ant.py: error: the evaluation worker process died \(killed by signal 9 \(SIGKILL\)\); "
-                        r"the last checkpoint is kept in .*: continue with --resume \(the evaluation runs again\)\n", err)
+                        r"the last checkpoint is kept in .*: continue with --resume \(the evaluation runs again\)\n",
+                        r.stderr), r.stderr  # fmt: skip
+    assert all(step <= 1000 for step, _ in rewards(out))  # noticed within about a second, not at the end
     r = run_cli(*TINY, "--out", out, "--resume")
     assert r.returncode == 0, r.stderr
-    assert rewards(out) == rewards(baseline) and log_lines(out) == log_lines(baseline)
-
-
-@pytest.mark.parametrize("evaluator", ["worker", "inline"])
-def test_a_failing_evaluation_is_one_error_with_its_traceback(evaluator):
-    flat, shapes = torch.zeros(3), {"w": (3,)}
-    ev = td3_ant.EvalWorker() if evaluator == "worker" else td3_ant.InlineEvaluator()
-    try:
-        with pytest.raises(td3_ant.EvalError) as e:
-            ev.submit(5000, flat, shapes, "NoSuchEnv-v0", 0, 1)
-            ev.results(block=True)
-    finally:
-        ev.close()
-    assert e.value.args[0] == "the evaluation of step 5000 failed: UsageError: unknown --env 'NoSuchEnv-v0'"
-    assert "Traceback" in e.value.args[1] and "make_env" in e.value.args[1]
-
-
-def test_a_run_killed_before_its_first_checkpoint_starts_again(baseline, tmp_path):
-    """The first seconds leave only a log header; a plain rerun starts over, --resume says so."""
-    out = str(tmp_path / "run")
-    os.makedirs(os.path.join(out, "results"))
-    header = [x for x in open(os.path.join(baseline, "results", NAME + ".log")) if x.startswith("#")][:2]
-    open(os.path.join(out, "results", NAME + ".log"), "w").writelines(header)
-    r = run_cli(*TINY, "--out", out, "--resume")
-    assert r.returncode == 2 and "stopped before its first checkpoint" in r.stderr and "without --resume" in r.stderr
-    r = run_cli(*TINY, "--out", out)
-    assert r.returncode == 0, r.stderr
-    assert "# started again: the run here had stopped before its first checkpoint" in r.stdout
-    assert rewards(out) == rewards(baseline) and log_lines(out) == log_lines(baseline)
+    assert same_as(out, baseline)
 
 
 def test_results_without_a_checkpoint_are_never_overwritten(baseline, tmp_path):
@@ -281,21 +282,35 @@ def test_results_without_a_checkpoint_are_never_overwritten(baseline, tmp_path):
     r = run_cli(*TINY, "--out", out)
     assert r.returncode == 2 and "a run already exists" in r.stderr
     r = run_cli(*TINY, "--out", out, "--resume")
-    assert r.returncode == 2 and "no checkpoint" in r.stderr and "stopped before" not in r.stderr
+    assert r.returncode == 2 and "no checkpoint" in r.stderr
     assert digest(out) == before
 
 
 def test_the_evaluation_worker_does_not_outlive_a_killed_run(tmp_path):
     out = str(tmp_path / "run")
-    proc = start_cli(*TINY, "--out", out)
-    wait_for_step(out, 600, proc)
-    worker = eval_worker_pid(proc.pid)
-    proc.kill()
-    proc.wait()
-    for _ in range(100):  # it notices within about a second, once its current evaluation is done
-        if not os.path.exists(f"/proc/{worker}") or open(f"/proc/{worker}/stat").read().split(") ")[1][0] == "Z":
-            break
+    proc = subprocess.Popen([sys.executable, td3_ant.__file__, *TINY, "--out", out], cwd=ROOT,
+                            env=hook_env("KILL@step:600"), start_new_session=True,
+                            stdout=subprocess.DEVNULL)  # fmt: skip
+    assert proc.wait(timeout=300) == -9
+
+    def workers():
+        found = []
+        for pid in filter(str.isdigit, os.listdir("/proc")):
+            try:
+                stat, cmd = open(f"/proc/{pid}/stat").read(), open(f"/proc/{pid}/cmdline").read()
+            except OSError:
+                continue
+            fields = stat.rsplit(")", 1)[1].split()
+            if int(fields[3]) == proc.pid and "spawn_main" in cmd and fields[0] != "Z":
+                found.append(int(pid))
+        return found
+
+    import time
+
+    deadline = time.monotonic() + 60  # a bound for a hung worker, not a margin: it exits within ~1 s
+    while workers() and time.monotonic() < deadline:
         time.sleep(0.1)
-    else:
-        os.kill(worker, signal.SIGKILL)
-        raise AssertionError("the evaluation worker outlived its run")
+    left = workers()
+    for pid in left:
+        os.kill(pid, 9)
+    assert not left, "the evaluation worker outlived its run"

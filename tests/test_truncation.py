@@ -9,10 +9,10 @@ def stored_transitions(env_id, out, steps=20):
     cfg = td3_ant.Config(env=env_id, max_timesteps=steps, start_timesteps=steps, eval_freq=steps, eval_episodes=1,
                          batch_size=4, async_eval=False, save_model=False, out=out, twin=True, policy_noise=0.2,
                          policy_freq=2, hidden=(4, 3))
-    trainer = td3_ant.Trainer(cfg, torch.device("cpu"))
-    assert trainer.train() == 0
-    _, s, _, _, nd, s2 = trainer.buffer.split(trainer.buffer.rows[:steps])
-    return s[:, 0].numpy(), s2[:, 0].numpy(), nd[:, 0].numpy(), trainer.episode_num
+    run = td3_ant.Run(cfg, torch.device("cpu"))
+    assert td3_ant.run_training(run) == 0
+    _, s, _, _, nd, s2 = run.buffer.split(run.buffer.rows[:steps])
+    return s[:, 0].numpy(), s2[:, 0].numpy(), nd[:, 0].numpy(), run.episode_num
 
 
 def test_termination_is_stored_with_not_done_zero(tmp_path):

@@ -78,7 +78,7 @@ def test_actor_and_targets_change_only_every_policy_freq_th_update_critics_every
     buf.count = 64
     for u in range(1, 7):
         before = flats(agent)
-        _, actor_loss = agent.update(*buf.sample(16))
+        _, actor_loss, _ = agent.update(*buf.sample(16))
         after = flats(agent)
         assert not torch.equal(before["critic"], after["critic"]), u
         delayed = u % 3 == 0
@@ -106,8 +106,9 @@ def test_the_critic_loss_is_the_sum_of_both_mse_to_the_same_target():
     set_constant(agent.critic, [1.0, -2.0])
     rows = torch.zeros(8, 2 * 2 + 1 + 2)
     rows[:, 3] = 4.0  # r
-    critic_loss, _ = agent.update(*td3_ant.ReplayBuffer(2, 1, 8, CPU).split(rows))
+    critic_loss, _, q_mean = agent.update(*td3_ant.ReplayBuffer(2, 1, 8, CPU).split(rows))
     assert critic_loss.item() == pytest.approx((4 - 1) ** 2 + (4 + 2) ** 2)
+    assert q_mean.item() == pytest.approx(1.0)  # mean Q1(s, a), before the step
 
 
 def test_buffer_wraps_at_capacity_and_samples_only_filled_rows():
@@ -124,4 +125,3 @@ def test_buffer_wraps_at_capacity_and_samples_only_filled_rows():
     assert (buf.count, buf.size) == (7, 5)
     assert buf.rows[:, 0].tolist() == [5.0, 6.0, 2.0, 3.0, 4.0]   # transitions 5 and 6 replaced 0 and 1
     assert set(buf.sample(2000)[1][:, 0].tolist()) == {2.0, 3.0, 4.0, 5.0, 6.0}
-    assert buf.rows_of(0, 7)[:, 0].tolist() == [2.0, 3.0, 4.0, 5.0, 6.0]  # only what still exists
