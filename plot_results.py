@@ -2,12 +2,13 @@
 """Summarize the committed runs: tables and plots made from their CSVs and logs alone.
 
     python plot_results.py                 # reads results/runs/*, writes results/summary.md, the PNGs,
-                                           # and the tables between the summary markers of README.md
+                                           # and the tables between the summary markers of docs/results.md
 
 A run is a folder results/runs/<group>_seed<k>/ written by `td3_ant.py --out`; its group is the folder
 name without `_seed<k>` ("td3" is the paper's experiment, the others are ablations). Re-running this on
 the same files reproduces the same outputs byte for byte.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,7 +38,9 @@ def read_run(folder: str) -> dict | None:
     if not csvs:
         return None
     with open(csvs[0]) as f:
-        rows = [(int(r["timesteps"]), float(r["avg_reward"]), float(r["wall_seconds"])) for r in csv.DictReader(f)]
+        rows = [
+            (int(r["timesteps"]), float(r["avg_reward"]), float(r["wall_seconds"])) for r in csv.DictReader(f)
+        ]
     if not rows:
         return None
     config = {}
@@ -54,12 +57,22 @@ def read_run(folder: str) -> dict | None:
     best = int(np.argmax(rewards))
     reach = np.nonzero(rewards >= 2000)[0]
     target = int(config.get("max_timesteps", steps[-1]))
-    return {"name": name, "group": m.group(1) if m else name, "seed": int(m.group(2)) if m else 0,
-            "steps": steps, "rewards": rewards, "max": rewards[best], "max_step": int(steps[best]),
-            "final": rewards[-1], "final_step": int(steps[-1]), "target": target,
-            "last_mean": float(rewards[-LAST:].mean()),
-            "reach2000": int(steps[reach[0]]) if len(reach) else None, "wall": walls[-1],
-            "done": int(steps[-1]) >= target}
+    return {
+        "name": name,
+        "group": m.group(1) if m else name,
+        "seed": int(m.group(2)) if m else 0,
+        "steps": steps,
+        "rewards": rewards,
+        "max": rewards[best],
+        "max_step": int(steps[best]),
+        "final": rewards[-1],
+        "final_step": int(steps[-1]),
+        "target": target,
+        "last_mean": float(rewards[-LAST:].mean()),
+        "reach2000": int(steps[reach[0]]) if len(reach) else None,
+        "wall": walls[-1],
+        "done": int(steps[-1]) >= target,
+    }
 
 
 def fmt_steps(x) -> str:
@@ -67,12 +80,16 @@ def fmt_steps(x) -> str:
 
 
 def run_table(runs: list[dict]) -> list[str]:
-    out = ["| run | steps | max avg reward (step) | final avg reward | last 10 evaluations | first step >= 2000 | wall time |",
-           "|---|---|---|---|---|---|---|"]
+    out = [
+        "| run | steps | max avg reward (step) | final avg reward | last 10 evaluations | first step >= 2000 | wall time |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in runs:
         state = "" if r["done"] else f" (running, of {r['target']:,})"
-        out.append(f"| {r['name']} | {r['final_step']:,}{state} | {r['max']:.2f} ({r['max_step']:,}) | "
-                   f"{r['final']:.2f} | {r['last_mean']:.2f} | {fmt_steps(r['reach2000'])} | {r['wall'] / 60:.1f} min |")
+        out.append(
+            f"| {r['name']} | {r['final_step']:,}{state} | {r['max']:.2f} ({r['max_step']:,}) | "
+            f"{r['final']:.2f} | {r['last_mean']:.2f} | {fmt_steps(r['reach2000'])} | {r['wall'] / 60:.1f} min |"
+        )
     return out
 
 
@@ -83,8 +100,13 @@ def counted(runs: list[dict]) -> list[dict]:
 
 def group_line(title: str, runs: list[dict]) -> str:
     running = len(runs) - sum(r["done"] for r in runs)
-    seeds = f"{len(runs) - running}" + (f" (+{running} running, not counted)" if running and len(counted(runs)) < len(runs)
-                                         else " (all still running)" if running else "")
+    seeds = f"{len(runs) - running}" + (
+        f" (+{running} running, not counted)"
+        if running and len(counted(runs)) < len(runs)
+        else " (all still running)"
+        if running
+        else ""
+    )
     runs = counted(runs)
 
     so_far = " so far" if running and not any(r["done"] for r in runs) else ""
@@ -92,29 +114,52 @@ def group_line(title: str, runs: list[dict]) -> str:
     def ms(key):  # one seed has no spread: its value alone
         v = np.array([r[key] for r in runs], dtype=float)
         return (f"{v.mean():.2f} +- {v.std(ddof=1):.2f}" if len(v) > 1 else f"{v[0]:.2f}") + so_far
+
     reached = [r["reach2000"] for r in runs if r["reach2000"] is not None]
-    return (f"| {title} | {seeds} | {ms('max')} | {ms('final')} | {ms('last_mean')} | "
-            f"{len(reached)}/{len(runs)} runs" + (f", mean step {np.mean(reached):,.0f}" if reached else "") + " |")
+    return (
+        f"| {title} | {seeds} | {ms('max')} | {ms('final')} | {ms('last_mean')} | "
+        f"{len(reached)}/{len(runs)} runs"
+        + (f", mean step {np.mean(reached):,.0f}" if reached else "")
+        + " |"
+    )
 
 
 def summary_markdown(groups: dict[str, list[dict]]) -> str:
-    lines = ["Generated by `python plot_results.py` from the CSVs under `results/runs/`: mean +- std (sample std)",
-             f"over the finished seeds of each group (one seed: its value). \"last {LAST} evaluations\" is the mean of a run's",
-             f"last {LAST} evaluation averages, less noisy than the final one alone. A run still going is",
-             "marked with the steps it has so far; a group with no finished run shows its running runs' values \"so far\".", "",
-             f"| group | seeds | max avg reward | final avg reward | last {LAST} evaluations | reached 2000 |", "|---|---|---|---|---|---|",
-             f"| the paper (one seed) | 1 | {PAPER['max']:.2f} (near step {PAPER['max_step']:,}) | {PAPER['final']:.2f} | - | - |"]
+    lines = [
+        "Generated by `python plot_results.py` from the CSVs under `results/runs/`: mean +- std (sample std)",
+        f'over the finished seeds of each group (one seed: its value). "last {LAST} evaluations" is the mean of a run\'s',
+        f"last {LAST} evaluation averages, less noisy than the final one alone. A run still going is",
+        'marked with the steps it has so far; a group with no finished run shows its running runs\' values "so far".',
+        "",
+        f"| group | seeds | max avg reward | final avg reward | last {LAST} evaluations | reached 2000 |",
+        "|---|---|---|---|---|---|",
+        f"| the paper (one seed) | 1 | {PAPER['max']:.2f} (near step {PAPER['max_step']:,}) | {PAPER['final']:.2f} | - | - |",
+    ]
     known = list(GROUP_TITLES)  # the paper's setting first, then the ablations in the issue's order
     order = sorted(groups, key=lambda g: (known.index(g) if g in known else len(known), g))
     for g in order:
         lines.append(group_line(GROUP_TITLES.get(g, g), groups[g]))
     lines += ["", "Per run:", ""]
     lines += run_table([r for g in order for r in groups[g]])
+    td3 = counted(groups.get("td3", []))
+    if len(td3) > 1:
+        n = min(len(r["rewards"]) for r in td3)
+        stack = np.stack([r["rewards"][:n] for r in td3])
+        best = int(np.argmax(stack.mean(0)))
+        lines += [
+            "",
+            f"TD3 over {len(td3)} seeds, the TD3 paper's convention (the maximum of the mean curve, sample std "
+            f"across seeds at that step): {stack.mean(0)[best]:.2f} +- {stack[:, best].std(ddof=1):.2f} at step "
+            f"{int(td3[0]['steps'][best]):,}.",
+        ]
     first = [r for r in groups.get("td3", []) if len(r["rewards"]) > 2 and r["steps"][2] == 10000]
     if first:
         per_seed = ", ".join(f"seed {r['seed']}: {r['rewards'][2]:.2f}" for r in first)
-        lines += ["", f"After the 1e4 random steps (evaluation at step 10,000, before any update): {per_seed}; "
-                      f"the paper reports {PAPER['after_random']:.2f}."]
+        lines += [
+            "",
+            f"After the 1e4 random steps (evaluation at step 10,000, before any update): {per_seed}; "
+            f"the paper reports {PAPER['after_random']:.2f}.",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -134,15 +179,19 @@ def short_title(group: str) -> str:
 
 
 def finish_axes(ax, legend_size: int) -> None:
-    ax.axhline(PAPER["max"], color="gray", linestyle="--", linewidth=1, label=f"the paper's max, {PAPER['max']}")
+    ax.axhline(
+        PAPER["max"], color="gray", linestyle="--", linewidth=1, label=f"the paper's max, {PAPER['max']}"
+    )
     ax.legend(loc="upper left", fontsize=legend_size)
     ax.grid(alpha=0.3)
 
 
 def new_figure(**kw):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     plt.rcParams["svg.hashsalt"] = "td3_ant"
     return plt, *plt.subplots(dpi=100, **kw)
 
@@ -175,8 +224,9 @@ def plot_ablations(groups: dict[str, list[dict]], path: str) -> None:
     names += sorted(g for g in groups if g not in GROUP_TITLES)
     cols = 3 if len(names) > 2 else max(len(names), 1)
     rows = max(1, -(-len(names) // cols))
-    plt, fig, axes = new_figure(nrows=rows, ncols=cols, figsize=(4.4 * cols, 3.4 * rows), sharex=True,
-                                sharey=True, squeeze=False)
+    plt, fig, axes = new_figure(
+        nrows=rows, ncols=cols, figsize=(4.4 * cols, 3.4 * rows), sharex=True, sharey=True, squeeze=False
+    )
     td3 = counted(groups.get("td3", []))
     for i, ax in enumerate(axes.flat):
         if i >= len(names):
@@ -211,7 +261,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", default="results/runs", help="folder of run folders")
     parser.add_argument("--out", default="results", help="where summary.md and the PNGs go")
-    parser.add_argument("--readme", default="README.md", help="README whose summary section is rewritten")
+    parser.add_argument("--readme", default="docs/results.md", help="file whose summary section is rewritten")
     args = parser.parse_args(argv)
     runs = [r for r in (read_run(d) for d in sorted(glob.glob(os.path.join(args.runs, "*")))) if r]
     if not runs:

@@ -76,6 +76,9 @@ class Config:
     eval_episodes: int = _hp(10, "episodes per evaluation")
     policy: str = _hp("TD3", "TD3, or DDPG (one critic, policy_noise 0, policy_freq 1)", choices=PRESETS)
     hidden: tuple = _hp((400, 300), "hidden layer sizes of actor and critics")
+    precision: str = _hp(
+        "fp32", "fp32, or bf16: hidden layers' products in bfloat16", choices=("fp32", "bf16")
+    )
     # runtime options: they change where and how fast a run goes, never what it computes
     out: str = _hp(".", "folder of the run: results/, models/ and checkpoints/ go under it", runtime=True)
     resume: bool = _hp(False, "continue the run under --out from its latest checkpoint", runtime=True)
@@ -156,19 +159,24 @@ def init_critics(obs_dim: int, act_dim: int, hidden: tuple, n: int, device) -> d
     return out
 
 
+def hidden_layers(p: dict, x: torch.Tensor, first: int) -> torch.Tensor:
+    """Layers l<first> and l<first+1>, each linear -> ReLU. They compute in their weights' dtype (fp32, or
+    bfloat16 copies under --precision bf16: `in_precision`) and hand fp32 to the last layer."""
+    w = p[f"l{first}.weight"]
+    h = F.relu(F.linear(x.to(w.dtype), w, p[f"l{first}.bias"]))
+    return F.relu(F.linear(h, p[f"l{first + 1}.weight"], p[f"l{first + 1}.bias"])).float()
+
+
 def actor_forward(p: dict, s: torch.Tensor, scale: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
     """state -> 400 -> ReLU -> 300 -> ReLU -> action_dim -> tanh, scaled to the action bounds."""
-    h = F.relu(F.linear(s, p["l1.weight"], p["l1.bias"]))
-    h = F.relu(F.linear(h, p["l2.weight"], p["l2.bias"]))
+    h = hidden_layers(p, s, 1)
     return torch.addcmul(shift, torch.tanh(F.linear(h, p["l3.weight"], p["l3.bias"])), scale)
 
 
 def critic_forward(p: dict, sa: torch.Tensor, c: int = 0) -> torch.Tensor:
     """Critic c on (state, action) concatenated at the first layer: 400 -> ReLU -> 300 -> ReLU -> 1."""
-    k = 3 * c
-    h = F.relu(F.linear(sa, p[f"l{k + 1}.weight"], p[f"l{k + 1}.bias"]))
-    h = F.relu(F.linear(h, p[f"l{k + 2}.weight"], p[f"l{k + 2}.bias"]))
-    return F.linear(h, p[f"l{k + 3}.weight"], p[f"l{k + 3}.bias"])
+    h = hidden_layers(p, sa, 3 * c + 1)
+    return F.linear(h, p[f"l{3 * c + 3}.weight"], p[f"l{3 * c + 3}.bias"])
 
 
 # ============================================================================ TD3
@@ -177,6 +185,7 @@ class TD3:
 
     def __init__(self, obs_dim: int, act_dim: int, low, high, cfg: Config, device: torch.device):
         self.cfg, self.device = cfg, device
+        self.dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[cfg.precision]  # of the products
         self.low = torch.as_tensor(low, dtype=torch.float32, device=device)
         self.high = torch.as_tensor(high, dtype=torch.float32, device=device)
         self.scale, self.shift = (self.high - self.low) / 2, (self.high + self.low) / 2
@@ -195,7 +204,15 @@ class TD3:
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
         s = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
-        return actor_forward(self.actor.p, s, self.scale, self.shift)[0].cpu().numpy()
+        return actor_forward(self.net(self.actor), s, self.scale, self.shift)[0].cpu().numpy()
+
+    def net(self, params: FlatParams, weight_grads: bool = True) -> dict:
+        """A network's parameters as the products use them: themselves in fp32; under --precision bf16,
+        one cast of the whole flat tensor per use (FlatParams.cast), not one per product."""
+        if self.dtype == torch.float32:
+            return params.p
+        with torch.set_grad_enabled(weight_grads and torch.is_grad_enabled()):
+            return params.cast(self.dtype)
 
     @torch.no_grad()
     def target_action(self, s2: torch.Tensor) -> torch.Tensor:
@@ -203,16 +220,17 @@ class TD3:
         the action bounds."""
         noise = torch.randn_like(s2[:, : self.low.shape[0]]) * self.policy_noise
         noise = torch.max(torch.min(noise, self.noise_clip), -self.noise_clip)
-        a2 = actor_forward(self.actor_target.p, s2, self.scale, self.shift) + noise
+        a2 = actor_forward(self.net(self.actor_target), s2, self.scale, self.shift) + noise
         return torch.max(torch.min(a2, self.high), self.low)
 
     @torch.no_grad()
     def td_target(self, r: torch.Tensor, not_done: torch.Tensor, s2: torch.Tensor) -> torch.Tensor:
         """y = r + discount * not_done * min_i Q_i'(s', a~): clipped double Q-learning."""
         sa2 = torch.cat((s2, self.target_action(s2)), 1)
-        q_next = critic_forward(self.critic_target.p, sa2, 0)
+        critic_target = self.net(self.critic_target)
+        q_next = critic_forward(critic_target, sa2, 0)
         for c in range(1, self.n_critics):
-            q_next = torch.min(q_next, critic_forward(self.critic_target.p, sa2, c))
+            q_next = torch.min(q_next, critic_forward(critic_target, sa2, c))
         return r + self.cfg.discount * not_done * q_next
 
     def update(self, sa, s, a, r, not_done, s2):
@@ -220,7 +238,8 @@ class TD3:
         Returns (critic_loss, actor_loss or None, mean Q1(s, a)) as 0-d tensors, not synced to the host."""
         # critics: minimise sum_i MSE(Q_i(s, a), y) against the one target y
         y = self.td_target(r, not_done, s2)
-        q = [critic_forward(self.critic.p, sa, c) for c in range(self.n_critics)]
+        critic = self.net(self.critic)
+        q = [critic_forward(critic, sa, c) for c in range(self.n_critics)]
         critic_loss = sum(F.mse_loss(q_c, y) for q_c in q)
         self.critic.grad.zero_()
         critic_loss.backward()
@@ -229,10 +248,13 @@ class TD3:
         actor_loss = None
         if self.updates % self.cfg.policy_freq == 0:
             # delayed policy update: the actor maximises Q1(s, actor(s))
-            pi = actor_forward(self.actor.p, s, self.scale, self.shift)
-            actor_loss = -critic_forward(self.critic.p, torch.cat((s, pi), 1), 0).mean()
+            pi = actor_forward(self.net(self.actor), s, self.scale, self.shift)
+            critic = self.net(self.critic, weight_grads=False)  # gradients reach pi, not the critic
+            actor_loss = -critic_forward(critic, torch.cat((s, pi), 1), 0).mean()
             self.actor.grad.zero_()
-            actor_loss.backward(inputs=self.actor.leaves())  # no weight gradients through the critic
+            actor_loss.backward(
+                inputs=self.actor.leaves(self.dtype)
+            )  # no weight gradients through the critic
             self.actor_opt.step()
             # the targets follow slowly: theta' <- tau * theta + (1 - tau) * theta'
             with torch.no_grad():
@@ -306,8 +328,23 @@ class FlatParams:
                 self.p[name] = torch.nn.Parameter(view)  # shares the flat storage
                 self.p[name].grad = grad
 
-    def leaves(self) -> list[torch.Tensor]:
-        return list(self.p.values())
+    def leaves(self, dtype=torch.float32) -> list[torch.Tensor]:
+        """What autograd differentiates: the views in fp32, the flat tensor itself when cast (`cast`)."""
+        return list(self.p.values()) if dtype == torch.float32 else [self.flat]
+
+    def cast(self, dtype: torch.dtype) -> dict[str, torch.Tensor]:
+        """The hidden layers as `dtype` views of one cast of the flat tensor, the last layers (l3, l6) as
+        fp32 views: Q values of several hundred need more than bfloat16's 8-bit mantissa (steps of 2 at
+        Q = 300), and those products are tiny. Differentiable: split's backward is one concatenation."""
+        if not self.flat.requires_grad and self.grad is not None:
+            self.flat.requires_grad_(True)  # autograd accumulates into flat.grad, Adam's gradient
+        sizes = [math.prod(shape) for shape in self.shapes.values()]
+        low, full = (
+            dict(zip(self.shapes, x.split_with_sizes(sizes), strict=True))
+            for x in (self.flat.to(dtype), self.flat)
+        )
+        last = lambda k: int(k[1 : k.index(".")]) % 3 == 0  # noqa: E731
+        return {k: (full if last(k) else low)[k].view(shape) for k, shape in self.shapes.items()}
 
     def frozen_copy(self) -> FlatParams:
         return FlatParams({k: v.detach().clone() for k, v in self.p.items()}, trainable=False)
@@ -399,11 +436,12 @@ def fresh_env(env_id: str, seed: int, render_mode: str | None = None) -> tuple[g
 VIDEO_EVERY = 3  # Ant's step is 16.5 ms: every 3rd frame at 50 ms plays in real time
 
 
-def evaluate(actor_flat, shapes, env_id, seed, episodes, video="", video_steps=0) -> float:
+def evaluate(actor_flat, shapes, env_id, seed, episodes, precision="fp32", video="", video_steps=0) -> float:
     """Mean return of the deterministic actor (no noise) over `episodes` episodes of a fresh env seeded
     seed + 100. Depends only on its arguments, so it gives the same number in any process.
     With `video`, every VIDEO_EVERY-th frame of the first `video_steps` steps goes to a GIF."""
-    actor = views(actor_flat, shapes)  # the snapshot itself, viewed as the actor's tensors
+    actor = FlatParams(views(actor_flat, shapes), trainable=False)  # the snapshot, as the run acts with it
+    actor = actor.cast(torch.bfloat16) if precision == "bf16" else actor.p
     env, obs = fresh_env(env_id, seed + 100, render_mode="rgb_array" if video else None)
     low, high = (
         torch.as_tensor(b, dtype=torch.float32) for b in (env.action_space.low, env.action_space.high)
@@ -645,7 +683,7 @@ _hooks = {"writes": 0, "signal": os.environ.get("TD3_ANT_TEST_SIGNAL", "")}
 def _test_hook(where: str, n: int, pid: int | None = None) -> None:
     """For the kill tests: TD3_ANT_TEST_SIGNAL=KILL@step:N sends this process SIGKILL as the loop reaches
     step N; KILL@write:N inside its N-th atomic write (temp file complete, not yet renamed); KILL@worker:N
-    kills the evaluation worker at step N; TERM@ and INT@ send those signals. Unset: nothing happens."""
+    kills the evaluation worker at step N; TERM@, INT@ and STOP@ send those signals. Unset: nothing happens."""
     if _hooks["signal"] and _hooks["signal"].split("@")[1] == f"{where}:{n}":
         os.kill(pid or os.getpid(), getattr(signal, "SIG" + _hooks["signal"].split("@")[0]))
 
@@ -695,7 +733,7 @@ def take_lock(paths: RunPaths) -> None:
         os.close(fd)
         raise UsageError(
             f"the run {paths.name} under --out is in use by process {owner} (one writer per run)"
-        )
+        ) from None
     os.ftruncate(fd, 0)
     os.write(fd, f"{os.getpid()}\n".encode())
     _held_lock.append(fd)
@@ -857,7 +895,7 @@ class Run:
         self.pending[self.t] = (snapshot, self.elapsed(), self.stats.interval())  # checks for divergence
         cfg = self.cfg
         self.evaluator.submit(
-            self.t, (snapshot, self.agent.actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes)
+            self.t, (snapshot, self.agent.actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes, cfg.precision)
         )
         if cfg.save_model:
             os.makedirs(os.path.dirname(self.paths.model_prefix), exist_ok=True)
@@ -927,7 +965,8 @@ def run_training(run: Run) -> int:
             run.say(resume_note(run, resumed))
             for step, (snapshot, _, _) in sorted(run.pending.items()):
                 run.evaluator.submit(
-                    step, (snapshot, run.agent.actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes)
+                    step,
+                    (snapshot, run.agent.actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes, cfg.precision),
                 )
         else:
             log_header(run)
@@ -975,7 +1014,9 @@ def log_header(run: Run) -> None:
         f"# td3_ant.py (sha256 {script}) {run_name(cfg)}: torch {torch.__version__}, "
         f"{torch.get_num_threads()} threads, device {run.device}, obs {run.obs_dim}, act {run.act_dim}"
     )
-    run.say(f"# cpu: {cpu_model()}; torch CPU capability {torch.backends.cpu.get_cpu_capability()}")
+    run.say(
+        f"# cpu: {cpu_model()}; torch CPU capability {torch.backends.cpu.get_cpu_capability()}; {bf16_support()}"
+    )
     hidden = ("resume", "eval_only", "video", "video_steps")
     run.say("# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items() if k not in hidden))
 
@@ -996,6 +1037,16 @@ def run_name(cfg: Config) -> str:
 def hms(seconds: float) -> str:
     s = int(round(seconds))
     return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+def bf16_support() -> str:
+    """Whether this CPU computes bfloat16 products natively (avx512_bf16 or AMX) or torch emulates them."""
+    with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
+        flags = set(next((line for line in f if line.startswith("flags")), "").split())
+        native = sorted(flags & {"avx512_bf16", "amx_bf16"})
+        if native:
+            return f"bf16 native ({', '.join(native)})"
+    return "bf16 emulated (no avx512_bf16 or AMX): --precision bf16 is likely slower than fp32 here"
 
 
 def cpu_model() -> str:
@@ -1239,7 +1290,9 @@ def eval_only(cfg: Config, device: torch.device) -> int:
     agent = with_models(TD3(obs_dim, int(np.prod(space.shape)), space.low, space.high, cfg, device), cfg)
     episodes = 1 if cfg.video else cfg.eval_episodes
     flat = agent.actor.flat.detach().cpu()
-    avg = evaluate(flat, agent.actor.shapes, cfg.env, cfg.seed, episodes, cfg.video, cfg.video_steps)
+    avg = evaluate(
+        flat, agent.actor.shapes, cfg.env, cfg.seed, episodes, cfg.precision, cfg.video, cfg.video_steps
+    )
     if cfg.video:
         print(
             f"Return of the rendered episode: {avg:.6f} (at most {cfg.video_steps} steps, video {cfg.video})"

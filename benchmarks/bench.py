@@ -10,6 +10,7 @@ default Adam, Python Polyak loop, numpy batch converted every update) and (b) td
 alternately, and their ratio; the time of the matrix products inside one td3_ant update (the floor);
 env-only steps/s of the environment; and end-to-end learning-phase steps/s of td3_ant.py itself.
 """
+
 import argparse
 import os
 import shutil
@@ -45,6 +46,7 @@ def plain_update():
     def step():
         s, a, r, s2, nd = buf.sample(BATCH)
         agent.train_on(s, a, r, s2, nd)
+
     return step
 
 
@@ -58,10 +60,13 @@ def ms_per_call(fn, n):
 def matmul_ms(fn, n=100):
     """Self time (ms) and work (MFLOP) of the matrix-product kernels inside `fn`, per call (torch profiler)."""
     from torch.profiler import profile
+
     with profile(with_flops=True) as prof:
         for _ in range(n):
             fn()
-    kernels = [e for e in prof.key_averages() if e.key in ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")]
+    kernels = [
+        e for e in prof.key_averages() if e.key in ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")
+    ]
     return sum(e.self_cpu_time_total for e in kernels) / n / 1e3, sum(e.flops for e in kernels) / n / 1e6
 
 
@@ -74,7 +79,7 @@ def gemm_gflops(size=2048, n=10):
     t = time.perf_counter()
     for _ in range(n):
         a @ b
-    return 2 * size ** 3 * n / (time.perf_counter() - t) / 1e9
+    return 2 * size**3 * n / (time.perf_counter() - t) / 1e9
 
 
 def env_steps_per_s(n=3000):
@@ -96,9 +101,18 @@ def end_to_end_steps_per_s(async_eval: bool, start=1000, eval_freq=5000):
     (in the worker process beside training, or in-process)."""
     out = tempfile.mkdtemp(prefix="td3_bench_")
     try:
-        cfg = td3_ant.Config(max_timesteps=2 * eval_freq, start_timesteps=start, eval_freq=eval_freq,
-                             save_model=False, out=out, twin=True, policy_noise=0.2, policy_freq=2,
-                             async_eval=async_eval, threads=torch.get_num_threads())
+        cfg = td3_ant.Config(
+            max_timesteps=2 * eval_freq,
+            start_timesteps=start,
+            eval_freq=eval_freq,
+            save_model=False,
+            out=out,
+            twin=True,
+            policy_noise=0.2,
+            policy_freq=2,
+            async_eval=async_eval,
+            threads=torch.get_num_threads(),
+        )
         run = td3_ant.Run(cfg, torch.device("cpu"))
         with open(os.devnull, "w") as quiet:
             stdout, sys.stdout = sys.stdout, quiet
@@ -139,8 +153,12 @@ def main():
     parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
     parser.add_argument("--updates", type=int, default=300, help="updates per timing round")
     parser.add_argument("--rounds", type=int, default=3, help="alternating rounds of (a) and (b)")
-    parser.add_argument("--checkpoint", default="", help="a run's checkpoints/<run>/state.pt: also time the "
-                        "update on its trained weights, denormals flushed and not")
+    parser.add_argument(
+        "--checkpoint",
+        default="",
+        help="a run's checkpoints/<run>/state.pt: also time the "
+        "update on its trained weights, denormals flushed and not",
+    )
     args = parser.parse_args()
     print(f"torch {torch.__version__}, {os.cpu_count()} CPUs; batch {BATCH}, 400-300 networks, Ant sizes")
     print(f"env only: AntBulletEnv-v0 {env_steps_per_s():.0f} steps/s (random actions)")
@@ -158,17 +176,21 @@ def main():
         peak = gemm_gflops()
         e2e = end_to_end_steps_per_s(async_eval=True)
         e2e_inline = end_to_end_steps_per_s(async_eval=False)
-        print(f"threads {threads}: speed-up (a)/(b) {a / b:.2f}x | (a) plain TD3 update {a:.2f} ms | "
-              f"(b) td3_ant update {b:.2f} ms | matrix products inside (b) {mm:.2f} ms (the floor, "
-              f"{100 * mm / b:.0f}% of it: {mflop:.0f} MFLOP at {mflop / mm:.0f} GFLOP/s; a 2048^3 product runs at "
-              f"{peak:.0f} GFLOP/s, so {mflop / peak:.2f} ms at best) | td3_ant.py learning phase end to end, "
-              f"paper's evaluations included: {e2e:.0f} steps/s with the evaluation worker, {e2e_inline:.0f} with "
-              "--no-async_eval")
+        print(
+            f"threads {threads}: speed-up (a)/(b) {a / b:.2f}x | (a) plain TD3 update {a:.2f} ms | "
+            f"(b) td3_ant update {b:.2f} ms | matrix products inside (b) {mm:.2f} ms (the floor, "
+            f"{100 * mm / b:.0f}% of it: {mflop:.0f} MFLOP at {mflop / mm:.0f} GFLOP/s; a 2048^3 product runs at "
+            f"{peak:.0f} GFLOP/s, so {mflop / peak:.2f} ms at best) | td3_ant.py learning phase end to end, "
+            f"paper's evaluations included: {e2e:.0f} steps/s with the evaluation worker, {e2e_inline:.0f} with "
+            "--no-async_eval"
+        )
     if args.checkpoint:
         td3_ant.configure_torch(1)
         step, flushed, raw = trained_update_ms(args.checkpoint)
-        print(f"trained weights (step {step}), 1 thread: td3_ant update {flushed:.2f} ms with denormals flushed, "
-              f"{raw:.2f} ms without ({raw / flushed:.2f}x)")
+        print(
+            f"trained weights (step {step}), 1 thread: td3_ant update {flushed:.2f} ms with denormals flushed, "
+            f"{raw:.2f} ms without ({raw / flushed:.2f}x)"
+        )
 
 
 if __name__ == "__main__":

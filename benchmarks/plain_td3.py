@@ -5,6 +5,7 @@ and a batch sampled with numpy and turned into tensors at every update.
 It is the baseline of benchmarks/bench.py and the reference of tests/test_faithful.py; td3_ant.py does
 not use it.
 """
+
 import copy
 
 import numpy as np
@@ -16,7 +17,11 @@ import torch.nn.functional as F
 class Actor(nn.Module):
     def __init__(self, obs_dim, act_dim, max_action, hidden=(400, 300)):
         super().__init__()
-        self.l1, self.l2, self.l3 = nn.Linear(obs_dim, hidden[0]), nn.Linear(*hidden), nn.Linear(hidden[1], act_dim)
+        self.l1, self.l2, self.l3 = (
+            nn.Linear(obs_dim, hidden[0]),
+            nn.Linear(*hidden),
+            nn.Linear(hidden[1], act_dim),
+        )
         self.max_action = max_action
 
     def forward(self, s):
@@ -34,15 +39,27 @@ class Critic(nn.Module):
 
 
 class PlainTD3:
-    def __init__(self, obs_dim, act_dim, max_action=1.0, discount=0.99, tau=0.005, policy_noise=0.2,
-                 noise_clip=0.5, policy_freq=2, lr=1e-3, hidden=(400, 300)):
+    def __init__(
+        self,
+        obs_dim,
+        act_dim,
+        max_action=1.0,
+        discount=0.99,
+        tau=0.005,
+        policy_noise=0.2,
+        noise_clip=0.5,
+        policy_freq=2,
+        lr=1e-3,
+        hidden=(400, 300),
+    ):
         self.actor = Actor(obs_dim, act_dim, max_action, hidden)
         self.critic1, self.critic2 = Critic(obs_dim, act_dim, hidden), Critic(obs_dim, act_dim, hidden)
         self.actor_target = copy.deepcopy(self.actor)
         self.critic1_target, self.critic2_target = copy.deepcopy(self.critic1), copy.deepcopy(self.critic2)
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=lr)
-        self.critic_optimizer = torch.optim.Adam(list(self.critic1.parameters()) + list(self.critic2.parameters()),
-                                                 lr=lr)
+        self.critic_optimizer = torch.optim.Adam(
+            list(self.critic1.parameters()) + list(self.critic2.parameters()), lr=lr
+        )
         self.max_action, self.discount, self.tau = max_action, discount, tau
         self.policy_noise, self.noise_clip, self.policy_freq = policy_noise, noise_clip, policy_freq
         self.total_it = 0
@@ -66,8 +83,11 @@ class PlainTD3:
             self.actor_optimizer.zero_grad()
             actor_loss.backward()
             self.actor_optimizer.step()
-            for net, target in ((self.critic1, self.critic1_target), (self.critic2, self.critic2_target),
-                                (self.actor, self.actor_target)):
+            for net, target in (
+                (self.critic1, self.critic1_target),
+                (self.critic2, self.critic2_target),
+                (self.actor, self.actor_target),
+            ):
                 for p, tp in zip(net.parameters(), target.parameters()):
                     tp.data.copy_(self.tau * p.data + (1 - self.tau) * tp.data)
 
@@ -77,7 +97,11 @@ class NumpyBuffer:
 
     def __init__(self, obs_dim, act_dim, capacity):
         self.s, self.a = np.zeros((capacity, obs_dim), np.float32), np.zeros((capacity, act_dim), np.float32)
-        self.s2, self.r, self.nd = np.zeros_like(self.s), np.zeros((capacity, 1), np.float32), np.zeros((capacity, 1), np.float32)
+        self.s2, self.r, self.nd = (
+            np.zeros_like(self.s),
+            np.zeros((capacity, 1), np.float32),
+            np.zeros((capacity, 1), np.float32),
+        )
         self.size = 0
 
     def fill_random(self, n, rng):

@@ -1,4 +1,5 @@
 """Shared helpers: run td3_ant.py as a user does (a subprocess), read what it wrote, tiny envs."""
+
 import csv
 import os
 import subprocess
@@ -15,8 +16,21 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 
 # A short Ant run with small networks: the same code paths as the paper's run, seconds instead of hours.
-TINY = ["--max_timesteps", "2000", "--start_timesteps", "500", "--eval_freq", "500", "--eval_episodes", "1",
-        "--hidden", "32", "32", "--batch_size", "32"]
+TINY = [
+    "--max_timesteps",
+    "2000",
+    "--start_timesteps",
+    "500",
+    "--eval_freq",
+    "500",
+    "--eval_episodes",
+    "1",
+    "--hidden",
+    "32",
+    "32",
+    "--batch_size",
+    "32",
+]
 
 
 def hook_env(signal_at=None):
@@ -29,13 +43,25 @@ def hook_env(signal_at=None):
 
 
 def run_cli(*args, timeout=300, signal_at=None):
-    return subprocess.run([sys.executable, SCRIPT, *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT, env=hook_env(signal_at))
+    return subprocess.run(
+        [sys.executable, SCRIPT, *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+        env=hook_env(signal_at),
+    )
 
 
 def start_cli(*args, signal_at=None):
-    return subprocess.Popen([sys.executable, SCRIPT, *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=ROOT, env=hook_env(signal_at))
+    return subprocess.Popen(
+        [sys.executable, SCRIPT, *map(str, args)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        env=hook_env(signal_at),
+    )
 
 
 def csv_rows(out, name="TD3_AntBulletEnv-v0_0"):
@@ -66,8 +92,11 @@ def wait_for_step(out, step, proc, name="TD3_AntBulletEnv-v0_0", timeout=120):
         assert proc.poll() is None, "the run ended before the kill"
         if os.path.exists(path):
             with open(path) as f:
-                steps = [int(x.split()[2]) if x.startswith("Total") else int(x.split()[1].split("/")[0])
-                         for x in f if x.startswith(("Total Timesteps:", "Progress:"))]
+                steps = [
+                    int(x.split()[2]) if x.startswith("Total") else int(x.split()[1].split("/")[0])
+                    for x in f
+                    if x.startswith(("Total Timesteps:", "Progress:"))
+                ]
             if steps and max(steps) >= step:
                 return
         time.sleep(0.05)

@@ -1,5 +1,4 @@
 """Bad input: one clear line on stderr, exit code 2, no traceback, nothing written."""
-import os
 
 import numpy as np
 import pytest
@@ -67,7 +66,9 @@ def test_the_process_prints_no_traceback():
 
 def save_pendulum_models(prefix):
     cfg = td3_ant.Config(env="Pendulum-v1", twin=True, policy_noise=0.2, policy_freq=2)
-    td3_ant.save_models(td3_ant.TD3(3, 1, np.array([-2.0]), np.array([2.0]), cfg, torch.device("cpu")), prefix)
+    td3_ant.save_models(
+        td3_ant.TD3(3, 1, np.array([-2.0]), np.array([2.0]), cfg, torch.device("cpu")), prefix
+    )
 
 
 def test_load_model_of_the_wrong_shapes(tmp_path, capsys):
@@ -76,7 +77,9 @@ def test_load_model_of_the_wrong_shapes(tmp_path, capsys):
     code, err = call(["--load_model", prefix, "--out", tmp_path / "run"], capsys)
     assert code == 2 and "l1.weight has shape (400, 3), this env needs (400, 28)" in err
     assert not (tmp_path / "run").exists()
-    code, err = call(["--load_model", prefix + "_actor.pth", "--eval_only"], capsys)  # the file itself works too
+    code, err = call(
+        ["--load_model", prefix + "_actor.pth", "--eval_only"], capsys
+    )  # the file itself works too
     assert code == 2 and "this env needs (400, 28)" in err
 
 
@@ -90,10 +93,22 @@ def test_load_model_of_a_file_that_is_not_a_model(tmp_path, capsys):
 def test_video_needs_an_existing_folder_and_a_gif(tmp_path, capsys):
     prefix = str(tmp_path / "TD3_Pendulum-v1_0")
     save_pendulum_models(prefix)
-    code, err = call(["--env", "Pendulum-v1", "--load_model", prefix, "--eval_only", "--video",
-                      tmp_path / "no" / "such" / "a.gif"], capsys)
+    code, err = call(
+        [
+            "--env",
+            "Pendulum-v1",
+            "--load_model",
+            prefix,
+            "--eval_only",
+            "--video",
+            tmp_path / "no" / "such" / "a.gif",
+        ],
+        capsys,
+    )
     assert code == 2 and "--video: the folder of" in err
-    code, err = call(["--env", "Pendulum-v1", "--load_model", prefix, "--eval_only", "--video", "a.mp4"], capsys)
+    code, err = call(
+        ["--env", "Pendulum-v1", "--load_model", prefix, "--eval_only", "--video", "a.mp4"], capsys
+    )
     assert code == 2 and "must name a .gif" in err
 
 

@@ -1,4 +1,5 @@
 """--eval_only and --video on a tiny saved run."""
+
 import os
 
 import pytest
@@ -6,8 +7,22 @@ from PIL import Image
 
 from conftest import run_cli
 
-TINY_RUN = ["--max_timesteps", "600", "--start_timesteps", "500", "--eval_freq", "300", "--eval_episodes", "1",
-            "--hidden", "16", "16", "--batch_size", "16", "--no-async_eval"]
+TINY_RUN = [
+    "--max_timesteps",
+    "600",
+    "--start_timesteps",
+    "500",
+    "--eval_freq",
+    "300",
+    "--eval_episodes",
+    "1",
+    "--hidden",
+    "16",
+    "16",
+    "--batch_size",
+    "16",
+    "--no-async_eval",
+]
 
 
 @pytest.fixture(scope="module")
@@ -18,7 +33,18 @@ def saved(tmp_path_factory):
 
 
 def test_eval_only_evaluates_the_saved_actor(saved):
-    r = run_cli("--hidden", "16", "16", "--eval_episodes", "1", "--out", saved, "--load_model", "default", "--eval_only")
+    r = run_cli(
+        "--hidden",
+        "16",
+        "16",
+        "--eval_episodes",
+        "1",
+        "--out",
+        saved,
+        "--load_model",
+        "default",
+        "--eval_only",
+    )
     assert r.returncode == 0, r.stderr
     with open(os.path.join(saved, "results", "TD3_AntBulletEnv-v0_0.csv")) as f:
         last = f.read().splitlines()[-1].split(",")
@@ -28,8 +54,20 @@ def test_eval_only_evaluates_the_saved_actor(saved):
 
 def test_video_renders_a_gif_of_the_episode(saved, tmp_path):
     gif = str(tmp_path / "ant.gif")
-    r = run_cli("--hidden", "16", "16", "--out", saved, "--load_model", "default", "--eval_only", "--video", gif,
-                "--video_steps", "12")
+    r = run_cli(
+        "--hidden",
+        "16",
+        "16",
+        "--out",
+        saved,
+        "--load_model",
+        "default",
+        "--eval_only",
+        "--video",
+        gif,
+        "--video_steps",
+        "12",
+    )
     assert r.returncode == 0, r.stderr
     assert "Return of the rendered episode:" in r.stdout
     with Image.open(gif) as im:

@@ -1,4 +1,5 @@
 """td3_ant's fast update computes what the straightforward TD3 computes (benchmarks/plain_td3.py)."""
+
 import numpy as np
 import torch
 
@@ -22,7 +23,11 @@ def test_fast_update_matches_the_plain_reference_weight_for_weight():
         fast.critic_target.flat.copy_(fast.critic.flat)
     gen = torch.Generator().manual_seed(2)
     for u in range(7):  # three delayed actor steps among them
-        s, a, s2 = torch.randn(100, 28, generator=gen), torch.rand(100, 8, generator=gen) * 2 - 1, torch.randn(100, 28, generator=gen)
+        s, a, s2 = (
+            torch.randn(100, 28, generator=gen),
+            torch.rand(100, 8, generator=gen) * 2 - 1,
+            torch.randn(100, 28, generator=gen),
+        )
         r, nd = torch.randn(100, 1, generator=gen), (torch.rand(100, 1, generator=gen) > 0.1).float()
         torch.manual_seed(100 + u)  # both draw the target noise as randn_like(a) * 0.2 from this seed
         plain.train_on(s, a, r, s2, nd)

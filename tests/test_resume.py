@@ -71,7 +71,9 @@ def test_a_checkpoint_follows_every_evaluation_at_the_next_episode_end(baseline)
         text = f.read()
     ends = [int(s) for s in re.findall(r"^Total Timesteps: (\d+) ", text, re.M)]
     saved = [int(s) for s in re.findall(r"^# checkpoint at step (\d+) ", text, re.M)]
-    expected = sorted({min(e for e in ends if e >= ev) for ev in (500, 1000, 1500) if any(e >= ev for e in ends)})
+    expected = sorted(
+        {min(e for e in ends if e >= ev) for ev in (500, 1000, 1500) if any(e >= ev for e in ends)}
+    )
     expected = [s for s in expected if s < 2000]  # the end of the run has its own final save
     assert saved == expected and saved
 
@@ -131,7 +133,9 @@ def test_a_signal_checkpoints_and_the_printed_command_continues(tmp_path, sig, c
     assert f"# stopped by SIG{sig} at step 900;" in r.stdout and checkpoint_step(out) == 900
     command = r.stdout.split("Continue with: ")[1].split()
     assert command[:2] == ["python", "td3_ant.py"] and command[-1] == "--resume"
-    r = subprocess.run([sys.executable, *command[1:]], capture_output=True, text=True, cwd=ROOT, env=hook_env())
+    r = subprocess.run(
+        [sys.executable, *command[1:]], capture_output=True, text=True, cwd=ROOT, env=hook_env()
+    )
     assert r.returncode == 0, r.stderr
     assert [s for s, _ in rewards(out)] == [0, 500, 1000, 1500, 2000]  # no evaluation lost or written twice
     assert log_lines(out).count("-" * 39) == 10
@@ -211,7 +215,9 @@ def test_divergence_stops_with_exit_3_and_keeps_the_last_good_checkpoint(tmp_pat
     assert st["t"] <= 500 and bool(torch.isfinite(st["agent"]["critic"]).all())
 
 
-def test_a_disk_error_inside_a_checkpoint_save_keeps_the_previous_checkpoint(baseline, tmp_path, monkeypatch, capsys):
+def test_a_disk_error_inside_a_checkpoint_save_keeps_the_previous_checkpoint(
+    baseline, tmp_path, monkeypatch, capsys
+):
     out = copy_of(baseline, tmp_path)
     folder = os.path.join(out, "checkpoints", NAME)
     before = open(os.path.join(folder, "state.pt"), "rb").read()
@@ -254,7 +260,9 @@ def test_a_kill_inside_the_first_checkpoint_write_starts_again_cleanly(baseline,
     r = run_cli(*TINY, "--out", out, "--no-async_eval", signal_at="KILL@write:5")  # 4 model files first
     assert r.returncode == -9
     folder = os.path.join(out, "checkpoints", NAME)
-    assert [n for n in os.listdir(folder) if n.startswith(".state.pt.tmp")] and not os.path.exists(os.path.join(folder, "state.pt"))
+    assert [n for n in os.listdir(folder) if n.startswith(".state.pt.tmp")] and not os.path.exists(
+        os.path.join(folder, "state.pt")
+    )
     r = run_cli(*TINY, "--out", out, "--resume")
     assert r.returncode == 2 and "no checkpoint at" in r.stderr
     assert run_cli(*TINY, "--out", out).returncode == 0

@@ -1,4 +1,5 @@
 """The issue's smoke run: the paper's env and network, a tiny number of steps, every output checked."""
+
 import os
 import re
 
@@ -10,12 +11,26 @@ from conftest import csv_rows, run_cli
 
 
 def test_smoke_run_prints_the_papers_lines_and_writes_its_files(out):
-    r = run_cli("--max_timesteps", "3000", "--start_timesteps", "1000", "--eval_freq", "1000",
-                "--eval_episodes", "2", "--out", out)
+    r = run_cli(
+        "--max_timesteps",
+        "3000",
+        "--start_timesteps",
+        "1000",
+        "--eval_freq",
+        "1000",
+        "--eval_episodes",
+        "2",
+        "--out",
+        out,
+    )
     assert r.returncode == 0, r.stderr
     assert re.search(r"^Total Timesteps: \d+ Episode Num: \d+ Reward: -?\d+\.\d{6}$", r.stdout, re.M)
-    evals = re.findall(r"^-{39}\nAverage Reward over the Evaluation Step: (-?\d+\.\d{6})\n-{39}\n"
-                       r"Progress: (\d+)/3000 steps .* steps/s \| ETA", r.stdout, re.M)
+    evals = re.findall(
+        r"^-{39}\nAverage Reward over the Evaluation Step: (-?\d+\.\d{6})\n-{39}\n"
+        r"Progress: (\d+)/3000 steps .* steps/s \| ETA",
+        r.stdout,
+        re.M,
+    )
     assert [int(step) for _, step in evals] == [0, 1000, 2000, 3000]
     assert "argv[0]" not in r.stdout  # pybullet's C-level chatter stays out of the log
     rows = csv_rows(out)
@@ -46,8 +61,16 @@ def test_help_shows_table_1_defaults():
     r = run_cli("--help")
     assert r.returncode == 0
     blocks = {b.split()[0]: " ".join(b.split()) for b in r.stdout.split("\n  --")[1:]}
-    for flag, default in (("--start_timesteps", "10000"), ("--eval_freq", "5000"), ("--max_timesteps", "500000"),
-                          ("--expl_noise", "0.1"), ("--batch_size", "100"), ("--discount", "0.99"),
-                          ("--tau", "0.005"), ("--noise_clip", "0.5"), ("--buffer_size", "1000000"),
-                          ("--lr", "0.001")):
+    for flag, default in (
+        ("--start_timesteps", "10000"),
+        ("--eval_freq", "5000"),
+        ("--max_timesteps", "500000"),
+        ("--expl_noise", "0.1"),
+        ("--batch_size", "100"),
+        ("--discount", "0.99"),
+        ("--tau", "0.005"),
+        ("--noise_clip", "0.5"),
+        ("--buffer_size", "1000000"),
+        ("--lr", "0.001"),
+    ):
         assert blocks[flag[2:]].endswith(f"(default: {default})"), blocks[flag[2:]]

@@ -1,4 +1,5 @@
 """plot_results.py: the statistics it reports, and byte-for-byte reproducible outputs."""
+
 import os
 
 import plot_results
@@ -32,16 +33,32 @@ def test_statistics_and_reproducible_files(tmp_path):
     assert "| td3_seed1 | 20 | 1900.00 (20) | 1900.00 | 1134.33 | - | 1.5 min |" in summary
     assert "| ddpg_seed0 | 10 (running, of 20) | 800.00 (10) |" in summary
     assert "| td3_seed2 | 0 (running, of 20) |" in summary
-    assert "| TD3 (the paper's setting) | 2 (+1 running, not counted) | 2200.00 +- 424.26 | 2000.00 +- 141.42 | 1334.00 +- 282.37 | 1/2 runs, mean step 10 |" in summary
-    assert "| DDPG-style (`--policy DDPG`: one critic, no smoothing, no delay) | 0 (all still running) | 800.00 so far | 800.00 so far | 400.00 so far | 0/1 runs |" in summary
-    assert "| no twin critic (`--no-twin`) | 1 | 1200.00 | 1100.00 | 766.67 | 0/1 runs |" in summary  # no "+- 0.00"
+    assert (
+        "| TD3 (the paper's setting) | 2 (+1 running, not counted) | 2200.00 +- 424.26 | 2000.00 +- 141.42 | 1334.00 +- 282.37 | 1/2 runs, mean step 10 |"
+        in summary
+    )
+    assert (
+        "| DDPG-style (`--policy DDPG`: one critic, no smoothing, no delay) | 0 (all still running) | 800.00 so far | 800.00 so far | 400.00 so far | 0/1 runs |"
+        in summary
+    )
+    assert (
+        "| no twin critic (`--no-twin`) | 1 | 1200.00 | 1100.00 | 766.67 | 0/1 runs |" in summary
+    )  # no "+- 0.00"
     assert "| nodelay_seed0 | 20 | 1400.00 (14) | 0.00 | 900.00 |" in summary  # (600+...+1400+0)/10
     assert "| the paper (one seed) | 1 | 2364.48 (near step 450,323) | 2271.71 | - | - |" in summary
     text = readme.read_text()
-    assert text.startswith("intro\n") and text.endswith("rest\n") and "old" not in text and "td3_seed1" in text
+    assert (
+        text.startswith("intro\n") and text.endswith("rest\n") and "old" not in text and "td3_seed1" in text
+    )
     from PIL import Image
-    assert Image.open(os.path.join(out, "ablations.png")).size == (3 * 440, 340)  # one panel per ablation: 3 here
-    first = {n: open(os.path.join(out, n), "rb").read() for n in ("summary.md", "ant_td3.png", "ablations.png")}
+
+    assert Image.open(os.path.join(out, "ablations.png")).size == (
+        3 * 440,
+        340,
+    )  # one panel per ablation: 3 here
+    first = {
+        n: open(os.path.join(out, n), "rb").read() for n in ("summary.md", "ant_td3.png", "ablations.png")
+    }
     assert plot_results.main(["--runs", runs, "--out", out, "--readme", str(readme)]) == 0
     assert {n: open(os.path.join(out, n), "rb").read() for n in first} == first
 

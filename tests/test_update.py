@@ -1,4 +1,5 @@
 """The TD3 update's math on tiny hand-made networks and batches, and the replay buffer's ring."""
+
 import numpy as np
 import pytest
 import torch
@@ -38,7 +39,9 @@ def test_target_takes_the_minimum_of_the_twin_targets(q1, q2):
 
 def test_one_critic_without_twin():
     agent = tiny_agent(twin=False, discount=0.5)
-    assert agent.n_critics == 1 and set(agent.critic.p) == {f"l{i}.{k}" for i in (1, 2, 3) for k in ("weight", "bias")}
+    assert agent.n_critics == 1 and set(agent.critic.p) == {
+        f"l{i}.{k}" for i in (1, 2, 3) for k in ("weight", "bias")
+    }
     set_constant(agent.critic_target, 4.0)
     torch.testing.assert_close(agent.td_target(*batch(r=1.0)), torch.full((8, 1), 3.0))
 
@@ -51,10 +54,10 @@ def test_not_done_zero_cuts_the_bootstrap():
 
 def test_target_noise_is_clipped_and_the_target_action_clamped():
     agent = tiny_agent(policy_noise=100.0, noise_clip=0.5)
-    set_constant(agent.actor_target, 0.0)           # actor_target(s') = tanh(0) = 0: a~ is the clipped noise
+    set_constant(agent.actor_target, 0.0)  # actor_target(s') = tanh(0) = 0: a~ is the clipped noise
     a2 = agent.target_action(torch.randn(4000, 2))
     assert a2.min().item() == -0.5 and a2.max().item() == 0.5
-    set_constant(agent.actor_target, 3.0)           # tanh(3) = 0.995: + noise up to 0.5 must be clamped to 1
+    set_constant(agent.actor_target, 3.0)  # tanh(3) = 0.995: + noise up to 0.5 must be clamped to 1
     a2 = agent.target_action(torch.randn(4000, 2))
     assert a2.max().item() == 1.0 and a2.min().item() == pytest.approx(np.tanh(3.0) - 0.5, abs=1e-6)
 
@@ -68,7 +71,10 @@ def test_noise_and_bounds_scale_with_an_asymmetric_action_space():
 
 
 def flats(agent):
-    return {name: getattr(agent, name).flat.clone() for name in ("actor", "critic", "actor_target", "critic_target")}
+    return {
+        name: getattr(agent, name).flat.clone()
+        for name in ("actor", "critic", "actor_target", "critic_target")
+    }
 
 
 def test_actor_and_targets_change_only_every_policy_freq_th_update_critics_every_update():
@@ -117,11 +123,11 @@ def test_buffer_wraps_at_capacity_and_samples_only_filled_rows():
         buf.add([k], [0.5], float(k), 1.0, [k + 1])
     assert buf.size == 3
     _, s, a, r, nd, s2 = buf.sample(2000)
-    assert set(s[:, 0].tolist()) == {0.0, 1.0, 2.0}          # all filled rows, nothing else
+    assert set(s[:, 0].tolist()) == {0.0, 1.0, 2.0}  # all filled rows, nothing else
     torch.testing.assert_close(s2, s + 1)
     assert bool((a == 0.5).all()) and bool((nd == 1).all()) and torch.equal(r, s)
     for k in range(3, 7):
         buf.add([k], [0.5], float(k), 0.0 if k == 6 else 1.0, [k + 1])
     assert (buf.count, buf.size) == (7, 5)
-    assert buf.rows[:, 0].tolist() == [5.0, 6.0, 2.0, 3.0, 4.0]   # transitions 5 and 6 replaced 0 and 1
+    assert buf.rows[:, 0].tolist() == [5.0, 6.0, 2.0, 3.0, 4.0]  # transitions 5 and 6 replaced 0 and 1
     assert set(buf.sample(2000)[1][:, 0].tolist()) == {2.0, 3.0, 4.0, 5.0, 6.0}
