@@ -20,15 +20,10 @@ import sys
 
 import numpy as np
 
+from sweep import VARIANTS
+
 PAPER = {"max": 2364.48, "max_step": 450323, "final": 2271.71, "after_random": 139.58}
-GROUP_TITLES = {
-    "td3": "TD3 (the paper's setting)",
-    "ddpg": "DDPG-style (`--policy DDPG`: one critic, no smoothing, no delay)",
-    "notwin": "no twin critic (`--no-twin`)",
-    "nosmooth": "no target policy smoothing (`--policy_noise 0`)",
-    "nodelay": "no delayed policy updates (`--policy_freq 1`)",
-    "buffer20k": "the paper's STEP 1 replay memory (`--buffer_size 20000`)",
-}
+GROUP_TITLES = {name: title for name, (_, title) in VARIANTS.items()}  # sweep.py's variant table
 LAST = 10  # evaluations averaged for the "last 10" column: one evaluation alone is noisy (see buffer20k)
 MARK_START, MARK_END = "<!-- summary:start -->", "<!-- summary:end -->"
 

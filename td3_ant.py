@@ -160,11 +160,11 @@ def init_critics(obs_dim: int, act_dim: int, hidden: tuple, n: int, device) -> d
 
 
 def hidden_layers(p: dict, x: torch.Tensor, first: int) -> torch.Tensor:
-    """Layers l<first> and l<first+1>, each linear -> ReLU. They compute in their weights' dtype (fp32, or
-    bfloat16 copies under --precision bf16: `in_precision`) and hand fp32 to the last layer."""
-    w = p[f"l{first}.weight"]
-    h = F.relu(F.linear(x.to(w.dtype), w, p[f"l{first}.bias"]))
-    return F.relu(F.linear(h, p[f"l{first + 1}.weight"], p[f"l{first + 1}.bias"])).float()
+    """Layers l<first> and l<first+1>, each linear -> ReLU. The middle product (400 x 300, 85% of the
+    network's work) runs in its weight's dtype: fp32, or bfloat16 under --precision bf16 (`in_precision`)."""
+    h = F.relu(F.linear(x, p[f"l{first}.weight"], p[f"l{first}.bias"]))
+    w = p[f"l{first + 1}.weight"]
+    return F.relu(F.linear(h.to(w.dtype), w, p[f"l{first + 1}.bias"])).float()
 
 
 def actor_forward(p: dict, s: torch.Tensor, scale: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
@@ -177,6 +177,16 @@ def critic_forward(p: dict, sa: torch.Tensor, c: int = 0) -> torch.Tensor:
     """Critic c on (state, action) concatenated at the first layer: 400 -> ReLU -> 300 -> ReLU -> 1."""
     h = hidden_layers(p, sa, 3 * c + 1)
     return F.linear(h, p[f"l{3 * c + 3}.weight"], p[f"l{3 * c + 3}.bias"])
+
+
+def in_precision(p: dict, dtype: torch.dtype) -> dict:
+    """The parameters as the products use them: themselves in fp32; for bf16, the middle layers (l2, l5)
+    cast once per use (differentiably: their gradients reach the fp32 weights). The first layers stay fp32
+    (their products, 36 inputs deep, are no faster in bfloat16), and so do the last: Q values of several
+    hundred need more than bfloat16's 8-bit mantissa (steps of 2 at Q = 300)."""
+    if dtype == torch.float32:
+        return p
+    return {k: v.to(dtype) if k.startswith(("l2.", "l5.")) else v for k, v in p.items()}
 
 
 # ============================================================================ TD3
@@ -206,13 +216,8 @@ class TD3:
         s = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
         return actor_forward(self.net(self.actor), s, self.scale, self.shift)[0].cpu().numpy()
 
-    def net(self, params: FlatParams, weight_grads: bool = True) -> dict:
-        """A network's parameters as the products use them: themselves in fp32; under --precision bf16,
-        one cast of the whole flat tensor per use (FlatParams.cast), not one per product."""
-        if self.dtype == torch.float32:
-            return params.p
-        with torch.set_grad_enabled(weight_grads and torch.is_grad_enabled()):
-            return params.cast(self.dtype)
+    def net(self, params: FlatParams) -> dict:
+        return in_precision(params.p, self.dtype)
 
     @torch.no_grad()
     def target_action(self, s2: torch.Tensor) -> torch.Tensor:
@@ -249,12 +254,9 @@ class TD3:
         if self.updates % self.cfg.policy_freq == 0:
             # delayed policy update: the actor maximises Q1(s, actor(s))
             pi = actor_forward(self.net(self.actor), s, self.scale, self.shift)
-            critic = self.net(self.critic, weight_grads=False)  # gradients reach pi, not the critic
-            actor_loss = -critic_forward(critic, torch.cat((s, pi), 1), 0).mean()
+            actor_loss = -critic_forward(self.net(self.critic), torch.cat((s, pi), 1), 0).mean()
             self.actor.grad.zero_()
-            actor_loss.backward(
-                inputs=self.actor.leaves(self.dtype)
-            )  # no weight gradients through the critic
+            actor_loss.backward(inputs=self.actor.leaves())  # no weight gradients through the critic
             self.actor_opt.step()
             # the targets follow slowly: theta' <- tau * theta + (1 - tau) * theta'
             with torch.no_grad():
@@ -328,23 +330,8 @@ class FlatParams:
                 self.p[name] = torch.nn.Parameter(view)  # shares the flat storage
                 self.p[name].grad = grad
 
-    def leaves(self, dtype=torch.float32) -> list[torch.Tensor]:
-        """What autograd differentiates: the views in fp32, the flat tensor itself when cast (`cast`)."""
-        return list(self.p.values()) if dtype == torch.float32 else [self.flat]
-
-    def cast(self, dtype: torch.dtype) -> dict[str, torch.Tensor]:
-        """The hidden layers as `dtype` views of one cast of the flat tensor, the last layers (l3, l6) as
-        fp32 views: Q values of several hundred need more than bfloat16's 8-bit mantissa (steps of 2 at
-        Q = 300), and those products are tiny. Differentiable: split's backward is one concatenation."""
-        if not self.flat.requires_grad and self.grad is not None:
-            self.flat.requires_grad_(True)  # autograd accumulates into flat.grad, Adam's gradient
-        sizes = [math.prod(shape) for shape in self.shapes.values()]
-        low, full = (
-            dict(zip(self.shapes, x.split_with_sizes(sizes), strict=True))
-            for x in (self.flat.to(dtype), self.flat)
-        )
-        last = lambda k: int(k[1 : k.index(".")]) % 3 == 0  # noqa: E731
-        return {k: (full if last(k) else low)[k].view(shape) for k, shape in self.shapes.items()}
+    def leaves(self) -> list[torch.Tensor]:
+        return list(self.p.values())
 
     def frozen_copy(self) -> FlatParams:
         return FlatParams({k: v.detach().clone() for k, v in self.p.items()}, trainable=False)
@@ -440,8 +427,8 @@ def evaluate(actor_flat, shapes, env_id, seed, episodes, precision="fp32", video
     """Mean return of the deterministic actor (no noise) over `episodes` episodes of a fresh env seeded
     seed + 100. Depends only on its arguments, so it gives the same number in any process.
     With `video`, every VIDEO_EVERY-th frame of the first `video_steps` steps goes to a GIF."""
-    actor = FlatParams(views(actor_flat, shapes), trainable=False)  # the snapshot, as the run acts with it
-    actor = actor.cast(torch.bfloat16) if precision == "bf16" else actor.p
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float32  # as the run acts
+    actor = in_precision(views(actor_flat, shapes), dtype)  # the snapshot itself, viewed as the actor
     env, obs = fresh_env(env_id, seed + 100, render_mode="rgb_array" if video else None)
     low, high = (
         torch.as_tensor(b, dtype=torch.float32) for b in (env.action_space.low, env.action_space.high)
@@ -684,7 +671,12 @@ def _test_hook(where: str, n: int, pid: int | None = None) -> None:
     """For the kill tests: TD3_ANT_TEST_SIGNAL=KILL@step:N sends this process SIGKILL as the loop reaches
     step N; KILL@write:N inside its N-th atomic write (temp file complete, not yet renamed); KILL@worker:N
     kills the evaluation worker at step N; TERM@, INT@ and STOP@ send those signals. Unset: nothing happens."""
-    if _hooks["signal"] and _hooks["signal"].split("@")[1] == f"{where}:{n}":
+    once = os.environ.get(
+        "TD3_ANT_TEST_SIGNAL_ONCE", ""
+    )  # a file: the signal is sent only while it is absent
+    if _hooks["signal"] and _hooks["signal"].split("@")[1] == f"{where}:{n}" and not os.path.exists(once):
+        if once:
+            open(once, "w").close()
         os.kill(pid or os.getpid(), getattr(signal, "SIG" + _hooks["signal"].split("@")[0]))
 
 

@@ -39,10 +39,10 @@ def test_bf16_updates_stay_close_to_fp32_from_the_same_weights_and_batches():
     assert not torch.equal(fp32.critic.flat, bf16.critic.flat)  # bf16 really computed in bfloat16
 
 
-def test_last_layers_stay_fp32_and_hidden_layers_are_bfloat16():
-    p = agent("bf16").critic.cast(torch.bfloat16)
-    assert {k: v.dtype for k, v in p.items() if k.startswith(("l3.", "l6."))} == {
-        k: torch.float32 for k in ("l3.weight", "l3.bias", "l6.weight", "l6.bias")
-    }
-    assert all(v.dtype == torch.bfloat16 for k, v in p.items() if not k.startswith(("l3.", "l6.")))
+def test_only_the_middle_layers_compute_in_bfloat16():
+    p = td3_ant.in_precision(agent("bf16").critic.p, torch.bfloat16)
+    middle = {k for k in p if k.startswith(("l2.", "l5."))}
+    assert middle == {"l2.weight", "l2.bias", "l5.weight", "l5.bias"}
+    assert {k for k, v in p.items() if v.dtype == torch.bfloat16} == middle  # first and last layers: fp32
+    assert td3_ant.in_precision(agent("fp32").critic.p, torch.float32) is not None
     assert td3_ant.Config().precision == "fp32"

@@ -3,6 +3,7 @@
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 import torch
@@ -61,17 +62,16 @@ def test_two_runs_started_together_one_runs_the_other_is_refused_naming_the_owne
 def test_resume_beside_a_live_run_is_refused_and_a_sigkilled_owner_leaves_no_lock(tmp_path):
     out = str(tmp_path / "run")
     owner = subprocess.Popen([sys.executable, SCRIPT, *TINY, "--out", out], cwd=ROOT,
-                             env=hook_env("STOP@step:1200"), stdout=subprocess.PIPE, text=True)  # fmt: skip
-    for line in owner.stdout:  # the owner stops itself at step 1200 and waits there (SIGSTOP)
-        if line.startswith("# checkpoint at step"):
-            break
-    while open(f"/proc/{owner.pid}/stat").read().split(") ")[1][0] != "T":
-        pass  # stopped at its step: now it holds the run, doing nothing
-    r = run_cli(*TINY, "--out", out, "--resume")
+                             env=hook_env("STOP@step:1200"), stdout=subprocess.DEVNULL)  # fmt: skip
+    while open(f"/proc/{owner.pid}/stat").read().rsplit(") ", 1)[1][0] != "T":  # it stops itself at step 1200
+        assert owner.poll() is None, "the run ended before its step 1200"
+        time.sleep(0.05)
+    assert td3_ant.read_checkpoint(os.path.join(out, "checkpoints", NAME, "state.pt"))["t"] > 0
+    r = run_cli(*TINY, "--out", out, "--resume")  # beside the live owner, which holds the run
     assert r.returncode == 2 and f"in use by process {owner.pid}" in r.stderr, r.stderr
     owner.kill()
     owner.wait()
-    r = run_cli(*TINY, "--out", out, "--resume")
+    r = run_cli(*TINY, "--out", out, "--resume")  # the lock died with it
     assert r.returncode == 0, r.stderr
     assert [s for s, _ in rewards(out)] == [0, 500, 1000, 1500, 2000]
 
