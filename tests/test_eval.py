@@ -77,3 +77,15 @@ def test_video_renders_a_gif_of_the_episode(saved, tmp_path):
 def test_eval_only_without_a_model_is_refused(tmp_path):
     r = run_cli("--out", str(tmp_path), "--load_model", "default", "--eval_only")
     assert r.returncode == 2 and "--load_model: no actor file" in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_load_model_starts_a_run_from_the_saved_weights(saved, tmp_path):
+    out = str(tmp_path / "run")
+    prefix = os.path.join(saved, "models", "TD3_AntBulletEnv-v0_0")
+    r = run_cli(*TINY_RUN, "--out", out, "--load_model", prefix)
+    assert r.returncode == 0, r.stderr
+    with open(os.path.join(saved, "results", "TD3_AntBulletEnv-v0_0.csv")) as f:
+        last = f.read().splitlines()[-1].split(",")[1]
+    with open(os.path.join(out, "results", "TD3_AntBulletEnv-v0_0.csv")) as f:
+        first = f.read().splitlines()[1].split(",")[1]
+    assert first == last  # its step-0 evaluation is the loaded actor's

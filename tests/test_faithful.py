@@ -21,6 +21,7 @@ def test_fast_update_matches_the_plain_reference_weight_for_weight():
                 fast.critic.p[f"l{3 * c + int(layer[1])}.{kind}"].copy_(v)
         fast.actor_target.flat.copy_(fast.actor.flat)
         fast.critic_target.flat.copy_(fast.critic.flat)
+    initial = {name: getattr(fast, name).flat.clone() for name in ("actor_target", "critic_target")}
     gen = torch.Generator().manual_seed(2)
     for u in range(7):  # three delayed actor steps among them
         s, a, s2 = (
@@ -38,8 +39,14 @@ def test_fast_update_matches_the_plain_reference_weight_for_weight():
         ref = torch.cat([p.detach().reshape(-1) for p in module_params])
         torch.testing.assert_close(mine, ref, rtol=0, atol=1e-5)
 
+    def moved_alike(name, module_params):
+        """A target moves ~5e-6 per Polyak step: compare its displacement, to 1e-7 (a tau off by 2% fails)."""
+        ref = torch.cat([p.detach().reshape(-1) for p in module_params]) - initial[name]
+        mine = getattr(fast, name).flat - initial[name]
+        torch.testing.assert_close(mine, ref, rtol=0, atol=1e-7)
+        assert ref.abs().max() > 1e-6  # it did move
+
     close(fast.actor.flat, plain.actor.parameters())
-    close(fast.actor_target.flat, plain.actor_target.parameters())
     close(fast.critic.flat, [*plain.critic1.parameters(), *plain.critic2.parameters()])
-    close(fast.critic_target.flat, [*plain.critic1_target.parameters(), *plain.critic2_target.parameters()])
-    assert not torch.equal(fast.actor_target.flat, fast.actor.flat)  # the targets did move, and lag
+    moved_alike("actor_target", plain.actor_target.parameters())
+    moved_alike("critic_target", [*plain.critic1_target.parameters(), *plain.critic2_target.parameters()])

@@ -1,0 +1,90 @@
+"""What the README promises and the other files do not check."""
+
+import contextlib
+import io
+import os
+import re
+import shutil
+
+import numpy as np
+import torch
+
+import plot_results
+import td3_ant
+from conftest import ROOT, TINY, csv_rows, run_cli
+
+
+def main_in_process(argv):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = td3_ant.main([str(a) for a in argv])
+    return code, out.getvalue(), err.getvalue()
+
+
+def test_an_evaluation_that_raises_is_exit_1_with_one_line_and_its_traceback_in_the_log(tmp_path):
+    # Terminating-v0 is registered in this process only (conftest): the spawned worker cannot make it
+    out = tmp_path / "run"
+    argv = ["--env", "Terminating-v0", "--max_timesteps", "20", "--start_timesteps", "10", "--eval_freq", "10",
+            "--batch_size", "4", "--hidden", "4", "3", "--eval_episodes", "1", "--out", out]  # fmt: skip
+    code, _, err = main_in_process(argv)
+    assert code == 1
+    assert re.fullmatch(r"td3_ant.py: error: the evaluation of step 0 failed: UsageError: unknown --env "
+                        r"'Terminating-v0'; the last checkpoint is kept in .*\n", err), err  # fmt: skip
+    log = (out / "results" / "TD3_Terminating-v0_0.log").read_text()
+    assert "# Traceback (most recent call last):" in log and "make_env" in log
+
+
+def test_a_non_finite_action_stops_the_run_with_exit_3():
+    run = td3_ant.Run(
+        td3_ant.Config(env="Pendulum-v1", twin=True, policy_noise=0.2, policy_freq=2), torch.device("cpu")
+    )
+    run.t = 41
+    try:
+        run.finite_action(np.array([np.nan], dtype=np.float32))
+    except td3_ant.DivergedError as e:
+        assert (
+            str(e).startswith("non-finite action at step 42; the last good checkpoint is kept in")
+            and e.code == 3
+        )
+    else:
+        raise AssertionError("a NaN action passed")
+
+
+def test_denormals_are_flushed_where_the_run_computes():
+    td3_ant.configure_torch(1)
+    assert torch.tensor(1e-39) * torch.tensor(1.0) == 0  # a denormal: flushed to zero
+
+
+def test_exploration_stays_inside_the_action_bounds_and_uses_all_of_them(tmp_path):
+    """Pendulum's torque is in [-2, 2]: random steps and actor + noise are clipped to it, not to tanh's +-1."""
+    cfg = td3_ant.Config(env="Pendulum-v1", max_timesteps=400, start_timesteps=200, eval_freq=400, eval_episodes=1,
+                         batch_size=16, hidden=(8, 8), twin=True, policy_noise=0.2, policy_freq=2, async_eval=False,
+                         save_model=False, out=str(tmp_path), expl_noise=2.0)  # fmt: skip
+    run = td3_ant.Run(cfg, torch.device("cpu"))
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert td3_ant.run_training(run) == 0
+    actions = run.buffer.split(run.buffer.rows[:400])[2][:, 0]
+    for part in (actions[:200], actions[200:]):  # random actions, then actor + noise
+        assert part.min() >= -2 and part.max() <= 2 and part.abs().max() > 1.5
+    assert (actions[200:].abs() == 2).any()  # the noisy actions were clipped at the bounds
+
+
+def test_no_save_model_writes_no_models_and_wall_seconds_grow(tmp_path):
+    out = str(tmp_path / "run")
+    assert run_cli(*TINY, "--max_timesteps", "1000", "--out", out, "--no-save_model").returncode == 0
+    assert not os.path.exists(os.path.join(out, "models"))
+    walls = [r["wall_seconds"] for r in csv_rows(out)]
+    assert all(re.fullmatch(r"\d+\.\d{3}", w) for w in walls)
+    assert [float(w) for w in walls] == sorted(float(w) for w in walls) and float(walls[-1]) > 0
+
+
+def test_plot_results_regenerates_the_committed_tables(tmp_path):
+    results = tmp_path / "results.md"
+    shutil.copy(os.path.join(ROOT, "docs", "results.md"), results)
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert plot_results.main(["--runs", os.path.join(ROOT, "results", "runs"), "--out", str(tmp_path),
+                                  "--readme", str(results)]) == 0  # fmt: skip
+    with open(os.path.join(ROOT, "results", "summary.md")) as f:
+        assert (tmp_path / "summary.md").read_text() == f.read()
+    with open(os.path.join(ROOT, "docs", "results.md")) as f:
+        assert results.read_text() == f.read()
