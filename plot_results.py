@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Summarize the committed runs: tables and plots made from their CSVs and logs alone.
 
+    python plot_results.py --run DIR       # one run's evaluations, critic loss and Q: DIR/results/<run>.png
     python plot_results.py                 # reads results/runs/*, writes results/summary.md, the PNGs,
                                            # and the tables between the summary markers of docs/results.md
 
@@ -29,7 +30,9 @@ MARK_START, MARK_END = "<!-- summary:start -->", "<!-- summary:end -->"
 
 
 def read_run(folder: str) -> dict | None:
-    csvs = sorted(glob.glob(os.path.join(folder, "results", "*.csv")))
+    csvs = sorted(
+        p for p in glob.glob(os.path.join(folder, "results", "*.csv")) if not p.endswith("_train.csv")
+    )
     if not csvs:
         return None
     with open(csvs[0]) as f:
@@ -252,12 +255,49 @@ def replace_between_markers(path: str, text: str) -> None:
         f.write(head + MARK_START + "\n" + text + MARK_END + tail)
 
 
+def plot_run(folder: str) -> int:
+    """One run, finished or still going: its evaluation curve, critic loss and mean Q over steps, into
+    <folder>/results/<run>.png."""
+    csvs = sorted(
+        p for p in glob.glob(os.path.join(folder, "results", "*.csv")) if not p.endswith("_train.csv")
+    )
+    if not csvs:
+        sys.stderr.write(f"plot_results.py: error: no run CSV under {folder}/results\n")
+        return 2
+    with open(csvs[0]) as f:
+        evals = [(int(r["timesteps"]), float(r["avg_reward"])) for r in csv.DictReader(f)]
+    train = []
+    if os.path.exists(csvs[0][:-4] + "_train.csv"):
+        with open(csvs[0][:-4] + "_train.csv") as f:
+            train = [r for r in csv.DictReader(f) if r["critic_loss"]]
+    plt, fig, axes = new_figure(nrows=3, figsize=(8, 7.5), sharex=True)
+    for ax, (label, xs, ys) in zip(axes, (
+        ("average evaluation reward", *zip(*evals)),
+        ("critic loss (mean per interval)", [int(r["timesteps"]) for r in train], [float(r["critic_loss"]) for r in train]),
+        ("mean Q1(s, a)", [int(r["timesteps"]) for r in train], [float(r["q_mean"]) for r in train]),
+    )):  # fmt: skip
+        ax.plot(xs, ys, color="C0", linewidth=1.2)
+        ax.set_ylabel(label, fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("environment steps")
+    name = os.path.basename(csvs[0])[:-4]
+    axes[0].set_title(f"{name} ({os.path.basename(os.path.abspath(folder))})")
+    save(plt, fig, csvs[0][:-4] + ".png")
+    print(f"wrote {csvs[0][:-4]}.png")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--run", default="", help="plot this one run folder (evaluations, critic loss, Q) instead"
+    )
     parser.add_argument("--runs", default="results/runs", help="folder of run folders")
     parser.add_argument("--out", default="results", help="where summary.md and the PNGs go")
     parser.add_argument("--readme", default="docs/results.md", help="file whose summary section is rewritten")
     args = parser.parse_args(argv)
+    if args.run:
+        return plot_run(args.run)
     runs = [r for r in (read_run(d) for d in sorted(glob.glob(os.path.join(args.runs, "*")))) if r]
     if not runs:
         sys.stderr.write(f"plot_results.py: error: no run CSVs under {args.runs}\n")

@@ -66,3 +66,17 @@ def test_statistics_and_reproducible_files(tmp_path):
 def test_no_runs_is_an_error(tmp_path, capsys):
     assert plot_results.main(["--runs", str(tmp_path), "--out", str(tmp_path / "o"), "--readme", "none"]) == 2
     assert "no run CSVs" in capsys.readouterr().err
+
+
+def test_one_run_picture_from_its_csvs(tmp_path):
+    write_run(str(tmp_path), "td3_seed0", [(0, 1.0, 0.1), (10, 25.0, 6.0), (20, 21.0, 12.0)])
+    prefix = tmp_path / "td3_seed0" / "results" / "TD3_AntBulletEnv-v0_0"
+    with open(f"{prefix}_train.csv", "w") as f:
+        f.write(
+            "timesteps,critic_loss,actor_loss,q_mean,steps_per_s\n0,,,,\n10,0.5,-1.0,1.0,100.0\n20,0.4,-2.0,2.0,90.0\n"
+        )
+    assert plot_results.main(["--run", str(tmp_path / "td3_seed0")]) == 0
+    from PIL import Image
+
+    assert Image.open(f"{prefix}.png").size == (800, 750)  # three panels: evaluations, critic loss, Q
+    assert plot_results.main(["--run", str(tmp_path / "nothing")]) == 2
