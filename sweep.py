@@ -238,7 +238,7 @@ def launch(todo: list[Job], args, argv: list[str]) -> int:
         s: signal.signal(s, lambda signum, _: stop.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)
     }
     start, pending, tty = time.monotonic(), list(refs), sys.stdout.isatty()
-    shown = 0
+    shown, next_print = 0, start
     try:
         while pending and not stop:
             _, pending = ray.wait(pending, timeout=2.0, num_returns=len(pending))
@@ -246,8 +246,9 @@ def launch(todo: list[Job], args, argv: list[str]) -> int:
             if tty:
                 sys.stdout.write(("\x1b[F" * shown) + "".join(line + "\x1b[K\n" for line in lines))
                 shown = len(lines)
-            elif int(time.monotonic() - start) % 60 < 2:
+            elif time.monotonic() >= next_print:  # not a terminal: plain lines, once a minute
                 print("\n".join(lines))
+                next_print += 60
             sys.stdout.flush()
         if stop:
             for ref in pending:

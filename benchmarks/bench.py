@@ -30,8 +30,8 @@ from plain_td3 import NumpyBuffer, PlainTD3  # noqa: E402
 OBS, ACT, BATCH, FILLED = 28, 8, 100, 100_000  # AntBulletEnv-v0's sizes, Table 1's batch
 
 
-def project_update():
-    cfg = td3_ant.Config(twin=True, policy_noise=0.2, policy_freq=2)
+def project_update(precision="fp32"):
+    cfg = td3_ant.Config(twin=True, policy_noise=0.2, policy_freq=2, precision=precision)
     agent = td3_ant.TD3(OBS, ACT, -np.ones(ACT), np.ones(ACT), cfg, torch.device("cpu"))
     buf = td3_ant.ReplayBuffer(OBS, ACT, 1_000_000, torch.device("cpu"))
     buf.rows[:FILLED] = torch.randn(FILLED, buf.width)
@@ -95,7 +95,7 @@ def env_steps_per_s(n=3000):
     return rate
 
 
-def end_to_end_steps_per_s(async_eval: bool, start=1000, eval_freq=5000):
+def end_to_end_steps_per_s(async_eval: bool, start=1000, eval_freq=5000, precision="fp32", episodes=10):
     """td3_ant.py's own loop with the paper's evaluations (10 episodes every 5000 steps), learning phase only:
     steps/s between the evaluations at eval_freq and 2 * eval_freq, the evaluation at eval_freq included
     (in the worker process beside training, or in-process)."""
@@ -112,6 +112,8 @@ def end_to_end_steps_per_s(async_eval: bool, start=1000, eval_freq=5000):
             policy_freq=2,
             async_eval=async_eval,
             threads=torch.get_num_threads(),
+            precision=precision,
+            eval_episodes=episodes,
         )
         run = td3_ant.Run(cfg, torch.device("cpu"))
         with open(os.devnull, "w") as quiet:
@@ -148,6 +150,25 @@ def trained_update_ms(checkpoint, n=300):
     return st["t"], out[True], out[False]
 
 
+def precision_line(updates: int, rounds: int) -> str:
+    """--precision fp32 against bf16 on one thread: the update, its products, and the learning phase end to
+    end without evaluations (one 1-episode evaluation in the timed interval, in the worker)."""
+    fp32, bf16 = project_update("fp32"), project_update("bf16")
+    ms_per_call(fp32, 30), ms_per_call(bf16, 30)
+    t32, t16 = [], []
+    for _ in range(rounds):
+        t32.append(ms_per_call(fp32, updates))
+        t16.append(ms_per_call(bf16, updates))
+    a, b = np.median(t32), np.median(t16)
+    (mm32, _), (mm16, _) = matmul_ms(fp32), matmul_ms(bf16)
+    e32, e16 = (end_to_end_steps_per_s(True, precision=p, episodes=1) for p in ("fp32", "bf16"))
+    return (
+        f"1 thread, {td3_ant.bf16_support()}: update fp32 {a:.2f} ms, bf16 {b:.2f} ms ({a / b:.2f}x; products "
+        f"{mm32:.2f} -> {mm16:.2f} ms) | learning phase end to end: fp32 {e32:.0f} steps/s, bf16 {e16:.0f} "
+        f"({e16 / e32:.2f}x)"
+    )
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
@@ -160,7 +181,9 @@ def main():
         "update on its trained weights, denormals flushed and not",
     )
     args = parser.parse_args()
-    print(f"torch {torch.__version__}, {os.cpu_count()} CPUs; batch {BATCH}, 400-300 networks, Ant sizes")
+    print(
+        f"{td3_ant.cpu_model()}; torch {torch.__version__}, {os.cpu_count()} CPUs; batch {BATCH}, 400-300, Ant sizes"
+    )
     print(f"env only: AntBulletEnv-v0 {env_steps_per_s():.0f} steps/s (random actions)")
     for threads in map(int, args.threads.split(",")):
         td3_ant.configure_torch(threads)
@@ -184,8 +207,9 @@ def main():
             f"paper's evaluations included: {e2e:.0f} steps/s with the evaluation worker, {e2e_inline:.0f} with "
             "--no-async_eval"
         )
+    td3_ant.configure_torch(1)
+    print(precision_line(args.updates, args.rounds))
     if args.checkpoint:
-        td3_ant.configure_torch(1)
         step, flushed, raw = trained_update_ms(args.checkpoint)
         print(
             f"trained weights (step {step}), 1 thread: td3_ant update {flushed:.2f} ms with denormals flushed, "
