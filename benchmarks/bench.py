@@ -169,6 +169,21 @@ def precision_line(updates: int, rounds: int) -> str:
     )
 
 
+def profile_updates(n=100):
+    """Where one update's time goes, fp32 and bf16, 1 thread: the torch profiler's top operators."""
+    from torch.profiler import profile
+
+    print(f"{td3_ant.cpu_model()}; {td3_ant.bf16_support()}")
+    for precision in ("fp32", "bf16"):
+        fn = project_update(precision)
+        ms_per_call(fn, 30)
+        with profile() as prof:
+            for _ in range(n):
+                fn()
+        print(f"--precision {precision}, {n} updates:")
+        print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=12))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
@@ -180,7 +195,13 @@ def main():
         help="a run's checkpoints/<run>/state.pt: also time the "
         "update on its trained weights, denormals flushed and not",
     )
+    parser.add_argument(
+        "--profile", action="store_true", help="only: the operator profile of the fp32 and bf16 updates"
+    )
     args = parser.parse_args()
+    if args.profile:
+        td3_ant.configure_torch(1)
+        return profile_updates()
     print(
         f"{td3_ant.cpu_model()}; torch {torch.__version__}, {os.cpu_count()} CPUs; batch {BATCH}, 400-300, Ant sizes"
     )
