@@ -671,9 +671,7 @@ def _test_hook(where: str, n: int, pid: int | None = None) -> None:
     """For the kill tests: TD3_ANT_TEST_SIGNAL=KILL@step:N sends this process SIGKILL as the loop reaches
     step N; KILL@write:N inside its N-th atomic write (temp file complete, not yet renamed); KILL@worker:N
     kills the evaluation worker at step N; TERM@, INT@ and STOP@ send those signals. Unset: nothing happens."""
-    once = os.environ.get(
-        "TD3_ANT_TEST_SIGNAL_ONCE", ""
-    )  # a file: the signal is sent only while it is absent
+    once = os.environ.get("TD3_ANT_TEST_SIGNAL_ONCE", "")  # a file: signal only while it is absent
     if _hooks["signal"] and _hooks["signal"].split("@")[1] == f"{where}:{n}" and not os.path.exists(once):
         if once:
             open(once, "w").close()

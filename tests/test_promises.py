@@ -88,3 +88,27 @@ def test_plot_results_regenerates_the_committed_tables(tmp_path):
         assert (tmp_path / "summary.md").read_text() == f.read()
     with open(os.path.join(ROOT, "docs", "results.md")) as f:
         assert results.read_text() == f.read()
+
+
+def test_the_evaluation_worker_ignores_ctrl_c_and_reports_a_failure_with_its_traceback():
+    import signal
+
+    snapshot = td3_ant.FlatParams(td3_ant.init_actor(3, 1, (4, 4), "cpu"), trainable=False)
+    job = (snapshot.flat, snapshot.shapes, "Pendulum-v1", 0, 1, "fp32")
+    ev = td3_ant.Evaluator(worker=True)
+    try:
+        ev.submit(0, job)
+        first = ev.results(block=True)  # the worker is up and evaluating
+        os.kill(ev.proc.pid, signal.SIGINT)  # what a Ctrl-C sends to the whole process group
+        ev.submit(1, job)
+        assert ev.results(block=True) == [(1, first[0][1])] and ev.proc.is_alive()
+        ev.submit(2, (*job[:2], "NoSuchEnv-v0", *job[3:]))
+        try:
+            ev.results(block=True)
+        except td3_ant.EvalError as e:
+            assert str(e) == "the evaluation of step 2 failed: UsageError: unknown --env 'NoSuchEnv-v0'"
+            assert "Traceback" in e.trace and "make_env" in e.trace
+        else:
+            raise AssertionError("a failing evaluation passed")
+    finally:
+        ev.close()
