@@ -79,11 +79,19 @@ def test_no_save_model_writes_no_models_and_wall_seconds_grow(tmp_path):
 
 
 def test_plot_results_regenerates_the_committed_tables(tmp_path):
+    """From the committed runs' files alone (a run still going beside the tests is not committed)."""
+    import subprocess
+
+    tracked = subprocess.run(["git", "ls-files", "results/runs"], cwd=ROOT, capture_output=True, text=True)
+    assert tracked.returncode == 0 and tracked.stdout
+    for path in tracked.stdout.split():
+        os.makedirs(tmp_path / os.path.dirname(path), exist_ok=True)
+        shutil.copy(os.path.join(ROOT, path), tmp_path / path)
     results = tmp_path / "results.md"
     shutil.copy(os.path.join(ROOT, "docs", "results.md"), results)
     with contextlib.redirect_stdout(io.StringIO()):
-        assert plot_results.main(["--runs", os.path.join(ROOT, "results", "runs"), "--out", str(tmp_path),
-                                  "--readme", str(results)]) == 0  # fmt: skip
+        runs = str(tmp_path / "results" / "runs")
+        assert plot_results.main(["--runs", runs, "--out", str(tmp_path), "--readme", str(results)]) == 0
     with open(os.path.join(ROOT, "results", "summary.md")) as f:
         assert (tmp_path / "summary.md").read_text() == f.read()
     with open(os.path.join(ROOT, "docs", "results.md")) as f:

@@ -10,7 +10,8 @@ import pytest
 from conftest import ROOT, TINY, hook_env, rewards, run_cli
 
 SWEEP = os.path.join(ROOT, "sweep.py")
-GRID = ["--variants", "td3", "nodelay", "--seeds", "0-1", "--num_cpus", "2", "--", *TINY]
+SHORT = [*TINY, "--max_timesteps", "1200", "--eval_freq", "400"]  # 1200 steps, evaluations at 0, 400, ...
+GRID = ["--variants", "td3", "nodelay", "--seeds", "0-1", "--num_cpus", "2", "--", *SHORT]
 
 
 def sweep(*args, env=None, timeout=600):
@@ -20,9 +21,9 @@ def sweep(*args, env=None, timeout=600):
 
 @pytest.fixture(scope="module")
 def grid(tmp_path_factory):
-    """The 2 x 2 grid, one run of it SIGKILLed once at step 1200 (the task is retried and resumes)."""
+    """The 2 x 2 grid, one run of it SIGKILLed once at step 900 (the task is retried and resumes)."""
     out = str(tmp_path_factory.mktemp("grid") / "runs")
-    env = hook_env("KILL@step:1200")
+    env = hook_env("KILL@step:900")
     env["TD3_ANT_TEST_SIGNAL_ONCE"] = str(tmp_path_factory.mktemp("once") / "fired")  # one process, once
     r = sweep("--out", out, *GRID, env=env)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -35,7 +36,7 @@ def test_the_grid_equals_the_same_runs_made_directly(grid, tmp_path):
     for variant, flags in (("td3", []), ("nodelay", ["--policy_freq", "1"])):
         for seed in (0, 1):
             direct = str(tmp_path / f"{variant}{seed}")
-            assert run_cli(*TINY, *flags, "--seed", seed, "--out", direct, "--no-async_eval").returncode == 0
+            assert run_cli(*SHORT, *flags, "--seed", seed, "--out", direct, "--no-async_eval").returncode == 0
             name = f"TD3_AntBulletEnv-v0_{seed}"
             assert rewards(os.path.join(out, f"{variant}_seed{seed}"), name) == rewards(direct, name)
     assert "grid done in" in stdout and "tables:" in stdout
@@ -46,7 +47,7 @@ def test_a_second_call_on_a_finished_grid_does_nothing_and_says_so(grid):
     start = time.monotonic()
     r = sweep("--out", out, *GRID)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.count("finished (2000 steps), skipped") == 4 and "starts" not in r.stdout
+    assert r.stdout.count("finished (1200 steps), skipped") == 4 and "starts" not in r.stdout
     assert time.monotonic() - start < 60  # no Ray is started for a finished grid
 
 
