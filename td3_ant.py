@@ -308,7 +308,7 @@ def train(run: Run) -> None:
             run.new_episode(fresh=saving)
 
 
-# ============================================================================ machinery
+# === machinery ==============================================================================
 # Nothing below changes what is computed: it stores, evaluates, logs, checkpoints and parses.
 
 
