@@ -14,6 +14,7 @@ checkpoint. On a cluster the runs write to --out, so every node needs it on a sh
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import fcntl
 import os
@@ -108,9 +109,10 @@ class Job:
         return f"{self.variant:>10} seed {self.seed}: {steps:>7}/{self.target} steps | last evaluation {avg} | {rate} | {eta}"
 
 
-def run_task(flags: list[str], lock: str) -> int:
+def run_task(flags: list[str], lock: str, stop_file: str) -> int:
     """In a Ray worker: wait until no process holds the run (a retry follows a lost worker only once its
-    td3_ant.py is gone), then run it, resuming when it has a checkpoint. Exit status 0, 130 or 143."""
+    td3_ant.py is gone), then run it, resuming when it has a checkpoint; when `stop_file` appears (the
+    sweep was stopped), SIGTERM it: it checkpoints and stops. Exit status 0, 130 or 143."""
     fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644) if os.path.isdir(os.path.dirname(lock)) else None
     if fd is not None:
         fcntl.flock(fd, fcntl.LOCK_EX)  # blocks while an old td3_ant.py of this run is alive
@@ -125,11 +127,14 @@ def run_task(flags: list[str], lock: str) -> int:
         stdout=subprocess.DEVNULL,
         preexec_fn=lambda: _die_with_parent(signal.SIGTERM),
     )
-    try:
-        code = proc.wait()
-    except KeyboardInterrupt:  # ray.cancel: the sweep was stopped; the run checkpoints and stops
-        proc.send_signal(signal.SIGTERM)
-        code = proc.wait()
+    code = None
+    while code is None:
+        try:
+            code = proc.wait(timeout=1.0)
+        except subprocess.TimeoutExpired:
+            if os.path.exists(stop_file):
+                proc.send_signal(signal.SIGTERM)
+                code = proc.wait()
     if code not in (0, 130, 143):
         raise RunDied(f"td3_ant.py exited {code} in {out}")
     return code
@@ -232,17 +237,21 @@ def launch(todo: list[Job], args, argv: list[str]) -> int:
             f"--address {args.address or '(local)'}: Ray did not start ({text[0] if text else type(e).__name__})"
         ) from None
     task = ray.remote(num_cpus=1, max_retries=3, retry_exceptions=[RunDied])(run_task)
-    refs = {task.remote(job.flags, job.paths.lock): job for job in todo}
+    stop_file = os.path.join(args.out, ".sweep-stop")  # on the shared --out: every node's tasks see it
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(stop_file)
+    refs = {task.remote(job.flags, job.paths.lock, stop_file): job for job in todo}
     stop = []
     previous = {
         s: signal.signal(s, lambda signum, _: stop.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)
     }
     start, pending, tty = time.monotonic(), list(refs), sys.stdout.isatty()
+    before = sum(min(job.steps_done(), job.target) for job in todo)  # steps done before this sweep
     shown, next_print = 0, start
     try:
         while pending and not stop:
             _, pending = ray.wait(pending, timeout=2.0, num_returns=len(pending))
-            lines = [job.progress() for job in todo] + [grid_eta(todo, start)]
+            lines = [job.progress() for job in todo] + [grid_eta(todo, start, before)]
             if tty:
                 sys.stdout.write(("\x1b[F" * shown) + "".join(line + "\x1b[K\n" for line in lines))
                 shown = len(lines)
@@ -251,13 +260,11 @@ def launch(todo: list[Job], args, argv: list[str]) -> int:
                 next_print += 60
             sys.stdout.flush()
         if stop:
+            open(stop_file, "w").close()
             for ref in pending:
-                ray.cancel(ref)
-            for ref in pending:
-                try:
+                with contextlib.suppress(Exception):
                     ray.get(ref)
-                except Exception:  # cancelled tasks report themselves so
-                    pass
+            os.unlink(stop_file)
             print(f"stopped: every run checkpointed. Continue with: python sweep.py {' '.join(argv)}")
             return 128 + stop[0]
         failed = []
@@ -276,11 +283,11 @@ def launch(todo: list[Job], args, argv: list[str]) -> int:
         ray.shutdown()
 
 
-def grid_eta(todo: list[Job], start: float) -> str:
+def grid_eta(todo: list[Job], start: float, before: int) -> str:
     done = sum(min(job.steps_done(), job.target) for job in todo)
     total = sum(job.target for job in todo)
     elapsed = time.monotonic() - start
-    eta = hms(elapsed * (total - done) / done) if done else "?"
+    eta = hms(elapsed * (total - done) / (done - before)) if done > before else "?"
     return f"grid: {done}/{total} evaluated steps | elapsed {hms(elapsed)} | ETA {eta}"
 
 

@@ -1,6 +1,7 @@
 """sweep.py: the grid as Ray tasks, idempotent, resumable after a lost process, bad input refused."""
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -63,3 +64,35 @@ def test_bad_grid_input_exits_2_with_one_line_and_writes_nothing(tmp_path, args,
     r = sweep("--out", out, *args, timeout=120)
     assert r.returncode == 2 and message in r.stderr and r.stderr.count("\n") == 1, r.stderr
     assert not out.exists()
+
+
+def pending_sigterm(pid):
+    """Whether a SIGTERM waits for the (stopped) process `pid`."""
+    with open(f"/proc/{pid}/status") as f:
+        fields = dict(line.split(":", 1) for line in f)
+    return any(int(fields[k], 16) & (1 << (signal.SIGTERM - 1)) for k in ("SigPnd", "ShdPnd"))
+
+
+def test_sigterm_stops_every_run_with_a_checkpoint_and_prints_the_command_to_continue(tmp_path):
+    out = tmp_path / "runs"
+    args = ["--out", out, "--variants", "td3", "--seeds", "0", "--num_cpus", "1", "--", *SHORT]
+    proc = subprocess.Popen([sys.executable, SWEEP, *map(str, args)], cwd=ROOT, env=hook_env("STOP@step:600"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    lock = out / "td3_seed0" / ".td3_ant-TD3_AntBulletEnv-v0_0.lock"
+    pid = None
+    while pid is None:  # the run stops itself (SIGSTOP) at step 600
+        assert proc.poll() is None, proc.communicate()
+        text = lock.read_text().strip() if lock.exists() else ""
+        if text and open(f"/proc/{text}/stat").read().rsplit(") ", 1)[1][0] == "T":
+            pid = int(text)
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)  # the sweep asks its runs to stop ...
+    while not pending_sigterm(pid):
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.1)
+    os.kill(pid, signal.SIGCONT)  # ... and the run, going on, takes that SIGTERM at step 600
+    stdout, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 143, stdout
+    assert f"Continue with: python sweep.py {' '.join(map(str, args))}" in stdout
+    log = (out / "td3_seed0" / "results" / "TD3_AntBulletEnv-v0_0.log").read_text()
+    assert "# stopped by SIGTERM at step 600;" in log
