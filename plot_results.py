@@ -133,7 +133,7 @@ def summary_markdown(groups: dict[str, list[dict]]) -> str:
         "|---|---|---|---|---|---|",
         f"| the paper (one seed) | 1 | {PAPER['max']:.2f} (near step {PAPER['max_step']:,}) | {PAPER['final']:.2f} | - | - |",
     ]
-    known = list(GROUP_TITLES)  # the paper's setting first, then the ablations in the order
+    known = list(GROUP_TITLES)  # the paper's setting first, then the other variants in the table's order
     order = sorted(groups, key=lambda g: (known.index(g) if g in known else len(known), g))
     for g in order:
         lines.append(group_line(GROUP_TITLES.get(g, g), groups[g]))

@@ -1,4 +1,4 @@
-"""The issue's smoke run: the paper's env and network, a tiny number of steps, every output checked."""
+"""The smoke run: the paper's env and network, a tiny number of steps, every output checked."""
 
 import os
 import re
