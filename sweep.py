@@ -68,11 +68,11 @@ class Job:
         self.flags = [*VARIANTS[variant][0], *extra, "--seed", str(seed), "--threads", "1", "--out", self.out]
         try:
             cfg, _ = td3_ant.config_from_args(self.flags)
-            td3_ant.validate(cfg)
-        except (td3_ant.UsageError, SystemExit) as e:
-            raise GridError(
-                f"{self.name}: td3_ant.py refuses {' '.join(extra) or 'the flags'}: {e}"
-            ) from None
+            refusal = next((message(cfg) for holds, message in td3_ant.CHECKS if not holds(cfg)), None)
+        except SystemExit:
+            refusal = "see the line above"
+        if refusal:
+            raise GridError(f"{self.name}: td3_ant.py refuses {' '.join(extra) or 'the flags'}: {refusal}")
         self.paths, self.target = td3_ant.RunPaths(cfg), cfg.max_timesteps
 
     def steps_done(self) -> int:
@@ -109,7 +109,7 @@ class Job:
         return f"{self.variant:>10} seed {self.seed}: {steps:>7}/{self.target} steps | last evaluation {avg} | {rate} | {eta}"
 
 
-def run_task(flags: list[str], lock: str, stop_file: str) -> int:
+def run_task(flags: list[str], lock: str, stop_file: str, script: str) -> int:
     """In a Ray worker: wait until no process holds the run (a retry follows a lost worker only once its
     td3_ant.py is gone), then run it, resuming when it has a checkpoint; when `stop_file` appears (the
     sweep was stopped), SIGTERM it: it checkpoints and stops. Exit status 0, 130 or 143."""
@@ -123,7 +123,7 @@ def run_task(flags: list[str], lock: str, stop_file: str) -> int:
     cfg, _ = td3_ant.config_from_args(flags)
     resume = ["--resume"] if os.path.exists(td3_ant.RunPaths(cfg).state) else []
     proc = subprocess.Popen(
-        [sys.executable, SCRIPT, *flags, *resume],
+        [sys.executable, script, *flags, *resume],
         stdout=subprocess.DEVNULL,
         preexec_fn=lambda: _die_with_parent(signal.SIGTERM),
     )
@@ -173,6 +173,9 @@ def main(argv: list[str] | None = None) -> int:
         "--address", default="", help="a Ray cluster: auto or HOST:PORT (default: a local Ray)"
     )
     parser.add_argument("--num_cpus", type=int, default=os.cpu_count(), help="CPUs of the local Ray")
+    parser.add_argument(
+        "--script", default=SCRIPT, help="the td3_ant.py to run (default: the one beside sweep.py)"
+    )
     parser.error = lambda message: (sys.stderr.write(f"sweep.py: error: {message}\n"), sys.exit(2))
     args = parser.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
     try:
@@ -240,7 +243,9 @@ def launch(todo: list[Job], args, argv: list[str]) -> int:
     stop_file = os.path.join(args.out, ".sweep-stop")  # on the shared --out: every node's tasks see it
     with contextlib.suppress(FileNotFoundError):
         os.unlink(stop_file)
-    refs = {task.remote(job.flags, job.paths.lock, stop_file): job for job in todo}
+    refs = {
+        task.remote(job.flags, job.paths.lock, stop_file, os.path.abspath(args.script)): job for job in todo
+    }
     stop = []
     previous = {
         s: signal.signal(s, lambda signum, _: stop.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)

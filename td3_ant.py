@@ -1,17 +1,12 @@
 #!/usr/bin/env python3
-"""Twin-Delayed DDPG (TD3) on pybullet's AntBulletEnv-v0, in one file.
-
-Reproduces "Twin-Delayed DDPG: A Deep Reinforcement Learning Technique to Model a Continuous Movement
-of an Intelligent Robot Agent" (TD3 of Fujimoto et al., 2018) with the paper's Table 1:
+"""Twin-Delayed DDPG (TD3) on pybullet's AntBulletEnv-v0, in one file, with the paper's Table 1.
 
     python td3_ant.py --seed 0              # the paper's experiment: 5e5 steps on AntBulletEnv-v0
     python td3_ant.py --seed 0 --resume     # continue it after a kill, exactly where it stopped
 
-Start reading at `Config`. The algorithm comes first, top to bottom: Config -> ReplayBuffer -> the
-networks -> TD3 (act, target policy smoothing, TD target, update) -> `train`, the training loop as
-Algorithm 1 writes it. Below the line `# === machinery` is what makes a run robust and fast without
-changing what it computes: flat parameters, evaluation and its worker process, the step-ordered log,
-checkpoints, errors, the command line.
+Start reading at `Config`: the algorithm comes first, top to bottom (Config -> ReplayBuffer -> the
+networks -> TD3 -> `train`, the loop as Algorithm 1 writes it). Below the line `# === machinery` is what
+makes a run robust and fast without changing what it computes: evaluation worker, log, checkpoints, CLI.
 """
 
 from __future__ import annotations
@@ -19,6 +14,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import datetime
 import difflib
 import fcntl
 import hashlib
@@ -26,7 +22,6 @@ import math
 import multiprocessing as mp
 import os
 import pickle
-import platform
 import queue
 import signal
 import sys
@@ -77,30 +72,21 @@ class Config:
     policy: str = _hp("TD3", "TD3, or DDPG (one critic, policy_noise 0, policy_freq 1)", choices=PRESETS)
     hidden: tuple = _hp((400, 300), "hidden layer sizes of actor and critics")
     precision: str = _hp(
-        "fp32", "fp32, or bf16: hidden layers' products in bfloat16", choices=("fp32", "bf16")
+        "fp32", "fp32, or bf16: middle layers' products in bfloat16", choices=("fp32", "bf16")
     )
     # runtime options: they change where and how fast a run goes, never what it computes
     out: str = _hp(".", "folder of the run: results/, models/ and checkpoints/ go under it", runtime=True)
     resume: bool = _hp(False, "continue the run under --out from its latest checkpoint", runtime=True)
-    device: str = _hp("auto", "auto, cpu or cuda", choices=("auto", "cpu", "cuda"), runtime=True)
     threads: int = _hp(1, "torch CPU threads (the log is reproducible per count)", runtime=True)
     async_eval: bool = _hp(True, "evaluate in a worker process while training goes on", runtime=True)
     load_model: str = _hp("", "start from saved weights: a models/ file prefix, or 'default'", runtime=True)
-    eval_only: bool = _hp(False, "evaluate --load_model's actor and exit, no training", runtime=True)
-    video: str = _hp("", "with --eval_only: render one episode to this .gif", runtime=True)
-    video_steps: int = _hp(1000, "with --video: steps of the episode to render", runtime=True)
-    tensorboard: bool = _hp(
-        False, "also write TensorBoard events under <out>/tensorboard/<run>/", runtime=True
-    )
+    tensorboard: bool = _hp(False, "also write TensorBoard events under <out>/tensorboard/", runtime=True)
 
 
 # ============================================================================ replay buffer
 class ReplayBuffer:
-    """A preallocated ring of transitions, one row per step laid out as [s | a | r | not_done | s'].
-
-    (s, a) sit side by side so a sampled batch feeds the critic without a concat; a whole batch is one
-    randint and one gather. Transition k (0-based, ever added) lives in row k % capacity.
-    """
+    """A preallocated ring of transitions, one row per step laid out as [s | a | r | not_done | s']: (s, a)
+    side by side feed the critic without a concat. Transition k (0-based, ever added) is row k % capacity."""
 
     def __init__(self, obs_dim: int, act_dim: int, capacity: int, device: torch.device):
         self.obs_dim, self.act_dim, self.capacity = obs_dim, act_dim, capacity
@@ -133,22 +119,13 @@ class ReplayBuffer:
 
 
 # ============================================================================ networks
-def linear_init(fan_in: int, fan_out: int, device) -> tuple[torch.Tensor, torch.Tensor]:
-    """Weights (out, in) and bias drawn exactly as torch.nn.Linear draws them."""
-    layer = torch.nn.Linear(fan_in, fan_out, device=device)
-    return layer.weight.detach(), layer.bias.detach()
-
-
 def init_mlp(sizes: tuple, first: int, device) -> dict[str, torch.Tensor]:
-    """Layers l<first>, l<first+1>, ... of an MLP with these sizes, named as the TD3 author names them."""
+    """Layers l<first>, l<first+1>, ... named as the TD3 author names them, drawn as nn.Linear draws them."""
     out = {}
-    for i in range(len(sizes) - 1):
-        out[f"l{first + i}.weight"], out[f"l{first + i}.bias"] = linear_init(sizes[i], sizes[i + 1], device)
+    for i, (fan_in, fan_out) in enumerate(zip(sizes, sizes[1:])):
+        layer = torch.nn.Linear(fan_in, fan_out, device=device)
+        out[f"l{first + i}.weight"], out[f"l{first + i}.bias"] = layer.weight.detach(), layer.bias.detach()
     return out
-
-
-def init_actor(obs_dim: int, act_dim: int, hidden: tuple, device) -> dict[str, torch.Tensor]:
-    return init_mlp((obs_dim, *hidden, act_dim), 1, device)
 
 
 def init_critics(obs_dim: int, act_dim: int, hidden: tuple, n: int, device) -> dict[str, torch.Tensor]:
@@ -196,14 +173,13 @@ class TD3:
     def __init__(self, obs_dim: int, act_dim: int, low, high, cfg: Config, device: torch.device):
         self.cfg, self.device = cfg, device
         self.dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[cfg.precision]  # of the products
-        self.low = torch.as_tensor(low, dtype=torch.float32, device=device)
-        self.high = torch.as_tensor(high, dtype=torch.float32, device=device)
+        self.low, self.high = (torch.as_tensor(b, dtype=torch.float32, device=device) for b in (low, high))
         self.scale, self.shift = (self.high - self.low) / 2, (self.high + self.low) / 2
         self.policy_noise = self.scale * cfg.policy_noise  # absolute, per action dimension
         self.noise_clip = self.scale * cfg.noise_clip
         self.n_critics = 2 if cfg.twin else 1
         # each network's parameters live in one flat tensor (FlatParams, below the machinery line)
-        self.actor = FlatParams(init_actor(obs_dim, act_dim, cfg.hidden, device))
+        self.actor = FlatParams(init_mlp((obs_dim, *cfg.hidden, act_dim), 1, device))
         self.critic = FlatParams(init_critics(obs_dim, act_dim, cfg.hidden, self.n_critics, device))
         self.actor_target, self.critic_target = self.actor.frozen_copy(), self.critic.frozen_copy()
         fused = device.type in ("cpu", "cuda")  # one Adam kernel per network
@@ -268,8 +244,7 @@ class TD3:
 
 # ============================================================================ training loop
 def train(run: Run) -> None:
-    """Algorithm 1. `run` holds the agent, the replay buffer, the env, the counters and the numpy RNG;
-    its methods only log, evaluate and checkpoint, and none of them draws a random number used here."""
+    """Algorithm 1. `run` holds agent, buffer, env, counters and RNG; its methods log, evaluate, checkpoint."""
     cfg, agent, buffer, rng = run.cfg, run.agent, run.buffer, run.rng
     low, high = run.low, run.high
     checkpoint_due = False
@@ -313,11 +288,8 @@ def train(run: Run) -> None:
 
 
 class FlatParams:
-    """A network's parameters as views into one contiguous tensor, and their gradients into another.
-
-    Adam then updates the whole network in one fused kernel, and a Polyak average is one lerp_.
-    The views are ordinary leaf Parameters, so autograd accumulates straight into the flat gradient.
-    """
+    """A network's parameters as leaf views into one flat tensor, and their gradients into another: Adam
+    steps a whole network in one fused kernel, and a Polyak average is one lerp_."""
 
     def __init__(self, tensors: dict[str, torch.Tensor], trainable: bool = True):
         self.shapes = {k: tuple(v.shape) for k, v in tensors.items()}
@@ -342,22 +314,6 @@ def views(flat: torch.Tensor, shapes: dict) -> dict[str, torch.Tensor]:
     return {name: flat[offsets[i] : offsets[i + 1]].view(s) for i, (name, s) in enumerate(shapes.items())}
 
 
-NETS = ("actor", "critic", "actor_target", "critic_target")
-
-
-def agent_state(agent: TD3) -> dict:
-    st = {name: getattr(agent, name).flat.detach().cpu().clone() for name in NETS}
-    return dict(st, actor_opt=agent.actor_opt.state_dict(), critic_opt=agent.critic_opt.state_dict())
-
-
-def load_agent_state(agent: TD3, st: dict) -> None:
-    with torch.no_grad():
-        for name in NETS:
-            getattr(agent, name).flat.copy_(st[name])
-    agent.actor_opt.load_state_dict(st["actor_opt"])
-    agent.critic_opt.load_state_dict(st["critic_opt"])
-
-
 def save_models(agent: TD3, prefix: str) -> None:
     """The TD3 author's layout: <prefix>_actor.pth, _critic.pth (nn.Linear names) and both optimizers."""
     for name in ("actor", "critic"):
@@ -367,26 +323,19 @@ def save_models(agent: TD3, prefix: str) -> None:
 
 
 def load_models(agent: TD3, prefix: str) -> None:
-    """The actor, and the critics and optimizers where present; targets start as copies. Raises
-    ValueError naming the file that is missing, unreadable or of other shapes."""
+    """The actor, critics and optimizers where present (targets copy them); ValueError names a bad file."""
     if not os.path.isfile(prefix + "_actor.pth"):
         raise ValueError(f"no actor file {prefix}_actor.pth")
     for name in ("actor", "critic"):
-        path, params = f"{prefix}_{name}.pth", getattr(agent, name)
+        path, net = f"{prefix}_{name}.pth", getattr(agent, name)
         if os.path.isfile(path):
             tensors = load_file(path)
-            if not isinstance(tensors, dict) or set(tensors) != set(params.p):
+            if not isinstance(tensors, dict) or set(tensors) != set(net.shapes):
                 raise ValueError(f"{path} does not hold this network's parameters")
-            for k, v in tensors.items():
-                if tuple(v.shape) != params.shapes[k]:
-                    raise ValueError(
-                        f"{path}: {k} has shape {tuple(v.shape)}, this env needs {params.shapes[k]}"
-                    )
-            with torch.no_grad():
-                for k, v in tensors.items():
-                    params.p[k].copy_(v)
-        path = f"{prefix}_{name}_optimizer.pth"
-        if os.path.isfile(path):
+            for k, shape in ((k, tuple(v.shape)) for k, v in tensors.items() if v.shape != net.shapes[k]):
+                raise ValueError(f"{path}: {k} has shape {shape}, this env needs {net.shapes[k]}")
+            net.flat.detach().copy_(torch.cat([tensors[k].reshape(-1) for k in net.shapes]))
+        if os.path.isfile(path := f"{prefix}_{name}_optimizer.pth"):
             try:
                 getattr(agent, name + "_opt").load_state_dict(load_file(path))
             except (KeyError, RuntimeError) as e:
@@ -395,19 +344,18 @@ def load_models(agent: TD3, prefix: str) -> None:
     agent.critic_target.flat.copy_(agent.critic.flat)
 
 
-# ---------------------------------------------------------------------------- environments
+# ---------------------------------------------------------------------------- environments, evaluation
 def make_env(env_id: str, render_mode: str | None = None) -> gym.Env:
     """A fresh environment. Unknown ids and non-Box action spaces are usage errors."""
     if env_id not in gym.registry:
-        close = difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.6)
-        raise UsageError(
-            f"unknown --env {env_id!r}" + (f"; did you mean {', '.join(close)}?" if close else "")
-        )
+        close = ", ".join(difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.6))
+        raise UsageError(f"unknown --env {env_id!r}" + (close and f"; did you mean {close}?"))
     env = gym.make(env_id, **({"render_mode": render_mode} if render_mode else {}))
-    if not isinstance(env.action_space, gym.spaces.Box):
+    if not isinstance(space := env.action_space, gym.spaces.Box):
         env.close()
-        kind = type(env.action_space).__name__
-        raise UsageError(f"--env {env_id}: TD3 needs a continuous (Box) action space, this one is {kind}")
+        raise UsageError(
+            f"--env {env_id}: TD3 needs a continuous (Box) action space, not {type(space).__name__}"
+        )
     return env
 
 
@@ -419,194 +367,118 @@ def fresh_env(env_id: str, seed: int, render_mode: str | None = None) -> tuple[g
     return env, obs
 
 
-# ---------------------------------------------------------------------------- evaluation
-VIDEO_EVERY = 3  # Ant's step is 16.5 ms: every 3rd frame at 50 ms plays in real time
-
-
-def evaluate(actor_flat, shapes, env_id, seed, episodes, precision="fp32", video="", video_steps=0) -> float:
+def evaluate(actor_flat, shapes, env_id, seed, episodes, precision="fp32", on_step=None) -> float:
     """Mean return of the deterministic actor (no noise) over `episodes` episodes of a fresh env seeded
-    seed + 100. Depends only on its arguments, so it gives the same number in any process.
-    With `video`, every VIDEO_EVERY-th frame of the first `video_steps` steps goes to a GIF."""
+    seed + 100: the same number in any process. `on_step(env, steps)`, if given, is called before each
+    step with a rendering env (watch.py draws its video there); it ends the episode by returning True."""
     dtype = torch.bfloat16 if precision == "bf16" else torch.float32  # as the run acts
     actor = in_precision(views(actor_flat, shapes), dtype)  # the snapshot itself, viewed as the actor
-    env, obs = fresh_env(env_id, seed + 100, render_mode="rgb_array" if video else None)
-    low, high = (
-        torch.as_tensor(b, dtype=torch.float32) for b in (env.action_space.low, env.action_space.high)
-    )
-    total, frames = 0.0, []
+    env, obs = fresh_env(env_id, seed + 100, render_mode="rgb_array" if on_step else None)
+    low, high = torch.as_tensor(np.stack((env.action_space.low, env.action_space.high)), dtype=torch.float32)
+    total = 0.0
     with torch.no_grad():
         for ep in range(episodes):
-            obs = obs if ep == 0 else env.reset()[0]
-            done, steps = False, 0
-            while not done and not (video and steps >= video_steps):
-                if video and steps % VIDEO_EVERY == 0:
-                    frames.append(env.render())
-                steps += 1
+            obs, done, steps = obs if ep == 0 else env.reset()[0], False, 0
+            while not done and not (on_step and on_step(env, steps)):
                 s = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
                 action = actor_forward(actor, s, (high - low) / 2, (high + low) / 2)[0].numpy()
                 obs, reward, terminated, truncated, _ = env.step(action)
-                total += float(reward)
-                done = terminated or truncated
+                total, done, steps = total + float(reward), terminated or truncated, steps + 1
     env.close()
-    if video:
-        from PIL import Image
-
-        first, *rest = (Image.fromarray(f) for f in frames)
-        gif = dict(format="GIF", save_all=True, append_images=rest, duration=50, loop=0)
-        atomic_write(video, lambda f: first.save(f, **gif))
     return total / episodes
+
+
+def evaluation(step: int, args: tuple) -> tuple:
+    """(step, mean return, None), or (step, None, (one line, traceback)) if the evaluation raised."""
+    try:
+        return step, evaluate(*args), None
+    except Exception as e:  # given to the parent, which stops the run cleanly with it
+        return step, None, (one_line(e), traceback.format_exc())
 
 
 def _worker_main(inbox, outbox, parent: int) -> None:
     for sig in STOPS:  # Ctrl-C (the process group's SIGINT) is the parent's: it checkpoints and stops us
         signal.signal(sig, signal.SIG_IGN)
     configure_torch(1)  # as the parent computes (denormals flushed), so inline and worker agree
-    while True:
-        try:
-            job = inbox.get(timeout=1.0)
-        except queue.Empty:
-            if os.getppid() != parent:  # the parent was SIGKILLed: nobody will ever send or read again
+    while os.getppid() == parent:  # else the parent was SIGKILLed: nobody will ever send or read again
+        with contextlib.suppress(queue.Empty):
+            if (job := inbox.get(timeout=1.0)) is None:
                 return
-            continue
-        if job is None:
-            return
-        try:
-            outbox.put((job[0], evaluate(*job[1]), None))
-        except BaseException as e:  # sent to the parent, which stops the run cleanly with it
-            outbox.put((job[0], None, (one_line(e), traceback.format_exc())))
-            return
+            outbox.put(evaluation(*job))
 
 
 class Evaluator:
-    """Evaluates actor snapshots in step order: in a worker process while training goes on, or at submit
-    time in this process (--no-async_eval). Both give the same numbers."""
+    """Evaluates actor snapshots in step order, in a worker process or (--no-async_eval) inline: same numbers."""
 
     def __init__(self, worker: bool):
-        self.done, self.waiting, self.proc, self.next_check = [], 0, None, 0.0
+        self.done, self.waiting, self.proc = [], 0, None
         if worker:
             ctx = mp.get_context("spawn")  # fork after torch has started threads can deadlock
             self.inbox, self.outbox = ctx.Queue(), ctx.Queue()
-            args = (self.inbox, self.outbox, os.getpid())
-            self.proc = ctx.Process(target=_worker_main, args=args, daemon=True)
+            self.proc = ctx.Process(target=_worker_main, args=(self.inbox, self.outbox, os.getpid()))
+            self.proc.daemon = True
             self.proc.start()
 
     def submit(self, step: int, args: tuple) -> None:
-        if self.proc is not None:
-            self.inbox.put((step, args))
-            self.waiting += 1
-            return
-        try:
-            self.done.append((step, evaluate(*args), None))
-        except Exception as e:
-            self.done.append((step, None, (one_line(e), traceback.format_exc())))
+        if self.proc is None:
+            return self.done.append(evaluation(step, args))
+        self.inbox.put((step, args))
+        self.waiting += 1
 
     def results(self, block: bool = False) -> list[tuple[int, float]]:
-        """Finished evaluations, in order; with block, wait for at least one. A worker that died, busy or
-        idle, is noticed within about a second."""
+        """Finished evaluations, in order; with block, wait for at least one. A dead worker raises."""
         while self.waiting:
             try:
-                self.done.append(
-                    self.outbox.get(timeout=1.0) if block and not self.done else self.outbox.get_nowait()
-                )
+                self.done.append(self.outbox.get(timeout=1.0 if block and not self.done else 0))
                 self.waiting -= 1
             except queue.Empty:
                 if not block or self.done:
                     break
-                self._check_alive()  # waiting for one and none came: is the worker still there?
-        if self.proc is not None and time.monotonic() >= self.next_check:
-            self._check_alive()
+                self.check_alive()  # waiting for one and none came: is the worker still there?
+        if self.proc is not None:
+            self.check_alive()
         out, self.done = self.done, []
         for step, _, failure in out:
             if failure is not None:
                 raise EvalError(f"the evaluation of step {step} failed: {failure[0]}", failure[1])
         return [(step, avg) for step, avg, _ in out]
 
-    def _check_alive(self) -> None:
-        self.next_check = time.monotonic() + 1.0
-        if self.proc.is_alive():
-            return
-        with contextlib.suppress(queue.Empty):  # what it sent before it died: results, or its failure
-            while self.waiting:
-                self.done.append(self.outbox.get(timeout=0.5))
-                self.waiting -= 1
-        if not any(failure for _, _, failure in self.done):
-            code = self.proc.exitcode
-            how = f"exit code {code}" if code >= 0 else f"killed by signal {-code}"
-            if code < 0 and -code in signal.valid_signals():
-                how += f" ({signal.Signals(-code).name})"
+    def check_alive(self) -> None:  # one waitpid: cheap enough for every step, busy or idle
+        if (code := self.proc.exitcode) is not None:  # it never exits by itself
+            how = f"killed by signal {-code} ({signal.Signals(-code).name})" if code < 0 else f"exit {code}"
             raise EvalError(f"the evaluation worker process died ({how})")
 
     def close(self) -> None:
-        if self.proc is not None and self.proc.is_alive():
-            self.inbox.put(None)
-            self.proc.join(timeout=5)
-            if self.proc.is_alive():
-                self.proc.kill()
         if self.proc is not None:
+            if self.proc.is_alive():
+                self.inbox.put(None)
+                self.proc.join(timeout=5)
+                self.proc.kill()
             self.inbox.cancel_join_thread()  # a job still in the pipe of a dead worker must not block our exit
 
 
 # ---------------------------------------------------------------------------- what a run reports
-class OrderedLog:
-    """Prints lines and appends them to the run's log in step order: a line for a step after a pending
-    evaluation is held until that evaluation's block is out."""
-
-    def __init__(self, path: str):
-        self.path, self.held, self.f = path, [], None
-
-    def open(self, offset: int | None) -> None:
-        os.makedirs(os.path.dirname(self.path), exist_ok=True)
-        self.f = open(self.path, "w" if offset is None else "r+")
-        if offset is not None:
-            self.f.truncate(offset)  # drop what the killed process printed after its checkpoint
-            self.f.seek(offset)
-
-    def write(self, text: str, step: int | None = None, waiting_for: int | None = None) -> None:
-        if step is not None and waiting_for is not None and step > waiting_for:
-            self.held.append((step, text))
-            return
-        print(text, flush=True)
-        self.f.write(text + "\n")
-        self.f.flush()
-
-    def release(self, waiting_for: int | None) -> None:
-        """Write the held lines no longer behind a pending evaluation."""
-        ready = [h for h in self.held if waiting_for is None or h[0] <= waiting_for]
-        self.held = self.held[len(ready) :]
-        for _, text in ready:
-            self.write(text)
-
-
 class TrainStats:
-    """Per update: critic loss, actor loss, mean Q1(s, a) and whether the actor stepped, kept on the
-    device: summed per evaluation interval and read once per evaluation, never synced per update. The
-    last `size` updates stay in a ring checked for non-finite values at least once per `size` updates,
-    so a divergence is named by the step where it began."""
+    """Sums of critic loss, actor loss, mean Q1(s, a) and actor steps per evaluation interval, on the device:
+    added per update, read (and checked, so a divergence is named with its steps) once per evaluation."""
 
-    def __init__(self, device: torch.device, start_timesteps: int, kept: str, size: int = 1000):
-        self.ring, self.sums = torch.zeros((size, 4), device=device), torch.zeros(4, device=device)
+    def __init__(self, device: torch.device, start_timesteps: int, kept: str):
+        self.sums = torch.zeros(4, device=device)
         self.zero, self.one = torch.zeros((), device=device), torch.ones((), device=device)
         self.start_timesteps, self.kept = start_timesteps, kept
         self.updates = self.checked = self.interval_start = 0
 
     def record(self, critic_loss, actor_loss, q_mean) -> None:
-        stepped = self.zero if actor_loss is None else self.one
-        row = torch.stack((critic_loss, self.zero if actor_loss is None else actor_loss, q_mean, stepped))
-        self.ring[self.updates % len(self.ring)].copy_(row)
-        self.sums.add_(row)
+        actor, stepped = (self.zero, self.zero) if actor_loss is None else (actor_loss, self.one)
+        self.sums.add_(torch.stack((critic_loss, actor, q_mean, stepped)))
         self.updates += 1
-        if self.updates - self.checked >= len(self.ring):
-            self.check()
 
     def check(self) -> None:
-        if self.updates <= self.checked:
-            return
-        bad = ~torch.isfinite(self.ring[torch.arange(self.checked, self.updates) % len(self.ring)])
-        if bool(bad.any()):
-            i = int(bad.any(1).nonzero()[0])
-            which = "critic" if bool(bad[i, 0]) else "actor"
-            step = self.start_timesteps + self.checked + i + 1
-            raise DivergedError(f"non-finite {which} loss at step {step}{self.kept}")
+        finite = torch.isfinite(self.sums).tolist()
+        if not all(finite):
+            first, last = (self.start_timesteps + n for n in (self.checked + 1, self.updates))
+            steps = f"step {last}" if first == last else f"steps {first}-{last}"
+            raise DivergedError(f"non-finite {'actor' if finite[0] else 'critic'} loss in {steps}{self.kept}")
         self.checked = self.updates
 
     def interval(self) -> tuple:
@@ -625,10 +497,17 @@ class TrainStats:
         self.updates, self.checked, self.interval_start = st["counts"]
 
 
+def progress_line(step: int, total: int, wall: float, rate: float | None, means: tuple) -> str:
+    eta = hms((total - step) / rate) if rate else "?"
+    line = f"Progress: {step}/{total} steps ({100 * step / total:.1f}%) | elapsed {hms(wall)}"
+    line += f" | {rate or 0:.0f} steps/s | ETA {eta}"
+    names = ("critic loss", "actor loss", "Q")
+    return line + "".join(f" | {k} {v:.2f}" for k, v in zip(names, means) if v is not None)
+
+
 # ---------------------------------------------------------------------------- files
 def atomic_write(path: str, write) -> None:
-    """Write through `write(file)` to a temp file beside `path`, fsync, rename: a kill at any instant
-    leaves the old file or the new one, never a torn one."""
+    """Write to a temp file beside `path`, fsync, rename: a kill leaves the old file or the new, never a torn one."""
     folder = os.path.dirname(os.path.abspath(path))
     tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp{os.getpid()}")
     try:
@@ -636,8 +515,6 @@ def atomic_write(path: str, write) -> None:
             write(f)
             f.flush()
             os.fsync(f.fileno())
-            _hooks["writes"] += 1
-            _test_hook("write", _hooks["writes"])
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -664,66 +541,46 @@ def load_file(path: str):
         raise ValueError(f"cannot read {path} ({one_line(e)[:160]})") from None
 
 
-_hooks = {"writes": 0, "signal": os.environ.get("TD3_ANT_TEST_SIGNAL", "")}
-
-
-def _test_hook(where: str, n: int, pid: int | None = None) -> None:
-    """For the kill tests: TD3_ANT_TEST_SIGNAL=KILL@step:N sends this process SIGKILL as the loop reaches
-    step N; KILL@write:N inside its N-th atomic write (temp file complete, not yet renamed); KILL@worker:N
-    kills the evaluation worker at step N; TERM@, INT@ and STOP@ send those signals. Unset: nothing happens."""
-    once = os.environ.get("TD3_ANT_TEST_SIGNAL_ONCE", "")  # a file: signal only while it is absent
-    if _hooks["signal"] and _hooks["signal"].split("@")[1] == f"{where}:{n}" and not os.path.exists(once):
-        if once:
-            open(once, "w").close()
-        os.kill(pid or os.getpid(), getattr(signal, "SIG" + _hooks["signal"].split("@")[0]))
-
-
 # ---------------------------------------------------------------------------- a run's folder and checkpoint
-CHECKPOINT_FORMAT = "td3_ant-checkpoint-v2"
+CHECKPOINT_FORMAT, RESULT_FILES = "td3_ant-checkpoint-v2", (".csv", "_train.csv", ".npy", ".log")
+NETS = ("actor", "critic", "actor_target", "critic_target")  # each a FlatParams of the agent
+RUN_STATE = ("t", "episode_num", "history", "train_rows", "pending", "held", "chunks")  # Run's, as they are
 
 
 class RunPaths:
     """The files of one run under --out, laid out as the TD3 author's reference does."""
 
     def __init__(self, cfg: Config):
-        name = self.name = run_name(cfg)
-        self.results = os.path.join(cfg.out, "results")
-        self.csv, self.train_csv, self.npy, self.log = (
-            os.path.join(self.results, name + x) for x in (".csv", "_train.csv", ".npy", ".log")
-        )
-        self.model_prefix = os.path.join(cfg.out, "models", name)
-        self.ckpt_dir = os.path.join(cfg.out, "checkpoints", name)
-        self.state, self.chunks = (
-            os.path.join(self.ckpt_dir, "state.pt"),
-            os.path.join(self.ckpt_dir, "buffer"),
-        )
-        self.lock = os.path.join(cfg.out, f".td3_ant-{name}.lock")
-        self.tensorboard = os.path.join(cfg.out, "tensorboard", name)
+        name, at = run_name(cfg), lambda *parts: os.path.join(cfg.out, *parts)
+        self.name, self.model_prefix, self.tensorboard = name, at("models", name), at("tensorboard", name)
+        self.csv, self.train_csv, self.npy, self.log = (at("results", name + x) for x in RESULT_FILES)
+        self.ckpt_dir, self.lock = at("checkpoints", name), at(f".td3_ant-{name}.lock")
+        self.state, self.chunks = at("checkpoints", name, "state.pt"), at("checkpoints", name, "buffer")
 
     def chunk(self, start: int, stop: int) -> str:
         return os.path.join(self.chunks, f"{start:012d}-{stop:012d}.npy")
 
     def existing(self) -> list[str]:
-        """What makes a run: a checkpoint or results (a clone of committed results has no checkpoint). A
-        log alone is a run killed before its step-0 checkpoint: nothing was trained."""
+        """A checkpoint or results make a run (a log alone: killed before its step-0 checkpoint, nothing trained)."""
         return [p for p in (self.state, self.csv) if os.path.exists(p)]
+
+
+def run_name(cfg: Config) -> str:
+    return f"{cfg.policy}_{cfg.env}_{cfg.seed}"
 
 
 _held_lock = []  # the open lock file, held until main returns: for a command, until the process exits
 
 
 def take_lock(paths: RunPaths) -> None:
-    """One writer per run: an exclusive flock on the run's lock file, held until this process exits
-    (a SIGKILL too releases it). The evaluation worker, spawned, does not inherit it."""
+    """One writer per run: an exclusive flock, held until this process exits (a SIGKILL releases it too)."""
     fd = os.open(paths.lock, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         owner = os.read(fd, 32).decode(errors="replace").strip() or "?"
         os.close(fd)
-        raise UsageError(
-            f"the run {paths.name} under --out is in use by process {owner} (one writer per run)"
-        ) from None
+        raise UsageError(f"the run {paths.name} under --out is in use by process {owner}") from None
     os.ftruncate(fd, 0)
     os.write(fd, f"{os.getpid()}\n".encode())
     _held_lock.append(fd)
@@ -734,20 +591,16 @@ def read_checkpoint(path: str) -> dict:
         st = load_file(path)
     except ValueError as e:
         raise UsageError(f"--resume: {e}") from None
-    if not isinstance(st, dict) or not str(st.get("format", "")).startswith("td3_ant-checkpoint"):
-        raise UsageError(f"--resume: {path} is not a td3_ant.py checkpoint")
-    if st["format"] != CHECKPOINT_FORMAT:
-        raise UsageError(
-            f"--resume: {path} is a {st['format']} checkpoint; this td3_ant.py reads {CHECKPOINT_FORMAT}"
-        )
+    found = st.get("format") if isinstance(st, dict) else None
+    if found != CHECKPOINT_FORMAT:
+        raise UsageError(f"--resume: {path} is not a {CHECKPOINT_FORMAT} checkpoint (format: {found})")
     return st
 
 
 def save_checkpoint(run: Run) -> float:
-    """The replay buffer goes to append-only chunk files of the rows added since the last save, so a save
-    costs what was added, not the whole buffer; then one small state file is renamed into place; then
-    chunks the ring has overwritten are removed. Returns the seconds it took."""
-    t0, buffer, paths = time.perf_counter(), run.buffer, run.paths
+    """Buffer rows added since the last save go to a new chunk file (a save costs what was added), then the
+    state file is renamed into place, then chunks the ring has overwritten go. Returns its seconds."""
+    t0, buffer, paths, agent = time.perf_counter(), run.buffer, run.paths, run.agent
     run.stats.check()  # never save diverged weights
     run.flush_tensorboard()
     os.makedirs(paths.chunks, exist_ok=True)
@@ -757,22 +610,18 @@ def save_checkpoint(run: Run) -> float:
         atomic_write(paths.chunk(start, buffer.count), lambda f: np.save(f, rows))
         run.chunks.append((start, buffer.count))
     run.chunks = [c for c in run.chunks if c[1] > buffer.count - buffer.capacity]
-    rng = {"numpy": run.rng.bit_generator.state, "torch": torch.get_rng_state()}
-    if run.device.type == "cuda":
-        rng["cuda"] = torch.cuda.get_rng_state_all()
     state = {
-        "format": CHECKPOINT_FORMAT, "config": dataclasses.asdict(run.cfg), "rng": rng,
-        "t": run.t, "episode_num": run.episode_num, "updates": run.agent.updates,
-        "agent": agent_state(run.agent), "stats": run.stats.state(),
-        "buffer_count": buffer.count, "chunks": list(run.chunks),
-        "history": list(run.history), "train_rows": list(run.train_rows), "pending": dict(run.pending),
-        "held": list(run.log.held), "elapsed": run.elapsed(), "log_offset": run.log.f.tell(),
+        "format": CHECKPOINT_FORMAT, "config": dataclasses.asdict(run.cfg),
+        "rng": {"numpy": run.rng.bit_generator.state, "torch": torch.get_rng_state()},
+        "updates": agent.updates, "stats": run.stats.state(), "buffer_count": buffer.count,
+        "agent": {name: getattr(agent, name).flat.detach().cpu().clone() for name in NETS}
+        | {name + "_opt": getattr(agent, name + "_opt").state_dict() for name in ("actor", "critic")},
+        "elapsed": run.elapsed(), "log_offset": run.log.tell(),
         "threads": torch.get_num_threads(), "version": str(torch.__version__),
-    }  # fmt: skip
+    } | {k: getattr(run, k) for k in RUN_STATE}  # fmt: skip
     atomic_torch_save(state, paths.state)
     run.saved_count = buffer.count
-    wanted = {os.path.basename(paths.chunk(*c)) for c in run.chunks}
-    for name in set(os.listdir(paths.chunks)) - wanted:
+    for name in set(os.listdir(paths.chunks)) - {os.path.basename(paths.chunk(*c)) for c in run.chunks}:
         os.unlink(os.path.join(paths.chunks, name))
     return time.perf_counter() - t0
 
@@ -780,87 +629,72 @@ def save_checkpoint(run: Run) -> float:
 def restore(run: Run, st: dict) -> None:
     """Everything the checkpoint holds, back into `run`. Damaged or incomplete: a UsageError."""
     try:
-        load_agent_state(run.agent, st["agent"])
+        for name in NETS:
+            getattr(run.agent, name).flat.detach().copy_(st["agent"][name])
+        for name in ("actor_opt", "critic_opt"):
+            getattr(run.agent, name).load_state_dict(st["agent"][name])
+        for k in RUN_STATE:
+            setattr(run, k, st[k])
         run.stats.load(st["stats"])
-        run.t, run.episode_num, run.agent.updates = st["t"], st["episode_num"], st["updates"]
-        run.history, run.train_rows, run.pending = (
-            list(st["history"]),
-            list(st["train_rows"]),
-            dict(st["pending"]),
-        )
-        run.log.held, run.elapsed_before = list(st["held"]), st["elapsed"]
+        run.agent.updates, run.elapsed_before = st["updates"], st["elapsed"]
         run.rng.bit_generator.state = st["rng"]["numpy"]
         torch.set_rng_state(st["rng"]["torch"])
-        if run.device.type == "cuda" and "cuda" in st["rng"]:
-            torch.cuda.set_rng_state_all(st["rng"]["cuda"])
         buffer = run.buffer
         for start, stop in st["chunks"]:
-            rows = np.load(run.paths.chunk(start, stop))
-            if rows.shape != (stop - start, buffer.width):
-                raise ValueError(f"{run.paths.chunk(start, stop)} holds {rows.shape} rows")
-            buffer.rows[torch.arange(start, stop) % buffer.capacity] = torch.from_numpy(rows).to(run.device)
+            rows = torch.from_numpy(np.load(run.paths.chunk(start, stop)))  # of other shapes: an error
+            buffer.rows[torch.arange(start, stop) % buffer.capacity] = rows.to(run.device)
         buffer.count = run.saved_count = st["buffer_count"]
-        run.chunks = [tuple(c) for c in st["chunks"]]
-        run.resumed = {"log_offset": st["log_offset"], "threads": st["threads"]}
-        run.resumed["max_timesteps"] = st["config"]["max_timesteps"]
+        run.resumed = dict(offset=st["log_offset"], steps=st["config"]["max_timesteps"])
     except Exception as e:
-        msg = f"--resume: checkpoint {run.paths.state} is damaged or incomplete ({one_line(e)[:160]})"
-        raise UsageError(msg) from None
+        raise UsageError(
+            f"--resume: {run.paths.state} is damaged or incomplete ({one_line(e)[:150]})"
+        ) from None
 
 
 # ---------------------------------------------------------------------------- the run
 class Run:
-    """Everything a run is (agent, buffer, counters, RNGs, evaluations, log), so that one checkpoint
-    captures it and a resumed run continues exactly as if it had never stopped. `train` drives it."""
+    """Everything a run is, so that one checkpoint captures it and a resume continues exactly. `train` drives it."""
 
     def __init__(self, cfg: Config, device: torch.device):
         self.cfg, self.device, self.paths = cfg, device, RunPaths(cfg)
         probe = make_env(cfg.env)
         self.obs_dim, self.act_dim = (
-            int(np.prod(x.shape)) for x in (probe.observation_space, probe.action_space)
+            math.prod(x.shape) for x in (probe.observation_space, probe.action_space)
         )
-        self.low, self.high = (
-            b.astype(np.float32) for b in (probe.action_space.low, probe.action_space.high)
-        )
+        self.low, self.high = np.stack((probe.action_space.low, probe.action_space.high)).astype(np.float32)
         probe.close()
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)  # exploration noise, random actions, episode seeds
         self.agent = TD3(self.obs_dim, self.act_dim, self.low, self.high, cfg, device)
         self.buffer = ReplayBuffer(self.obs_dim, self.act_dim, cfg.buffer_size, device)
         self.t = self.episode_num = 0  # environment steps done, episodes finished
-        self.env = self.obs = None
-        self.episode_reward = 0.0
-        self.stats = TrainStats(
-            device, cfg.start_timesteps, f"; the last good checkpoint is kept in {self.paths.ckpt_dir}"
-        )
-        self.log, self.evaluator = OrderedLog(self.paths.log), None
+        self.env, self.obs, self.episode_reward = None, None, 0.0
+        kept = f"; the last good checkpoint is kept in {self.paths.ckpt_dir}"
+        self.stats = TrainStats(device, cfg.start_timesteps, kept)
         self.history: list[tuple] = []  # (timesteps, avg_reward, wall_seconds), one per evaluation
         self.train_rows: list[tuple] = []  # (timesteps, critic_loss, actor_loss, q_mean, steps_per_s)
         self.pending: dict[int, tuple] = {}  # evaluations not finished: step -> (actor snapshot, wall, stats)
+        self.held: list[tuple] = []  # (step, line) of log lines held behind a pending evaluation
         self.saved_count, self.chunks = 0, []  # buffer rows already in chunk files, and those files
         self.elapsed_before, self._t0 = 0.0, time.perf_counter()
-        self.stop_signal = self.resumed = self.tensorboard = None
+        self.log = self.evaluator = self.stop_signal = self.resumed = self.tensorboard = None
         self.tb_events: list[tuple] = []  # (tag, value, step), written to TensorBoard at each checkpoint
 
     def elapsed(self) -> float:
         return self.elapsed_before + time.perf_counter() - self._t0
 
     def new_episode(self, fresh: bool) -> None:
-        """A reused pybullet env is not bit-identical to a fresh one after reset(seed), so the env is
-        rebuilt right after every checkpoint: a resumed run starts from exactly the same env state."""
-        seed = int(self.rng.integers(2**31))
+        """A reused pybullet env is not bit-identical to a fresh one after reset(seed): after a checkpoint the
+        env is rebuilt, so a resumed run starts from exactly the same env state."""
+        seed, self.episode_reward = int(self.rng.integers(2**31)), 0.0
+        if fresh and self.env is not None:
+            self.env.close()
         if fresh or self.env is None:
-            if self.env is not None:
-                self.env.close()
             self.env, self.obs = fresh_env(self.cfg.env, seed)
         else:
             self.obs, _ = self.env.reset(seed=seed)
-        self.episode_reward = 0.0
 
-    def stop_if_asked(self) -> None:
-        _test_hook("step", self.t)
-        if self.evaluator.proc is not None:
-            _test_hook("worker", self.t, self.evaluator.proc.pid)
+    def stop_if_asked(self) -> None:  # tests/hooked.py signals a run from here, by step
         if self.stop_signal is not None:
             raise Interrupted(self.stop_signal)
 
@@ -871,23 +705,28 @@ class Run:
         return action
 
     def say(self, text: str, step: int | None = None) -> None:
-        self.log.write(text, step, min(self.pending) if self.pending else None)
+        """Print and log a line in step order: one for a step after a pending evaluation waits for it."""
+        if step is not None and self.pending and step > min(self.pending):
+            return self.held.append((step, text))
+        print(text, flush=True)
+        self.log.write(text + "\n")
+        self.log.flush()
 
     def log_episode(self) -> None:
-        self.say(
-            f"Total Timesteps: {self.t} Episode Num: {self.episode_num} Reward: {self.episode_reward:.6f}",
-            self.t,
-        )
-        self.tb_events.append(("train/episode_return", self.episode_reward, self.t))
+        t, reward = self.t, self.episode_reward
+        self.say(f"Total Timesteps: {t} Episode Num: {self.episode_num} Reward: {reward:.6f}", t)
+        self.tb_events.append(("train/episode_return", reward, t))
+
+    def submit_eval(self, step: int, snapshot: torch.Tensor) -> None:
+        cfg = self.cfg
+        args = (snapshot, self.agent.actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes, cfg.precision)
+        self.evaluator.submit(step, args)
 
     def launch_eval(self) -> None:
         snapshot = self.agent.actor.flat.detach().cpu().clone()
         self.pending[self.t] = (snapshot, self.elapsed(), self.stats.interval())  # checks for divergence
-        cfg = self.cfg
-        self.evaluator.submit(
-            self.t, (snapshot, self.agent.actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes, cfg.precision)
-        )
-        if cfg.save_model:
+        self.submit_eval(self.t, snapshot)
+        if self.cfg.save_model:
             os.makedirs(os.path.dirname(self.paths.model_prefix), exist_ok=True)
             save_models(self.agent, self.paths.model_prefix)
 
@@ -899,28 +738,22 @@ class Run:
             self.history.append((step, avg, wall))
             self.train_rows.append((step, critic, actor, q, rate))
             self.write_results()
-            total = self.cfg.max_timesteps
-            eta = hms((total - step) / rate) if rate else "?"
-            progress = f"Progress: {step}/{total} steps ({100 * step / total:.1f}%) | elapsed {hms(wall)}"
-            progress += f" | {rate or 0:.0f} steps/s | ETA {eta}"
-            for name, value in (("critic loss", critic), ("actor loss", actor), ("Q", q)):
-                progress += "" if value is None else f" | {name} {value:.2f}"
+            progress = progress_line(step, self.cfg.max_timesteps, wall, rate, (critic, actor, q))
             for text in ("-" * 39, f"Average Reward over the Evaluation Step: {avg:.6f}", "-" * 39, progress):
                 self.say(text)
-            self.log.release(min(self.pending) if self.pending else None)
-            tags = ("eval/avg_reward", "losses/critic", "losses/actor", "q/mean", "perf/steps_per_s")
-            self.tb_events += [
-                (tag, v, step) for tag, v in zip(tags, (avg, critic, actor, q, rate)) if v is not None
-            ]
+            ready = [h for h in self.held if not self.pending or h[0] <= min(self.pending)]
+            self.held = self.held[len(ready) :]
+            for _, text in ready:
+                self.say(text)
+            values = zip(TB_TAGS, (avg, critic, actor, q, rate))
+            self.tb_events += [(tag, v, step) for tag, v in values if v is not None]
 
     def write_results(self) -> None:
         cell = lambda v: "" if v is None else repr(v)
         rows = "".join(f"{s},{r!r},{w:.3f}\n" for s, r, w in self.history)
         train = "".join(",".join(map(cell, row)) + "\n" for row in self.train_rows)
-        atomic_write(
-            self.paths.csv, lambda f: f.write(("timesteps,avg_reward,wall_seconds\n" + rows).encode())
-        )
-        atomic_write(self.paths.train_csv, lambda f: f.write((TRAIN_COLUMNS + "\n" + train).encode()))
+        atomic_write(self.paths.csv, lambda f: f.write(f"timesteps,avg_reward,wall_seconds\n{rows}".encode()))
+        atomic_write(self.paths.train_csv, lambda f: f.write(f"{TRAIN_COLUMNS}\n{train}".encode()))
         atomic_write(self.paths.npy, lambda f: np.save(f, np.array([r for _, r, _ in self.history])))
 
     def checkpoint(self) -> None:
@@ -935,16 +768,18 @@ class Run:
 
 
 TRAIN_COLUMNS = "timesteps,critic_loss,actor_loss,q_mean,steps_per_s"
+TB_TAGS = ("eval/avg_reward", "losses/critic", "losses/actor", "q/mean", "perf/steps_per_s")
+hms = lambda seconds: str(datetime.timedelta(seconds=round(seconds)))  # h:mm:ss
 
 
 def run_training(run: Run) -> int:
     """Open the log, start the evaluator, run `train`, finish or stop cleanly with a checkpoint."""
-    cfg, resumed = run.cfg, run.resumed
-    run._t0 = time.perf_counter()
-    run.log.open(resumed["log_offset"] if resumed else None)
-    previous = {
-        sig: signal.signal(sig, lambda signum, _: setattr(run, "stop_signal", signum)) for sig in STOPS
-    }
+    cfg, resumed, run._t0 = run.cfg, run.resumed, time.perf_counter()
+    os.makedirs(os.path.dirname(run.paths.log), exist_ok=True)
+    run.log = open(run.paths.log, "r+" if resumed else "w")
+    run.log.truncate(resumed["offset"] if resumed else 0)  # what a killed run logged after its checkpoint
+    run.log.seek(0, os.SEEK_END)
+    previous = {sig: signal.signal(sig, lambda n, _: setattr(run, "stop_signal", n)) for sig in STOPS}
     run.evaluator = Evaluator(worker=cfg.async_eval)
     try:
         if cfg.tensorboard:
@@ -952,12 +787,15 @@ def run_training(run: Run) -> int:
 
             run.tensorboard = SummaryWriter(run.paths.tensorboard, purge_step=run.t + 1 if resumed else None)
         if resumed:
-            run.say(resume_note(run, resumed))
+            extended = resumed["steps"] != cfg.max_timesteps
+            note = (
+                f"; extending the run from {resumed['steps']} to {cfg.max_timesteps} steps"
+                if extended
+                else ""
+            )
+            run.say(f"# resumed at step {run.t} from {run.paths.state}{note}")
             for step, (snapshot, _, _) in sorted(run.pending.items()):
-                run.evaluator.submit(
-                    step,
-                    (snapshot, run.agent.actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes, cfg.precision),
-                )
+                run.submit_eval(step, snapshot)
         else:
             log_header(run)
             run.launch_eval()  # the untrained policy, as the reference does
@@ -966,20 +804,18 @@ def run_training(run: Run) -> int:
         train(run)
         while run.pending:
             run.collect_evals(block=True)
-        run.say(
-            f"# finished {run.t} steps in {hms(run.elapsed())}; checkpoint saved in {save_checkpoint(run):.2f} s"
-        )
+        secs = save_checkpoint(run)
+        run.say(f"# finished {run.t} steps in {hms(run.elapsed())}; checkpoint saved in {secs:.2f} s")
         return 0
     except Interrupted as e:
         with contextlib.suppress(EvalError):  # a failed evaluation is run again by the resume
             run.collect_evals()
-        secs = save_checkpoint(run)
-        policy = "" if cfg.policy == "TD3" else f" --policy {cfg.policy}"
+        secs, policy = save_checkpoint(run), "" if cfg.policy == "TD3" else f" --policy {cfg.policy}"
         run.say(
-            f"# stopped by {e.name} at step {run.t}; checkpoint saved in {secs:.2f} s. Continue with: "
-            f"python td3_ant.py --out {cfg.out} --env {cfg.env} --seed {cfg.seed}{policy} --resume"
+            f"# stopped by {signal.Signals(e.args[0]).name} at step {run.t}; checkpoint saved in {secs:.2f} s. "
+            f"Continue with: python td3_ant.py --out {cfg.out} --env {cfg.env} --seed {cfg.seed}{policy} --resume"
         )
-        return 128 + e.signum
+        return 128 + e.args[0]
     except EvalError as e:  # the traceback goes to the log, one line to stderr
         for line in e.trace.splitlines():
             run.say("# " + line)
@@ -989,68 +825,37 @@ def run_training(run: Run) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         run.evaluator.close()
-        if run.env is not None:
-            run.env.close()
-        if run.tensorboard is not None:
-            run.tensorboard.close()
-        run.log.f.close()
+        for closing in (run.env, run.tensorboard, run.log):
+            if closing is not None:
+                closing.close()
 
 
 def log_header(run: Run) -> None:
-    cfg = run.cfg
     with open(os.path.abspath(__file__), "rb") as f:
         script = hashlib.sha256(f.read()).hexdigest()[:12]
     run.say(
-        f"# td3_ant.py (sha256 {script}) {run_name(cfg)}: torch {torch.__version__}, "
-        f"{torch.get_num_threads()} threads, device {run.device}, obs {run.obs_dim}, act {run.act_dim}"
+        f"# td3_ant.py (sha256 {script}) {run.paths.name}: torch {torch.__version__}, {torch.get_num_threads()} threads"
     )
-    run.say(
-        f"# cpu: {cpu_model()}; torch CPU capability {torch.backends.cpu.get_cpu_capability()}; {bf16_support()}"
+    run.say(f"# cpu: {cpu_facts()}")
+    run.say("# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(run.cfg).items() if k != "resume"))
+
+
+def cpu_facts() -> str:
+    """The CPU model, torch's CPU capability, and whether bfloat16 products are native (avx512_bf16, AMX)."""
+    info = {}
+    with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
+        info = dict(map(str.strip, line.split(":", 1)) for line in f if ":" in line)
+    native = sorted(set(info.get("flags", "").split()) & {"avx512_bf16", "amx_bf16"})
+    bf16 = (
+        f"bf16 native ({', '.join(native)})"
+        if native
+        else "bf16 emulated: --precision bf16 is likely slower here"
     )
-    hidden = ("resume", "eval_only", "video", "video_steps")
-    run.say("# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items() if k not in hidden))
-
-
-def resume_note(run: Run, resumed: dict) -> str:
-    note = f"# resumed at step {run.t} from {run.paths.state}"
-    if resumed["max_timesteps"] != run.cfg.max_timesteps:
-        note += f"; extending the run from {resumed['max_timesteps']} to {run.cfg.max_timesteps} steps"
-    if resumed["threads"] != torch.get_num_threads():
-        note += f" (checkpoint made with {resumed['threads']} threads, now {torch.get_num_threads()}: not bit-identical)"
-    return note
-
-
-def run_name(cfg: Config) -> str:
-    return f"{cfg.policy}_{cfg.env}_{cfg.seed}"
-
-
-def hms(seconds: float) -> str:
-    s = int(round(seconds))
-    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
-
-
-def bf16_support() -> str:
-    """Whether this CPU computes bfloat16 products natively (avx512_bf16 or AMX) or torch emulates them."""
-    with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
-        flags = set(next((line for line in f if line.startswith("flags")), "").split())
-        native = sorted(flags & {"avx512_bf16", "amx_bf16"})
-        if native:
-            return f"bf16 native ({', '.join(native)})"
-    return "bf16 emulated (no avx512_bf16 or AMX): --precision bf16 is likely slower than fp32 here"
-
-
-def cpu_model() -> str:
-    with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
-        for line in f:
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return platform.processor() or "unknown"
+    return f"{info.get('model name', 'unknown')}; torch CPU capability {torch.backends.cpu.get_cpu_capability()}; {bf16}"
 
 
 # ---------------------------------------------------------------------------- errors: one type per exit code
-class ExitError(Exception):
-    """Ends the program with one line on stderr, `td3_ant.py: <label>: <message>`, and exit code `code`."""
-
+class ExitError(Exception):  # ends the program: `td3_ant.py: <label>: <message>` on stderr, exit `code`
     code, label = 1, "error"
 
 
@@ -1062,20 +867,16 @@ class DivergedError(ExitError):  # a loss or an action went non-finite: the last
     code, label = 3, "diverged"
 
 
-class EvalError(ExitError):
-    """An evaluation failed or its worker died: the last checkpoint is kept, a resume runs it again.
-    `trace` is the traceback, for the log."""
-
+class EvalError(ExitError):  # an evaluation failed or its worker died: the last checkpoint is kept
     def __init__(self, message: str, trace: str = ""):
         super().__init__(message)
-        self.trace = trace
+        self.trace = trace  # the traceback, for the log
 
 
-class Interrupted(Exception):
-    """SIGINT or SIGTERM: checkpoint, say how to continue, exit 128 + the signal's number."""
-
-    def __init__(self, signum: int):
-        self.signum, self.name = signum, signal.Signals(signum).name
+class Interrupted(
+    Exception
+):  # SIGINT or SIGTERM (its number): checkpoint, say how to continue, exit 128 + it
+    pass
 
 
 STOPS = (signal.SIGINT, signal.SIGTERM)
@@ -1087,27 +888,22 @@ def one_line(e: BaseException) -> str:
 
 
 # ---------------------------------------------------------------------------- command line
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2: no usage dump
-        sys.stderr.write(f"td3_ant.py: error: {message}\n")
-        sys.exit(2)
-
-
 def _number(text: str, whole: bool):
     """A finite number; a whole one for counts, in the paper's notation too (5e5, 1e4, 100)."""
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
-    if whole and value != int(value):
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}")
+    if not math.isfinite(value) or (whole and value != int(value)):
+        raise argparse.ArgumentTypeError(f"not a {'whole' if whole else 'finite'} number: {text!r}")
     return int(value) if whole else value
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
+    parser.error = lambda message: sys.exit(
+        sys.stderr.write(f"td3_ant.py: error: {message}\n") and 2
+    )  # one line
     count, real = (lambda t: _number(t, True)), (lambda t: _number(t, False))
     for f in dataclasses.fields(Config):
         shown = " ".join(map(str, f.default)) if f.name == "hidden" else f.default
@@ -1129,8 +925,7 @@ def config_from_args(argv: list[str]) -> tuple[Config, dict]:
         given["hidden"] = tuple(given["hidden"])
     values = {f.name: f.default for f in dataclasses.fields(Config)} | given
     for name, value in PRESETS[values["policy"]].items():
-        if values[name] is None:
-            values[name] = value
+        values[name] = value if values[name] is None else values[name]
     return Config(**values), given
 
 
@@ -1138,102 +933,62 @@ RUNTIME = tuple(f.name for f in dataclasses.fields(Config) if f.metadata.get("ru
 
 
 def config_for_resume(cfg: Config, given: dict, st: dict) -> Config:
-    """The checkpoint's config. What the user gave must agree with it, except runtime options (always
-    this command's) and a larger --max_timesteps; what was not given comes from the checkpoint."""
+    """The checkpoint's config; given flags must agree, except runtime ones and a larger --max_timesteps."""
     try:
         saved = dict(st["config"], hidden=tuple(st["config"]["hidden"]))
         merged = Config(**(saved | {k: getattr(cfg, k) for k in RUNTIME}))
     except (KeyError, TypeError) as e:
-        raise UsageError(
-            f"--resume: the checkpoint's config is damaged or incomplete ({one_line(e)})"
-        ) from None
+        raise UsageError(f"--resume: the checkpoint's config is damaged ({one_line(e)})") from None
     for name, value in given.items():
         if name not in (*RUNTIME, "max_timesteps") and value != saved[name]:
-            raise UsageError(
-                f"--resume: --{name} is {value!r} but the run under --out was made with {saved[name]!r}"
-            )
-    if given.get("max_timesteps", saved["max_timesteps"]) < saved["max_timesteps"]:
-        raise UsageError(
-            f"--resume: --max_timesteps {cfg.max_timesteps} is below the run's {saved['max_timesteps']}"
-        )
-    return dataclasses.replace(merged, max_timesteps=given.get("max_timesteps", saved["max_timesteps"]))
+            raise UsageError(f"--resume: --{name} is {value!r} but the run under --out has {saved[name]!r}")
+    steps = given.get("max_timesteps", saved["max_timesteps"])
+    if steps < saved["max_timesteps"]:
+        raise UsageError(f"--resume: --max_timesteps {steps} is below the run's {saved['max_timesteps']}")
+    return dataclasses.replace(merged, max_timesteps=steps)
 
 
 COUNTS = ("start_timesteps", "eval_freq", "max_timesteps", "batch_size", "buffer_size", "eval_episodes")
 CHECKS = [  # (holds, message) on a Config: the first that fails is the usage error
     *((lambda c, n=n: getattr(c, n) > 0, lambda c, n=n: f"--{n} must be positive, got {getattr(c, n)}")
-      for n in (*COUNTS, "policy_freq", "video_steps", "threads")),
+      for n in (*COUNTS, "policy_freq", "threads")),
     *((lambda c, n=n: getattr(c, n) >= 0, lambda c, n=n: f"--{n} must be >= 0, got {getattr(c, n)}")
       for n in ("seed", "expl_noise", "policy_noise", "noise_clip")),
-    (lambda c: c.start_timesteps <= c.max_timesteps or c.eval_only,
+    (lambda c: c.start_timesteps <= c.max_timesteps,
      lambda c: f"--start_timesteps ({c.start_timesteps}) exceeds --max_timesteps ({c.max_timesteps})"),
     (lambda c: c.batch_size <= c.buffer_size,
      lambda c: f"--batch_size ({c.batch_size}) exceeds --buffer_size ({c.buffer_size})"),
     (lambda c: 0 < c.tau <= 1, lambda c: f"--tau must be in (0, 1], got {c.tau}"),
     (lambda c: 0 <= c.discount <= 1, lambda c: f"--discount must be in [0, 1], got {c.discount}"),
     (lambda c: c.lr > 0, lambda c: f"--lr must be positive, got {c.lr}"),
-    (lambda c: min(c.hidden) > 0, lambda c: f"--hidden sizes must be positive, got {c.hidden}"),
-    (lambda c: max(c.hidden) <= 100_000, lambda c: f"--hidden sizes must be at most 100000, got {c.hidden}"),
-    (lambda c: c.eval_only or not c.video, lambda c: "--video needs --eval_only"),
-    (lambda c: not c.video or c.video.endswith(".gif"), lambda c: f"--video must name a .gif file, got {c.video!r}"),
-    (lambda c: not c.video or os.path.isdir(os.path.dirname(os.path.abspath(c.video))),
-     lambda c: f"--video: the folder of {c.video} does not exist"),
-    (lambda c: c.load_model or not c.eval_only, lambda c: "--eval_only needs --load_model PATH|default"),
+    (lambda c: 0 < min(c.hidden) <= max(c.hidden) <= 100_000,
+     lambda c: f"--hidden sizes must be in 1..100000, got {c.hidden}"),
     (lambda c: not os.path.isdir(c.load_model), lambda c: f"--load_model {c.load_model} is a folder, not a file prefix"),
-    (lambda c: not (c.eval_only and c.resume), lambda c: "--eval_only and --resume exclude each other"),
     (lambda c: not os.path.exists(c.out) or os.path.isdir(c.out), lambda c: f"--out {c.out} is a file, not a folder"),
-    (lambda c: c.device != "cuda" or torch.cuda.is_available(),
-     lambda c: "--device cuda: no CUDA device here (use --device cpu)"),
 ]  # fmt: skip
 
 
-def validate(cfg: Config) -> None:
-    for holds, message in CHECKS:
-        if not holds(cfg):
-            raise UsageError(message(cfg))
-
-
 def configure_torch(threads: int) -> None:
-    """Thread count (part of what makes a log reproducible) and flush-to-zero: trained weights and Adam's
-    second moments accumulate denormal floats, which made the CPU update ~1.9x slower (7.9 vs 4.2 ms on
-    an unflushed run's state at step 110k); flushing values below 1.2e-38 to zero changes nothing a TD3
-    run can notice."""
+    """Thread count (part of what makes a log reproducible) and flush-to-zero: denormals in trained weights and
+    Adam's moments made the update ~1.9x slower (7.9 vs 4.2 ms at step 110k); a TD3 run cannot notice them."""
     torch.set_num_threads(threads)
     torch.set_flush_denormal(True)
-
-
-def with_models(agent: TD3, cfg: Config) -> TD3:
-    prefix = (
-        RunPaths(cfg).model_prefix
-        if cfg.load_model == "default"
-        else cfg.load_model.removesuffix("_actor.pth")
-    )
-    try:
-        load_models(agent, prefix)
-    except ValueError as e:
-        raise UsageError(f"--load_model: {e}") from None
-    return agent
 
 
 def main(argv: list[str] | None = None) -> int:
     try:
         cfg, given = config_from_args(sys.argv[1:] if argv is None else argv)
         paths, st = RunPaths(cfg), None
-        if cfg.resume and not cfg.eval_only:
+        if cfg.resume:
             if not os.path.isfile(paths.state):
-                folder = os.path.dirname(paths.ckpt_dir)
-                others = ", ".join(sorted(os.listdir(folder))) if os.path.isdir(folder) else ""
                 raise UsageError(
-                    f"--resume: no checkpoint at {paths.state}" + (others and f"; --out holds {others}")
+                    f"--resume: no checkpoint at {paths.state} (see --out, --env, --seed, --policy)"
                 )
-            st = read_checkpoint(paths.state)
-            cfg = config_for_resume(cfg, given, st)
-        validate(cfg)
+            cfg = config_for_resume(cfg, given, st := read_checkpoint(paths.state))
+        for message in (message(cfg) for holds, message in CHECKS if not holds(cfg)):
+            raise UsageError(message)
         configure_torch(cfg.threads)
-        device = torch.device(
-            ("cuda" if torch.cuda.is_available() else "cpu") if cfg.device == "auto" else cfg.device
-        )
-        return eval_only(cfg, device) if cfg.eval_only else start_or_resume(cfg, device, paths, st)
+        return start_or_resume(cfg, paths, st)
     except ExitError as e:
         sys.stderr.write(f"td3_ant.py: {e.label}: {e}\n")
         return e.code
@@ -1247,56 +1002,37 @@ def main(argv: list[str] | None = None) -> int:
             os.close(_held_lock.pop())
 
 
-def start_or_resume(cfg: Config, device: torch.device, paths: RunPaths, st: dict | None) -> int:
-    """Everything that can refuse the run comes before its first write: the env, --load_model, --out,
-    the lock (so a second writer is named), an existing run."""
-    run = Run(cfg, device)
+def start_or_resume(cfg: Config, paths: RunPaths, st: dict | None) -> int:
+    """What can refuse the run comes before its first write: env, --load_model, --out, the lock, a run there."""
+    run = Run(cfg, torch.device("cpu"))
     if st is None and cfg.load_model:
-        with_models(run.agent, cfg)
+        prefix = cfg.load_model.removesuffix("_actor.pth")
+        try:
+            load_models(run.agent, paths.model_prefix if prefix == "default" else prefix)
+        except ValueError as e:
+            raise UsageError(f"--load_model: {e}") from None
     try:
         os.makedirs(cfg.out, exist_ok=True)
     except OSError as e:
         raise UsageError(f"--out {cfg.out} cannot be created ({one_line(e)})") from None
     take_lock(paths)
     if st is None and paths.existing():
+        found = paths.existing()[0]
         raise UsageError(
-            f"a run already exists under --out {cfg.out} ({paths.existing()[0]}): "
-            "continue it with --resume, or choose another --out"
+            f"a run already exists ({found}): continue it with --resume, or choose another --out"
         )
     if st is not None:
         restore(run, read_checkpoint(paths.state))  # read again under the lock: the latest one
         if run.t >= cfg.max_timesteps and not run.pending:
-            print(
-                f"td3_ant.py: the run under {cfg.out} already has {run.t} steps; pass a larger --max_timesteps"
-            )
+            print(f"td3_ant.py: the run under {cfg.out} already has {run.t} steps; give more --max_timesteps")
             return 0
     return run_training(run)
-
-
-def eval_only(cfg: Config, device: torch.device) -> int:
-    probe = make_env(cfg.env)
-    obs_dim, space = int(np.prod(probe.observation_space.shape)), probe.action_space
-    probe.close()
-    agent = with_models(TD3(obs_dim, int(np.prod(space.shape)), space.low, space.high, cfg, device), cfg)
-    episodes = 1 if cfg.video else cfg.eval_episodes
-    flat = agent.actor.flat.detach().cpu()
-    avg = evaluate(
-        flat, agent.actor.shapes, cfg.env, cfg.seed, episodes, cfg.precision, cfg.video, cfg.video_steps
-    )
-    if cfg.video:
-        print(
-            f"Return of the rendered episode: {avg:.6f} (at most {cfg.video_steps} steps, video {cfg.video})"
-        )
-    else:
-        print(f"Average Reward over the Evaluation Step: {avg:.6f} ({episodes} episodes)")
-    return 0
 
 
 # ---------------------------------------------------------------------------- pybullet's output
 @contextlib.contextmanager
 def c_output_silenced(fd: int):
-    """pybullet's C code prints to the process's fd 1 and 2 ('argv[0]=' on every connect, its build time
-    on import); keep that out of the log and out of the one-line error messages."""
+    """pybullet's C code prints to fd 1 and 2 (on each connect, on import): keep it out of log and errors."""
     (sys.stdout if fd == 1 else sys.stderr).flush()
     saved, devnull = os.dup(fd), os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, fd)

@@ -163,7 +163,7 @@ def precision_line(updates: int, rounds: int) -> str:
     (mm32, _), (mm16, _) = matmul_ms(fp32), matmul_ms(bf16)
     e32, e16 = (end_to_end_steps_per_s(True, precision=p, episodes=1) for p in ("fp32", "bf16"))
     return (
-        f"1 thread, {td3_ant.bf16_support()}: update fp32 {a:.2f} ms, bf16 {b:.2f} ms ({a / b:.2f}x; products "
+        f"1 thread: update fp32 {a:.2f} ms, bf16 {b:.2f} ms ({a / b:.2f}x; products "
         f"{mm32:.2f} -> {mm16:.2f} ms) | learning phase end to end: fp32 {e32:.0f} steps/s, bf16 {e16:.0f} "
         f"({e16 / e32:.2f}x)"
     )
@@ -173,7 +173,7 @@ def profile_updates(n=100):
     """Where one update's time goes, fp32 and bf16, 1 thread: the torch profiler's top operators."""
     from torch.profiler import profile
 
-    print(f"{td3_ant.cpu_model()}; {td3_ant.bf16_support()}")
+    print(td3_ant.cpu_facts())
     for precision in ("fp32", "bf16"):
         fn = project_update(precision)
         ms_per_call(fn, 30)
@@ -203,7 +203,7 @@ def main():
         td3_ant.configure_torch(1)
         return profile_updates()
     print(
-        f"{td3_ant.cpu_model()}; torch {torch.__version__}, {os.cpu_count()} CPUs; batch {BATCH}, 400-300, Ant sizes"
+        f"{td3_ant.cpu_facts()}; torch {torch.__version__}, {os.cpu_count()} CPUs; batch {BATCH}, 400-300, Ant sizes"
     )
     print(f"env only: AntBulletEnv-v0 {env_steps_per_s():.0f} steps/s (random actions)")
     for threads in map(int, args.threads.split(",")):

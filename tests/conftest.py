@@ -12,6 +12,7 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = os.path.join(ROOT, "td3_ant.py")
+HOOKED = os.path.join(ROOT, "tests", "hooked_td3_ant.py")  # td3_ant.py that signals itself (signal_at)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 
@@ -34,17 +35,22 @@ TINY = [
 
 
 def hook_env(signal_at=None):
-    """The environment of a run; `signal_at` ("KILL@step:700", "TERM@step:900", "KILL@write:3") makes the
-    run send itself that signal there (td3_ant.py's test hook): kills land by step, never by time."""
+    """The environment of a run; `signal_at` ("KILL@step:700", "TERM@step:900", "KILL@write:3") makes
+    hooked_td3_ant.py send itself that signal there: kills land by step, never by time."""
     env = {k: v for k, v in os.environ.items() if k != "TD3_ANT_TEST_SIGNAL"}
     if signal_at:
         env["TD3_ANT_TEST_SIGNAL"] = signal_at
     return env
 
 
+def command(args, signal_at=None):
+    """td3_ant.py with these arguments; with `signal_at`, through the hook that sends that signal."""
+    return [sys.executable, HOOKED if signal_at else SCRIPT, *map(str, args)]
+
+
 def run_cli(*args, timeout=300, signal_at=None):
     return subprocess.run(
-        [sys.executable, SCRIPT, *map(str, args)],
+        command(args, signal_at),
         capture_output=True,
         text=True,
         timeout=timeout,
@@ -55,7 +61,7 @@ def run_cli(*args, timeout=300, signal_at=None):
 
 def start_cli(*args, signal_at=None):
     return subprocess.Popen(
-        [sys.executable, SCRIPT, *map(str, args)],
+        command(args, signal_at),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -36,8 +36,6 @@ BAD = [
     (["--lr", "nan"], "argument --lr: not a finite number"),
     (["--policy", "SAC"], "argument --policy: invalid choice: 'SAC'"),
     (["--load_model", "/nonexistent/TD3_x"], "--load_model: no actor file /nonexistent/TD3_x_actor.pth"),
-    (["--eval_only"], "--eval_only needs --load_model"),
-    (["--video", "x.gif"], "--video needs --eval_only"),
 ]
 
 
@@ -49,12 +47,6 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(argv, message, tmp_p
     assert err.count("\n") == 1 and err.startswith("td3_ant.py: error: ")
     assert message in err
     assert not out.exists()
-
-
-@pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has a GPU")
-def test_device_cuda_without_a_gpu(tmp_path, capsys):
-    code, err = call(["--device", "cuda", "--out", tmp_path / "run"], capsys)
-    assert code == 2 and "--device cuda: no CUDA device here" in err and not (tmp_path / "run").exists()
 
 
 def test_the_process_prints_no_traceback():
@@ -78,38 +70,16 @@ def test_load_model_of_the_wrong_shapes(tmp_path, capsys):
     assert code == 2 and "l1.weight has shape (400, 3), this env needs (400, 28)" in err
     assert not (tmp_path / "run").exists()
     code, err = call(
-        ["--load_model", prefix + "_actor.pth", "--eval_only"], capsys
-    )  # the file itself works too
-    assert code == 2 and "this env needs (400, 28)" in err
+        ["--load_model", prefix + "_actor.pth", "--out", tmp_path / "run"], capsys
+    )  # the file too
+    assert code == 2 and "this env needs (400, 28)" in err and not (tmp_path / "run").exists()
 
 
 def test_load_model_of_a_file_that_is_not_a_model(tmp_path, capsys):
     prefix = str(tmp_path / "junk")
     (tmp_path / "junk_actor.pth").write_bytes(b"not a torch file")
-    code, err = call(["--load_model", prefix, "--eval_only"], capsys)
+    code, err = call(["--load_model", prefix, "--out", tmp_path / "run"], capsys)
     assert code == 2 and "cannot read" in err and err.count("\n") == 1
-
-
-def test_video_needs_an_existing_folder_and_a_gif(tmp_path, capsys):
-    prefix = str(tmp_path / "TD3_Pendulum-v1_0")
-    save_pendulum_models(prefix)
-    code, err = call(
-        [
-            "--env",
-            "Pendulum-v1",
-            "--load_model",
-            prefix,
-            "--eval_only",
-            "--video",
-            tmp_path / "no" / "such" / "a.gif",
-        ],
-        capsys,
-    )
-    assert code == 2 and "--video: the folder of" in err
-    code, err = call(
-        ["--env", "Pendulum-v1", "--load_model", prefix, "--eval_only", "--video", "a.mp4"], capsys
-    )
-    assert code == 2 and "must name a .gif" in err
 
 
 def test_paper_notation_counts_are_accepted():

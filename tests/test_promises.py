@@ -101,7 +101,7 @@ def test_plot_results_regenerates_the_committed_tables(tmp_path):
 def test_the_evaluation_worker_ignores_ctrl_c_and_reports_a_failure_with_its_traceback():
     import signal
 
-    snapshot = td3_ant.FlatParams(td3_ant.init_actor(3, 1, (4, 4), "cpu"), trainable=False)
+    snapshot = td3_ant.FlatParams(td3_ant.init_mlp((3, 4, 4, 1), 1, "cpu"), trainable=False)
     job = (snapshot.flat, snapshot.shapes, "Pendulum-v1", 0, 1, "fp32")
     ev = td3_ant.Evaluator(worker=True)
     try:

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 import td3_ant
-from conftest import ROOT, TINY, hook_env, log_lines, rewards, run_cli, train_rows
+from conftest import HOOKED, ROOT, TINY, hook_env, log_lines, rewards, run_cli, train_rows
 
 NAME = "TD3_AntBulletEnv-v0_0"
 
@@ -167,10 +167,10 @@ def test_an_existing_run_is_never_overwritten(baseline, tmp_path):
 
 
 @pytest.mark.parametrize("change, message", [
-    (["--buffer_size", "5000"], "--buffer_size is 5000 but the run under --out was made with 1000000"),
-    (["--hidden", "64", "64"], "--hidden is (64, 64) but the run under --out was made with (32, 32)"),
+    (["--buffer_size", "5000"], "--buffer_size is 5000 but the run under --out has 1000000"),
+    (["--hidden", "64", "64"], "--hidden is (64, 64) but the run under --out has (32, 32)"),
     (["--seed", "1"], "no checkpoint at"),
-    (["--tau", "0.01"], "--tau is 0.01 but the run under --out was made with 0.005"),
+    (["--tau", "0.01"], "--tau is 0.01 but the run under --out has 0.005"),
     (["--max_timesteps", "1000"], "--max_timesteps 1000 is below the run's 2000"),
 ])  # fmt: skip
 def test_resume_refuses_differences(baseline, tmp_path, change, message):
@@ -200,7 +200,10 @@ def test_a_bad_checkpoint_is_refused_and_nothing_overwritten(baseline, tmp_path,
     r = run_cli(*TINY, "--out", out, "--resume")
     assert r.returncode == 2, r.stderr
     assert r.stderr.startswith("td3_ant.py: error: --resume:") and r.stderr.count("\n") == 1
-    expected = {"foreign": "not a td3_ant.py checkpoint", "missing chunk": "damaged or incomplete"}
+    expected = {
+        "foreign": "is not a td3_ant-checkpoint-v2 checkpoint",
+        "missing chunk": "damaged or incomplete",
+    }
     assert expected.get(damage, "cannot read") in r.stderr
     assert digest(out) == before
 
@@ -209,7 +212,7 @@ def test_divergence_stops_with_exit_3_and_keeps_the_last_good_checkpoint(tmp_pat
     out = str(tmp_path / "run")
     r = run_cli(*TINY, "--lr", "1e30", "--out", out, "--no-async_eval")
     assert r.returncode == 3
-    assert re.fullmatch(r"td3_ant.py: diverged: non-finite critic loss at step 5\d\d; "
+    assert re.fullmatch(r"td3_ant.py: diverged: non-finite critic loss in steps 501-5\d\d; "
                         r"the last good checkpoint is kept in .*\n", r.stderr), r.stderr  # fmt: skip
     st = td3_ant.read_checkpoint(os.path.join(out, "checkpoints", NAME, "state.pt"))
     assert st["t"] <= 500 and bool(torch.isfinite(st["agent"]["critic"]).all())
@@ -245,7 +248,8 @@ def test_a_disk_error_inside_a_checkpoint_save_keeps_the_previous_checkpoint(
 def test_atomic_write_killed_midway_leaves_the_old_file(tmp_path):
     path = tmp_path / "f.bin"
     path.write_bytes(b"old")
-    code = f"import sys; sys.path.insert(0, {ROOT!r}); import td3_ant; td3_ant.atomic_write({str(path)!r}, lambda f: f.write(b'new'))"
+    tests = os.path.join(ROOT, "tests")
+    code = f"import sys; sys.path.insert(0, {tests!r}); import hooked_td3_ant as h; h.td3_ant.atomic_write({str(path)!r}, lambda f: f.write(b'new'))"
     r = subprocess.run([sys.executable, "-c", code], env=hook_env("KILL@write:1"))
     assert r.returncode == -9
     assert path.read_bytes() == b"old"
@@ -296,7 +300,7 @@ def test_results_without_a_checkpoint_are_never_overwritten(baseline, tmp_path):
 
 def test_the_evaluation_worker_does_not_outlive_a_killed_run(tmp_path):
     out = str(tmp_path / "run")
-    proc = subprocess.Popen([sys.executable, td3_ant.__file__, *TINY, "--out", out], cwd=ROOT,
+    proc = subprocess.Popen([sys.executable, HOOKED, *TINY, "--out", out], cwd=ROOT,
                             env=hook_env("KILL@step:600"), start_new_session=True,
                             stdout=subprocess.DEVNULL)  # fmt: skip
     assert proc.wait(timeout=300) == -9

@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import td3_ant
-from conftest import ROOT, SCRIPT, TINY, hook_env, rewards, run_cli
+from conftest import HOOKED, ROOT, SCRIPT, TINY, hook_env, rewards, run_cli
 
 NAME = "TD3_AntBulletEnv-v0_0"
 
@@ -29,9 +29,12 @@ class MakesAFile:
 def test_a_model_file_that_would_run_code_is_refused_and_runs_nothing(tmp_path):
     evil = tmp_path / "PWNED"
     torch.save({"l1.weight": MakesAFile(str(evil))}, tmp_path / "evil_actor.pth")
-    r = run_cli("--load_model", tmp_path / "evil", "--eval_only")
+    r = run_cli("--load_model", tmp_path / "evil", "--out", tmp_path / "run")
     assert r.returncode == 2 and "not a weights-only file" in r.stderr and r.stderr.count("\n") == 1
-    assert not evil.exists()
+    watch = [sys.executable, os.path.join(ROOT, "watch.py"), "--load_model", str(tmp_path / "evil")]
+    w = subprocess.run(watch, capture_output=True, text=True, cwd=ROOT)
+    assert w.returncode == 2 and "not a weights-only file" in w.stderr and w.stderr.count("\n") == 1
+    assert not evil.exists() and not (tmp_path / "run").exists()
 
 
 def test_a_checkpoint_that_would_run_code_is_refused_and_runs_nothing(tmp_path):
@@ -61,7 +64,7 @@ def test_two_runs_started_together_one_runs_the_other_is_refused_naming_the_owne
 
 def test_resume_beside_a_live_run_is_refused_and_a_sigkilled_owner_leaves_no_lock(tmp_path):
     out = str(tmp_path / "run")
-    owner = subprocess.Popen([sys.executable, SCRIPT, *TINY, "--out", out], cwd=ROOT,
+    owner = subprocess.Popen([sys.executable, HOOKED, *TINY, "--out", out], cwd=ROOT,
                              env=hook_env("STOP@step:1200"), stdout=subprocess.DEVNULL)  # fmt: skip
     while open(f"/proc/{owner.pid}/stat").read().rsplit(") ", 1)[1][0] != "T":  # it stops itself at step 1200
         assert owner.poll() is None, "the run ended before its step 1200"
@@ -76,9 +79,7 @@ def test_resume_beside_a_live_run_is_refused_and_a_sigkilled_owner_leaves_no_loc
     assert [s for s, _ in rewards(out)] == [0, 500, 1000, 1500, 2000]
 
 
-@pytest.mark.parametrize(
-    "case", ["out is a file", "out cannot be created", "load_model is a folder", "video folder"]
-)
+@pytest.mark.parametrize("case", ["out is a file", "out cannot be created", "load_model is a folder"])
 def test_bad_paths_fail_before_anything_is_written(tmp_path, case):
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
@@ -86,15 +87,13 @@ def test_bad_paths_fail_before_anything_is_written(tmp_path, case):
         "out is a file": (["--out", a_file], "is a file, not a folder"),
         "out cannot be created": (["--out", a_file / "run"], "cannot be created"),
         "load_model is a folder": (["--out", tmp_path / "run", "--load_model", tmp_path], "is a folder"),
-        "video folder": (["--load_model", tmp_path / "x", "--eval_only", "--video", tmp_path / "no" / "a.gif"],
-                         "the folder of"),
     }[case]  # fmt: skip
     r = run_cli(*TINY, *argv)
     assert r.returncode == 2 and message in r.stderr and r.stderr.count("\n") == 1, r.stderr
     assert sorted(os.listdir(tmp_path)) == ["a_file"] and a_file.read_text() == "x"
 
 
-FLAGS = [f"--{f.name}" for f in td3_ant.dataclasses.fields(td3_ant.Config) if f.name not in ("out", "video")]
+FLAGS = [f"--{f.name}" for f in td3_ant.dataclasses.fields(td3_ant.Config) if f.name != "out"]
 ODD = st.sampled_from(["-1", "0", "1", "2", "1e30", "-1e30", "nan", "inf", "-inf", "abc", "", "0.5", "3", "TD3",
                        "DDPG", "cpu", "cuda", "bf16", "default", "1e4", "5e-1"])  # fmt: skip
 ARGS = st.lists(st.one_of(st.sampled_from(FLAGS), ODD, st.sampled_from(["--no-twin", "--bogus", "--resume"])),

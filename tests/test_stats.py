@@ -36,12 +36,14 @@ def test_interval_means_equal_a_direct_recomputation_from_the_same_batches():
     assert stats.interval() == (None, None, None)  # a new interval, no update in it yet
 
 
-def test_a_non_finite_actor_loss_is_named_with_its_step():
+def test_a_non_finite_actor_loss_is_named_with_the_steps_since_the_last_check():
     stats = td3_ant.TrainStats(torch.device("cpu"), 100, "; kept")
     one = torch.tensor(1.0)
-    for actor in (one, None, torch.tensor(float("inf"))):
+    stats.record(one, one, one)
+    stats.check()  # steps up to 101 are finite
+    for actor in (None, torch.tensor(float("inf")), one):
         stats.record(one, actor, one)
-    with pytest.raises(td3_ant.DivergedError, match=r"^non-finite actor loss at step 103; kept$"):
+    with pytest.raises(td3_ant.DivergedError, match=r"^non-finite actor loss in steps 102-104; kept$"):
         stats.check()
 
 

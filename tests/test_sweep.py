@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from conftest import ROOT, TINY, hook_env, rewards, run_cli
+from conftest import HOOKED, ROOT, TINY, hook_env, rewards, run_cli
 
 SWEEP = os.path.join(ROOT, "sweep.py")
 SHORT = [*TINY, "--max_timesteps", "1200", "--eval_freq", "400"]  # 1200 steps, evaluations at 0, 400, ...
@@ -26,7 +26,7 @@ def grid(tmp_path_factory):
     out = str(tmp_path_factory.mktemp("grid") / "runs")
     env = hook_env("KILL@step:900")
     env["TD3_ANT_TEST_SIGNAL_ONCE"] = str(tmp_path_factory.mktemp("once") / "fired")  # one process, once
-    r = sweep("--out", out, *GRID, env=env)
+    r = sweep("--out", out, "--script", HOOKED, *GRID, env=env)
     assert r.returncode == 0, r.stdout + r.stderr
     assert os.path.exists(env["TD3_ANT_TEST_SIGNAL_ONCE"])  # the kill did land in one of the runs
     return out, r.stdout
@@ -45,11 +45,10 @@ def test_the_grid_equals_the_same_runs_made_directly(grid, tmp_path):
 
 def test_a_second_call_on_a_finished_grid_does_nothing_and_says_so(grid):
     out, _ = grid
-    start = time.monotonic()
     r = sweep("--out", out, *GRID)
     assert r.returncode == 0, r.stderr
     assert r.stdout.count("finished (1200 steps), skipped") == 4 and "starts" not in r.stdout
-    assert time.monotonic() - start < 60  # no Ray is started for a finished grid
+    assert "grid done in" not in r.stdout  # no Ray was started for a finished grid
 
 
 @pytest.mark.parametrize("args, message", [
@@ -75,7 +74,20 @@ def pending_sigterm(pid):
 
 def test_sigterm_stops_every_run_with_a_checkpoint_and_prints_the_command_to_continue(tmp_path):
     out = tmp_path / "runs"
-    args = ["--out", out, "--variants", "td3", "--seeds", "0", "--num_cpus", "1", "--", *SHORT]
+    args = [
+        "--out",
+        out,
+        "--script",
+        HOOKED,
+        "--variants",
+        "td3",
+        "--seeds",
+        "0",
+        "--num_cpus",
+        "1",
+        "--",
+        *SHORT,
+    ]
     proc = subprocess.Popen([sys.executable, SWEEP, *map(str, args)], cwd=ROOT, env=hook_env("STOP@step:600"),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     lock = out / "td3_seed0" / ".td3_ant-TD3_AntBulletEnv-v0_0.lock"

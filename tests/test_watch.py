@@ -1,0 +1,80 @@
+"""watch.py on a tiny saved run: its average equals the run's evaluation, its GIF, its refusals; and
+td3_ant.py --load_model starting a run from saved weights."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+from PIL import Image
+
+from conftest import ROOT, run_cli
+
+TINY_RUN = ["--max_timesteps", "600", "--start_timesteps", "500", "--eval_freq", "300", "--eval_episodes", "1",
+            "--hidden", "16", "16", "--batch_size", "16", "--no-async_eval"]  # fmt: skip
+
+
+def watch(*args):
+    return subprocess.run([sys.executable, os.path.join(ROOT, "watch.py"), *map(str, args)], capture_output=True,
+                          text=True, cwd=ROOT, timeout=300)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("saved") / "run")
+    assert run_cli(*TINY_RUN, "--out", out).returncode == 0
+    return out
+
+
+def last_evaluation(out):
+    with open(os.path.join(out, "results", "TD3_AntBulletEnv-v0_0.csv")) as f:
+        return float(f.read().splitlines()[-1].split(",")[1])
+
+
+def test_watch_averages_the_saved_actor_as_the_run_evaluated_it(saved):
+    r = watch("--out", saved, "--eval_episodes", "1")
+    assert r.returncode == 0, r.stderr
+    # the models/ files hold the weights of the last evaluation: the same number
+    assert r.stdout == f"Average Reward over the Evaluation Step: {last_evaluation(saved):.6f} (1 episodes)\n"
+
+
+def test_watch_renders_a_gif_of_one_episode(saved, tmp_path):
+    gif = str(tmp_path / "ant.gif")
+    r = watch("--out", saved, "--video", gif, "--video_steps", "12")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("Return of the rendered episode:")
+    with Image.open(gif) as im:
+        assert im.size == (320, 240) and im.n_frames == 4  # every 3rd of 12 steps
+
+
+@pytest.mark.parametrize("case, message", [
+    ("no model", "no actor file"),
+    ("not a gif", "--video must name a .gif file"),
+    ("no folder", "--video: the folder of"),
+    ("other env", "its actor takes 28 inputs and gives 8; this env has 3 and 1"),
+    ("junk", "cannot read"),
+])  # fmt: skip
+def test_watch_refuses_bad_input_with_one_line(saved, tmp_path, case, message):
+    junk = tmp_path / "junk_actor.pth"
+    junk.write_bytes(b"not a torch file")
+    args = {
+        "no model": ["--out", tmp_path],
+        "not a gif": ["--out", saved, "--video", tmp_path / "a.mp4"],
+        "no folder": ["--out", saved, "--video", tmp_path / "no" / "a.gif"],
+        "other env": ["--out", saved, "--env", "Pendulum-v1", "--load_model",
+                      os.path.join(saved, "models", "TD3_AntBulletEnv-v0_0")],
+        "junk": ["--load_model", junk],
+    }[case]  # fmt: skip
+    r = watch(*args)
+    assert r.returncode == 2 and message in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert r.stderr.startswith("watch.py: error: ") and sorted(os.listdir(tmp_path)) == ["junk_actor.pth"]
+
+
+def test_load_model_starts_a_run_from_the_saved_weights(saved, tmp_path):
+    out = str(tmp_path / "run")
+    prefix = os.path.join(saved, "models", "TD3_AntBulletEnv-v0_0")
+    r = run_cli(*TINY_RUN, "--out", out, "--load_model", prefix)
+    assert r.returncode == 0, r.stderr
+    with open(os.path.join(out, "results", "TD3_AntBulletEnv-v0_0.csv")) as f:
+        first = float(f.read().splitlines()[1].split(",")[1])
+    assert first == last_evaluation(saved)  # its step-0 evaluation is the loaded actor's

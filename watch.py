@@ -1,0 +1,120 @@
+#!/usr/bin/env python3
+"""Watch a trained actor: its average return over evaluation episodes, or one episode rendered to a GIF.
+
+    python watch.py --out results/runs/td3_seed0                               # 10 evaluation episodes
+    python watch.py --out results/runs/td3_seed0 --video results/ant_td3.gif   # one episode, rendered
+
+It reads `<out>/models/<policy>_<env>_<seed>_actor.pth` (or --load_model's file) and evaluates it exactly
+as td3_ant.py's evaluations do (td3_ant.evaluate: deterministic actor, a fresh env seeded seed + 100), so
+the average equals the run's evaluation of those weights. Bad input: one line on stderr, exit 2.
+"""
+
+import argparse
+import math
+import os
+import sys
+
+import torch
+
+import td3_ant
+
+VIDEO_EVERY = 3  # Ant's step is 16.5 ms: every 3rd frame at 50 ms plays in real time
+
+
+class BadInput(Exception):
+    pass
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
+    parser.add_argument("--out", default=".", help="the run's folder (its models/ are read)")
+    parser.add_argument("--env", default="AntBulletEnv-v0", help="gymnasium id of the environment")
+    parser.add_argument(
+        "--seed", type=int, default=0, help="the run's seed: evaluation envs are seeded seed + 100"
+    )
+    parser.add_argument("--policy", default="TD3", choices=td3_ant.PRESETS, help="the run's --policy")
+    parser.add_argument("--load_model", default="", help="an actor file or its prefix, instead of the run's")
+    parser.add_argument("--eval_episodes", type=int, default=10, help="episodes to average (default: 10)")
+    parser.add_argument(
+        "--precision", choices=("fp32", "bf16"), help="as the run trained (default: its log's)"
+    )
+    parser.add_argument("--video", default="", help="render one episode to this .gif instead")
+    parser.add_argument("--video_steps", type=int, default=1000, help="with --video: at most this many steps")
+    parser.error = lambda message: (sys.stderr.write(f"watch.py: error: {message}\n"), sys.exit(2))
+    return parser
+
+
+def run_precision(log: str) -> str:
+    """The --precision the run was trained with, from its log's config line; fp32 without a log."""
+    if os.path.isfile(log):
+        with open(log) as f:
+            for word in (w for line in f if line.startswith("# ") for w in line.split()):
+                if word.startswith("precision="):
+                    return word.split("=", 1)[1]
+    return "fp32"
+
+
+def load_actor(path: str, obs_dim: int, act_dim: int) -> tuple[torch.Tensor, dict]:
+    """The actor's parameters as one flat tensor and their shapes; its hidden sizes are the file's."""
+    if not os.path.isfile(path):
+        raise BadInput(f"no actor file {path}")
+    try:
+        tensors = td3_ant.load_file(path)
+    except ValueError as e:
+        raise BadInput(str(e)) from None
+    names = [f"l{i}.{kind}" for i in (1, 2, 3) for kind in ("weight", "bias")]
+    if not isinstance(tensors, dict) or sorted(tensors) != sorted(names):
+        raise BadInput(f"{path} does not hold an actor's parameters ({', '.join(names)})")
+    if tensors["l1.weight"].shape[1] != obs_dim or tensors["l3.weight"].shape[0] != act_dim:
+        l1, l3 = tuple(tensors["l1.weight"].shape), tuple(tensors["l3.weight"].shape)
+        raise BadInput(
+            f"{path}: its actor takes {l1[1]} inputs and gives {l3[0]}; this env has {obs_dim} and {act_dim}"
+        )
+    shapes = {k: tuple(tensors[k].shape) for k in names}
+    return torch.cat([tensors[k].float().reshape(-1) for k in names]), shapes
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = td3_ant.Config(out=args.out, env=args.env, seed=args.seed, policy=args.policy)
+        paths = td3_ant.RunPaths(cfg)
+        if args.video and not args.video.endswith(".gif"):
+            raise BadInput(f"--video must name a .gif file, got {args.video!r}")
+        if args.video and not os.path.isdir(os.path.dirname(os.path.abspath(args.video))):
+            raise BadInput(f"--video: the folder of {args.video} does not exist")
+        if min(args.eval_episodes, args.video_steps) < 1:
+            raise BadInput("--eval_episodes and --video_steps must be positive")
+        probe = td3_ant.make_env(args.env)
+        obs_dim, act_dim = (math.prod(x.shape) for x in (probe.observation_space, probe.action_space))
+        probe.close()
+        actor = args.load_model.removesuffix("_actor.pth") + "_actor.pth" if args.load_model else None
+        flat, shapes = load_actor(actor or paths.model_prefix + "_actor.pth", obs_dim, act_dim)
+    except (BadInput, td3_ant.UsageError) as e:
+        sys.stderr.write(f"watch.py: error: {e}\n")
+        return 2
+    td3_ant.configure_torch(1)  # as the run's evaluation worker computes
+    precision = args.precision or run_precision(paths.log)
+    if not args.video:
+        avg = td3_ant.evaluate(flat, shapes, args.env, args.seed, args.eval_episodes, precision)
+        print(f"Average Reward over the Evaluation Step: {avg:.6f} ({args.eval_episodes} episodes)")
+        return 0
+    frames = []
+
+    def draw(env, steps: int) -> bool:  # before each step: keep every VIDEO_EVERY-th frame, stop at the limit
+        if steps < args.video_steps and steps % VIDEO_EVERY == 0:
+            frames.append(env.render())
+        return steps >= args.video_steps
+
+    ret = td3_ant.evaluate(flat, shapes, args.env, args.seed, 1, precision, on_step=draw)
+    from PIL import Image
+
+    first, *rest = (Image.fromarray(f) for f in frames)
+    gif = dict(format="GIF", save_all=True, append_images=rest, duration=50, loop=0)
+    td3_ant.atomic_write(args.video, lambda f: first.save(f, **gif))
+    print(f"Return of the rendered episode: {ret:.6f} (at most {args.video_steps} steps, video {args.video})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
