@@ -68,7 +68,7 @@ class Job:
         self.flags = [*VARIANTS[variant][0], *extra, "--seed", str(seed), "--threads", "1", "--out", self.out]
         try:
             cfg, _ = td3_ant.config_from_args(self.flags)
-            refusal = next((message(cfg) for holds, message in td3_ant.CHECKS if not holds(cfg)), None)
+            refusal = next((m.format(c=cfg) for holds, m in td3_ant.CHECKS if not holds(cfg)), None)
         except SystemExit:
             refusal = "see the line above"
         if refusal:

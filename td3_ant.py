@@ -4,10 +4,8 @@
     python td3_ant.py --seed 0              # the paper's experiment: 5e5 steps on AntBulletEnv-v0
     python td3_ant.py --seed 0 --resume     # continue it after a kill, exactly where it stopped
 
-Start reading at `Config`: the algorithm comes first, top to bottom (Config -> ReplayBuffer -> the
-networks -> TD3 -> `train`, the loop as Algorithm 1 writes it). Below the line `# === machinery` is what
-makes a run robust and fast without changing what it computes: evaluation worker, log, checkpoints, CLI.
-"""
+Start reading at `Config`; the algorithm reads top to bottom down to `train`, Algorithm 1. Below the line
+`# === machinery` is what makes a run robust and fast without changing what it computes."""
 
 from __future__ import annotations
 
@@ -28,7 +26,6 @@ import sys
 import time
 import traceback
 import warnings
-from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -45,10 +42,10 @@ PRESETS = {  # --policy: what policy_noise, policy_freq and twin are when not gi
 
 
 def _hp(default, doc, **kw):
-    return field(default=default, metadata={"help": doc, **kw})
+    return dataclasses.field(default=default, metadata={"help": doc, **kw})
 
 
-@dataclass
+@dataclasses.dataclass
 class Config:
     """Every knob of a run. The defaults are the paper's Table 1 (TD3's paper where Table 1 is silent)."""
 
@@ -71,9 +68,7 @@ class Config:
     eval_episodes: int = _hp(10, "episodes per evaluation")
     policy: str = _hp("TD3", "TD3, or DDPG (one critic, policy_noise 0, policy_freq 1)", choices=PRESETS)
     hidden: tuple = _hp((400, 300), "hidden layer sizes of actor and critics")
-    precision: str = _hp(
-        "fp32", "fp32, or bf16: middle layers' products in bfloat16", choices=("fp32", "bf16")
-    )
+    precision: str = _hp("fp32", "fp32, or bf16 for the middle layers' products", choices=["fp32", "bf16"])
     # runtime options: they change where and how fast a run goes, never what it computes
     out: str = _hp(".", "folder of the run: results/, models/ and checkpoints/ go under it", runtime=True)
     resume: bool = _hp(False, "continue the run under --out from its latest checkpoint", runtime=True)
@@ -137,8 +132,8 @@ def init_critics(obs_dim: int, act_dim: int, hidden: tuple, n: int, device) -> d
 
 
 def hidden_layers(p: dict, x: torch.Tensor, first: int) -> torch.Tensor:
-    """Layers l<first> and l<first+1>, each linear -> ReLU. The middle product (400 x 300, 85% of the
-    network's work) runs in its weight's dtype: fp32, or bfloat16 under --precision bf16 (`in_precision`)."""
+    """Layers l<first>, l<first+1>, each linear -> ReLU; the middle product (400 x 300, 85% of the work) in
+    its weight's dtype: fp32, or bfloat16 under --precision bf16 (`in_precision`)."""
     h = F.relu(F.linear(x, p[f"l{first}.weight"], p[f"l{first}.bias"]))
     w = p[f"l{first + 1}.weight"]
     return F.relu(F.linear(h.to(w.dtype), w, p[f"l{first + 1}.bias"])).float()
@@ -197,8 +192,7 @@ class TD3:
 
     @torch.no_grad()
     def target_action(self, s2: torch.Tensor) -> torch.Tensor:
-        """Target policy smoothing: a~ = actor_target(s') + clip(N(0, policy_noise), -c, c), clamped to
-        the action bounds."""
+        """Target policy smoothing: a~ = actor_target(s') + clip(N(0, policy_noise), -c, c), within bounds."""
         noise = torch.randn_like(s2[:, : self.low.shape[0]]) * self.policy_noise
         noise = torch.max(torch.min(noise, self.noise_clip), -self.noise_clip)
         a2 = actor_forward(self.net(self.actor_target), s2, self.scale, self.shift) + noise
@@ -232,7 +226,7 @@ class TD3:
             pi = actor_forward(self.net(self.actor), s, self.scale, self.shift)
             actor_loss = -critic_forward(self.net(self.critic), torch.cat((s, pi), 1), 0).mean()
             self.actor.grad.zero_()
-            actor_loss.backward(inputs=self.actor.leaves())  # no weight gradients through the critic
+            actor_loss.backward(inputs=list(self.actor.p.values()))  # no weight gradients through the critic
             self.actor_opt.step()
             # the targets follow slowly: theta' <- tau * theta + (1 - tau) * theta'
             with torch.no_grad():
@@ -244,7 +238,7 @@ class TD3:
 
 # ============================================================================ training loop
 def train(run: Run) -> None:
-    """Algorithm 1. `run` holds agent, buffer, env, counters and RNG; its methods log, evaluate, checkpoint."""
+    """Algorithm 1. `run` holds agent, buffer, env, counters and RNG; its methods log, evaluate, save."""
     cfg, agent, buffer, rng = run.cfg, run.agent, run.buffer, run.rng
     low, high = run.low, run.high
     checkpoint_due = False
@@ -302,9 +296,6 @@ class FlatParams:
                 self.p[name] = torch.nn.Parameter(view)  # shares the flat storage
                 self.p[name].grad = grad
 
-    def leaves(self) -> list[torch.Tensor]:
-        return list(self.p.values())
-
     def frozen_copy(self) -> FlatParams:
         return FlatParams({k: v.detach().clone() for k, v in self.p.items()}, trainable=False)
 
@@ -353,9 +344,7 @@ def make_env(env_id: str, render_mode: str | None = None) -> gym.Env:
     env = gym.make(env_id, **({"render_mode": render_mode} if render_mode else {}))
     if not isinstance(space := env.action_space, gym.spaces.Box):
         env.close()
-        raise UsageError(
-            f"--env {env_id}: TD3 needs a continuous (Box) action space, not {type(space).__name__}"
-        )
+        raise UsageError(f"--env {env_id}: needs a continuous (Box) action space, not {type(space).__name__}")
     return env
 
 
@@ -397,7 +386,10 @@ def evaluation(step: int, args: tuple) -> tuple:
 
 
 def _worker_main(inbox, outbox, parent: int) -> None:
-    for sig in STOPS:  # Ctrl-C (the process group's SIGINT) is the parent's: it checkpoints and stops us
+    for sig in (
+        signal.SIGINT,
+        signal.SIGTERM,
+    ):  # Ctrl-C (the process group's SIGINT) is the parent's: it checkpoints and stops us
         signal.signal(sig, signal.SIG_IGN)
     configure_torch(1)  # as the parent computes (denormals flushed), so inline and worker agree
     while os.getppid() == parent:  # else the parent was SIGKILLed: nobody will ever send or read again
@@ -408,10 +400,10 @@ def _worker_main(inbox, outbox, parent: int) -> None:
 
 
 class Evaluator:
-    """Evaluates actor snapshots in step order, in a worker process or (--no-async_eval) inline: same numbers."""
+    """Evaluates actor snapshots in step order, in a worker process or (--no-async_eval) here: one result."""
 
     def __init__(self, worker: bool):
-        self.done, self.waiting, self.proc = [], 0, None
+        self.waiting, self.proc, self.outbox = 0, None, queue.Queue()
         if worker:
             ctx = mp.get_context("spawn")  # fork after torch has started threads can deadlock
             self.inbox, self.outbox = ctx.Queue(), ctx.Queue()
@@ -420,24 +412,22 @@ class Evaluator:
             self.proc.start()
 
     def submit(self, step: int, args: tuple) -> None:
-        if self.proc is None:
-            return self.done.append(evaluation(step, args))
-        self.inbox.put((step, args))
+        self.outbox.put(evaluation(step, args)) if self.proc is None else self.inbox.put((step, args))
         self.waiting += 1
 
     def results(self, block: bool = False) -> list[tuple[int, float]]:
         """Finished evaluations, in order; with block, wait for at least one. A dead worker raises."""
+        out = []
         while self.waiting:
             try:
-                self.done.append(self.outbox.get(timeout=1.0 if block and not self.done else 0))
+                out.append(self.outbox.get(timeout=1.0 if block and not out else 0))
                 self.waiting -= 1
             except queue.Empty:
-                if not block or self.done:
+                if not block or out:
                     break
                 self.check_alive()  # waiting for one and none came: is the worker still there?
         if self.proc is not None:
             self.check_alive()
-        out, self.done = self.done, []
         for step, _, failure in out:
             if failure is not None:
                 raise EvalError(f"the evaluation of step {step} failed: {failure[0]}", failure[1])
@@ -450,51 +440,37 @@ class Evaluator:
 
     def close(self) -> None:
         if self.proc is not None:
-            if self.proc.is_alive():
-                self.inbox.put(None)
-                self.proc.join(timeout=5)
-                self.proc.kill()
-            self.inbox.cancel_join_thread()  # a job still in the pipe of a dead worker must not block our exit
+            self.inbox.put(None)
+            self.proc.join(timeout=5)
+            self.proc.kill()
+            self.inbox.cancel_join_thread()  # a job left in a dead worker's pipe must not block our exit
 
 
 # ---------------------------------------------------------------------------- what a run reports
 class TrainStats:
-    """Sums of critic loss, actor loss, mean Q1(s, a) and actor steps per evaluation interval, on the device:
-    added per update, read (and checked, so a divergence is named with its steps) once per evaluation."""
+    """Sums of critic loss, actor loss, mean Q1(s, a), actor steps and updates per evaluation interval, on the
+    device: added per update, read and checked once per evaluation (a divergence is named by its steps)."""
 
-    def __init__(self, device: torch.device, start_timesteps: int, kept: str):
-        self.sums = torch.zeros(4, device=device)
+    def __init__(self, device: torch.device, kept: str):
+        self.sums, self.kept, self.clean = torch.zeros(5, device=device), kept, 0  # clean: last step checked
         self.zero, self.one = torch.zeros((), device=device), torch.ones((), device=device)
-        self.start_timesteps, self.kept = start_timesteps, kept
-        self.updates = self.checked = self.interval_start = 0
 
     def record(self, critic_loss, actor_loss, q_mean) -> None:
         actor, stepped = (self.zero, self.zero) if actor_loss is None else (actor_loss, self.one)
-        self.sums.add_(torch.stack((critic_loss, actor, q_mean, stepped)))
-        self.updates += 1
+        self.sums.add_(torch.stack((critic_loss, actor, q_mean, stepped, self.one)))
 
-    def check(self) -> None:
-        finite = torch.isfinite(self.sums).tolist()
-        if not all(finite):
-            first, last = (self.start_timesteps + n for n in (self.checked + 1, self.updates))
-            steps = f"step {last}" if first == last else f"steps {first}-{last}"
-            raise DivergedError(f"non-finite {'actor' if finite[0] else 'critic'} loss in {steps}{self.kept}")
-        self.checked = self.updates
+    def check(self, t: int) -> None:
+        if not all(finite := torch.isfinite(self.sums).tolist()):
+            loss = "actor" if finite[0] else "critic"
+            raise DivergedError(f"non-finite {loss} loss in steps {self.clean + 1}-{t}{self.kept}")
+        self.clean = t
 
-    def interval(self) -> tuple:
+    def interval(self, t: int) -> tuple:
         """Means of (critic loss, actor loss, Q) over the updates since the last call (None: no update)."""
-        self.check()
-        n, self.interval_start = self.updates - self.interval_start, self.updates
-        critic, actor, q, actor_steps = self.sums.tolist()
+        self.check(t)
+        critic, actor, q, actor_steps, n = self.sums.tolist()
         self.sums.zero_()
         return (critic / n if n else None, actor / actor_steps if actor_steps else None, q / n if n else None)
-
-    def state(self) -> dict:
-        return {"sums": self.sums.cpu().clone(), "counts": [self.updates, self.checked, self.interval_start]}
-
-    def load(self, st: dict) -> None:
-        self.sums.copy_(st["sums"])
-        self.updates, self.checked, self.interval_start = st["counts"]
 
 
 def progress_line(step: int, total: int, wall: float, rate: float | None, means: tuple) -> str:
@@ -507,7 +483,7 @@ def progress_line(step: int, total: int, wall: float, rate: float | None, means:
 
 # ---------------------------------------------------------------------------- files
 def atomic_write(path: str, write) -> None:
-    """Write to a temp file beside `path`, fsync, rename: a kill leaves the old file or the new, never a torn one."""
+    """Write a temp file beside `path`, fsync, rename: a kill leaves the old file or the new, never half."""
     folder = os.path.dirname(os.path.abspath(path))
     tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp{os.getpid()}")
     try:
@@ -521,10 +497,8 @@ def atomic_write(path: str, write) -> None:
             os.unlink(tmp)
         raise
     fd = os.open(folder, os.O_RDONLY)  # the rename itself reaches the disk
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+    os.fsync(fd)
+    os.close(fd)
 
 
 def atomic_torch_save(obj, path: str) -> None:
@@ -542,7 +516,7 @@ def load_file(path: str):
 
 
 # ---------------------------------------------------------------------------- a run's folder and checkpoint
-CHECKPOINT_FORMAT, RESULT_FILES = "td3_ant-checkpoint-v2", (".csv", "_train.csv", ".npy", ".log")
+CHECKPOINT_FORMAT, RESULT_FILES = "td3_ant-checkpoint-v3", (".csv", "_train.csv", ".npy", ".log")
 NETS = ("actor", "critic", "actor_target", "critic_target")  # each a FlatParams of the agent
 RUN_STATE = ("t", "episode_num", "history", "train_rows", "pending", "held", "chunks")  # Run's, as they are
 
@@ -551,7 +525,7 @@ class RunPaths:
     """The files of one run under --out, laid out as the TD3 author's reference does."""
 
     def __init__(self, cfg: Config):
-        name, at = run_name(cfg), lambda *parts: os.path.join(cfg.out, *parts)
+        name, at = f"{cfg.policy}_{cfg.env}_{cfg.seed}", lambda *parts: os.path.join(cfg.out, *parts)
         self.name, self.model_prefix, self.tensorboard = name, at("models", name), at("tensorboard", name)
         self.csv, self.train_csv, self.npy, self.log = (at("results", name + x) for x in RESULT_FILES)
         self.ckpt_dir, self.lock = at("checkpoints", name), at(f".td3_ant-{name}.lock")
@@ -561,12 +535,8 @@ class RunPaths:
         return os.path.join(self.chunks, f"{start:012d}-{stop:012d}.npy")
 
     def existing(self) -> list[str]:
-        """A checkpoint or results make a run (a log alone: killed before its step-0 checkpoint, nothing trained)."""
+        """A checkpoint or results make a run (a log alone: killed before its first checkpoint)."""
         return [p for p in (self.state, self.csv) if os.path.exists(p)]
-
-
-def run_name(cfg: Config) -> str:
-    return f"{cfg.policy}_{cfg.env}_{cfg.seed}"
 
 
 _held_lock = []  # the open lock file, held until main returns: for a command, until the process exits
@@ -601,7 +571,7 @@ def save_checkpoint(run: Run) -> float:
     """Buffer rows added since the last save go to a new chunk file (a save costs what was added), then the
     state file is renamed into place, then chunks the ring has overwritten go. Returns its seconds."""
     t0, buffer, paths, agent = time.perf_counter(), run.buffer, run.paths, run.agent
-    run.stats.check()  # never save diverged weights
+    run.stats.check(run.t)  # never save diverged weights
     run.flush_tensorboard()
     os.makedirs(paths.chunks, exist_ok=True)
     if buffer.count > run.saved_count:
@@ -613,7 +583,7 @@ def save_checkpoint(run: Run) -> float:
     state = {
         "format": CHECKPOINT_FORMAT, "config": dataclasses.asdict(run.cfg),
         "rng": {"numpy": run.rng.bit_generator.state, "torch": torch.get_rng_state()},
-        "updates": agent.updates, "stats": run.stats.state(), "buffer_count": buffer.count,
+        "updates": agent.updates, "buffer_count": buffer.count, "stats": [run.stats.sums, run.stats.clean],
         "agent": {name: getattr(agent, name).flat.detach().cpu().clone() for name in NETS}
         | {name + "_opt": getattr(agent, name + "_opt").state_dict() for name in ("actor", "critic")},
         "elapsed": run.elapsed(), "log_offset": run.log.tell(),
@@ -635,7 +605,8 @@ def restore(run: Run, st: dict) -> None:
             getattr(run.agent, name).load_state_dict(st["agent"][name])
         for k in RUN_STATE:
             setattr(run, k, st[k])
-        run.stats.load(st["stats"])
+        run.stats.sums.copy_(st["stats"][0])
+        run.stats.clean = st["stats"][1]
         run.agent.updates, run.elapsed_before = st["updates"], st["elapsed"]
         run.rng.bit_generator.state = st["rng"]["numpy"]
         torch.set_rng_state(st["rng"]["torch"])
@@ -646,22 +617,19 @@ def restore(run: Run, st: dict) -> None:
         buffer.count = run.saved_count = st["buffer_count"]
         run.resumed = dict(offset=st["log_offset"], steps=st["config"]["max_timesteps"])
     except Exception as e:
-        raise UsageError(
-            f"--resume: {run.paths.state} is damaged or incomplete ({one_line(e)[:150]})"
-        ) from None
+        raise UsageError(f"--resume: {run.paths.state} is damaged or incomplete ({one_line(e)})") from None
 
 
 # ---------------------------------------------------------------------------- the run
 class Run:
-    """Everything a run is, so that one checkpoint captures it and a resume continues exactly. `train` drives it."""
+    """Everything a run is: a checkpoint captures it, a resume continues it exactly. `train` drives it."""
 
     def __init__(self, cfg: Config, device: torch.device):
         self.cfg, self.device, self.paths = cfg, device, RunPaths(cfg)
         probe = make_env(cfg.env)
-        self.obs_dim, self.act_dim = (
-            math.prod(x.shape) for x in (probe.observation_space, probe.action_space)
-        )
-        self.low, self.high = np.stack((probe.action_space.low, probe.action_space.high)).astype(np.float32)
+        obs, act = probe.observation_space, probe.action_space
+        self.obs_dim, self.act_dim = math.prod(obs.shape), math.prod(act.shape)
+        self.low, self.high = act.low.astype(np.float32), act.high.astype(np.float32)
         probe.close()
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)  # exploration noise, random actions, episode seeds
@@ -670,7 +638,7 @@ class Run:
         self.t = self.episode_num = 0  # environment steps done, episodes finished
         self.env, self.obs, self.episode_reward = None, None, 0.0
         kept = f"; the last good checkpoint is kept in {self.paths.ckpt_dir}"
-        self.stats = TrainStats(device, cfg.start_timesteps, kept)
+        self.stats = TrainStats(device, kept)
         self.history: list[tuple] = []  # (timesteps, avg_reward, wall_seconds), one per evaluation
         self.train_rows: list[tuple] = []  # (timesteps, critic_loss, actor_loss, q_mean, steps_per_s)
         self.pending: dict[int, tuple] = {}  # evaluations not finished: step -> (actor snapshot, wall, stats)
@@ -694,13 +662,13 @@ class Run:
         else:
             self.obs, _ = self.env.reset(seed=seed)
 
-    def stop_if_asked(self) -> None:  # tests/hooked.py signals a run from here, by step
+    def stop_if_asked(self) -> None:  # tests/hooked_td3_ant.py signals a run from here, by step
         if self.stop_signal is not None:
             raise Interrupted(self.stop_signal)
 
     def finite_action(self, action: np.ndarray) -> np.ndarray:
         if not np.isfinite(action).all():  # diverged weights: name the loss that went first
-            self.stats.check()
+            self.stats.check(self.t)
             raise DivergedError(f"non-finite action at step {self.t + 1}{self.stats.kept}")
         return action
 
@@ -724,7 +692,8 @@ class Run:
 
     def launch_eval(self) -> None:
         snapshot = self.agent.actor.flat.detach().cpu().clone()
-        self.pending[self.t] = (snapshot, self.elapsed(), self.stats.interval())  # checks for divergence
+        means = self.stats.interval(self.t)  # and checks for divergence
+        self.pending[self.t] = (snapshot, self.elapsed(), means)
         self.submit_eval(self.t, snapshot)
         if self.cfg.save_model:
             os.makedirs(os.path.dirname(self.paths.model_prefix), exist_ok=True)
@@ -779,7 +748,8 @@ def run_training(run: Run) -> int:
     run.log = open(run.paths.log, "r+" if resumed else "w")
     run.log.truncate(resumed["offset"] if resumed else 0)  # what a killed run logged after its checkpoint
     run.log.seek(0, os.SEEK_END)
-    previous = {sig: signal.signal(sig, lambda n, _: setattr(run, "stop_signal", n)) for sig in STOPS}
+    on_signal = lambda n, _: setattr(run, "stop_signal", n)  # the loop stops at its next step
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     run.evaluator = Evaluator(worker=cfg.async_eval)
     try:
         if cfg.tensorboard:
@@ -787,17 +757,18 @@ def run_training(run: Run) -> int:
 
             run.tensorboard = SummaryWriter(run.paths.tensorboard, purge_step=run.t + 1 if resumed else None)
         if resumed:
-            extended = resumed["steps"] != cfg.max_timesteps
-            note = (
-                f"; extending the run from {resumed['steps']} to {cfg.max_timesteps} steps"
-                if extended
-                else ""
-            )
-            run.say(f"# resumed at step {run.t} from {run.paths.state}{note}")
+            more = "" if resumed["steps"] == cfg.max_timesteps else f" (extended from {resumed['steps']})"
+            run.say(f"# resumed at step {run.t} from {run.paths.state}; to step {cfg.max_timesteps}{more}")
             for step, (snapshot, _, _) in sorted(run.pending.items()):
                 run.submit_eval(step, snapshot)
         else:
-            log_header(run)
+            with open(os.path.abspath(__file__), "rb") as f:
+                script = hashlib.sha256(f.read()).hexdigest()[:12]
+            run.say(
+                f"# td3_ant.py sha256:{script} {run.paths.name}: torch {torch.__version__}"
+            )  # threads: below
+            run.say(f"# cpu: {cpu_facts()}")
+            run.say("# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items() if k != "resume"))
             run.launch_eval()  # the untrained policy, as the reference does
             save_checkpoint(run)
         run.write_results()
@@ -811,15 +782,14 @@ def run_training(run: Run) -> int:
         with contextlib.suppress(EvalError):  # a failed evaluation is run again by the resume
             run.collect_evals()
         secs, policy = save_checkpoint(run), "" if cfg.policy == "TD3" else f" --policy {cfg.policy}"
-        run.say(
-            f"# stopped by {signal.Signals(e.args[0]).name} at step {run.t}; checkpoint saved in {secs:.2f} s. "
-            f"Continue with: python td3_ant.py --out {cfg.out} --env {cfg.env} --seed {cfg.seed}{policy} --resume"
-        )
+        command = f"python td3_ant.py --out {cfg.out} --env {cfg.env} --seed {cfg.seed}{policy} --resume"
+        stopped = f"# stopped by {signal.Signals(e.args[0]).name} at step {run.t}"
+        run.say(f"{stopped}; checkpoint saved in {secs:.2f} s. Continue with: {command}")
         return 128 + e.args[0]
     except EvalError as e:  # the traceback goes to the log, one line to stderr
         for line in e.trace.splitlines():
             run.say("# " + line)
-        kept = f"the last checkpoint is kept in {run.paths.ckpt_dir}: continue with --resume (the evaluation runs again)"
+        kept = f"the last checkpoint is kept in {run.paths.ckpt_dir}: --resume runs the evaluation again"
         raise EvalError(f"{e}; {kept}") from None
     finally:
         for sig, handler in previous.items():
@@ -830,28 +800,15 @@ def run_training(run: Run) -> int:
                 closing.close()
 
 
-def log_header(run: Run) -> None:
-    with open(os.path.abspath(__file__), "rb") as f:
-        script = hashlib.sha256(f.read()).hexdigest()[:12]
-    run.say(
-        f"# td3_ant.py (sha256 {script}) {run.paths.name}: torch {torch.__version__}, {torch.get_num_threads()} threads"
-    )
-    run.say(f"# cpu: {cpu_facts()}")
-    run.say("# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(run.cfg).items() if k != "resume"))
-
-
 def cpu_facts() -> str:
     """The CPU model, torch's CPU capability, and whether bfloat16 products are native (avx512_bf16, AMX)."""
     info = {}
     with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
         info = dict(map(str.strip, line.split(":", 1)) for line in f if ":" in line)
     native = sorted(set(info.get("flags", "").split()) & {"avx512_bf16", "amx_bf16"})
-    bf16 = (
-        f"bf16 native ({', '.join(native)})"
-        if native
-        else "bf16 emulated: --precision bf16 is likely slower here"
-    )
-    return f"{info.get('model name', 'unknown')}; torch CPU capability {torch.backends.cpu.get_cpu_capability()}; {bf16}"
+    bf16 = f"bf16 native ({', '.join(native)})" if native else "bf16 emulated (--precision bf16 is slower)"
+    capability = torch.backends.cpu.get_cpu_capability()
+    return f"{info.get('model name', 'unknown')}; torch CPU capability {capability}; {bf16}"
 
 
 # ---------------------------------------------------------------------------- errors: one type per exit code
@@ -879,9 +836,6 @@ class Interrupted(
     pass
 
 
-STOPS = (signal.SIGINT, signal.SIGTERM)
-
-
 def one_line(e: BaseException) -> str:
     text = str(e).strip().splitlines()
     return f"{type(e).__name__}: {text[0][:200]}" if text else type(e).__name__
@@ -901,9 +855,7 @@ def _number(text: str, whole: bool):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
-    parser.error = lambda message: sys.exit(
-        sys.stderr.write(f"td3_ant.py: error: {message}\n") and 2
-    )  # one line
+    parser.error = lambda message: (sys.stderr.write(f"td3_ant.py: error: {message}\n"), sys.exit(2))
     count, real = (lambda t: _number(t, True)), (lambda t: _number(t, False))
     for f in dataclasses.fields(Config):
         shown = " ".join(map(str, f.default)) if f.name == "hidden" else f.default
@@ -924,8 +876,7 @@ def config_from_args(argv: list[str]) -> tuple[Config, dict]:
     if "hidden" in given:
         given["hidden"] = tuple(given["hidden"])
     values = {f.name: f.default for f in dataclasses.fields(Config)} | given
-    for name, value in PRESETS[values["policy"]].items():
-        values[name] = value if values[name] is None else values[name]
+    values |= {name: value for name, value in PRESETS[values["policy"]].items() if values[name] is None}
     return Config(**values), given
 
 
@@ -948,29 +899,28 @@ def config_for_resume(cfg: Config, given: dict, st: dict) -> Config:
     return dataclasses.replace(merged, max_timesteps=steps)
 
 
-COUNTS = ("start_timesteps", "eval_freq", "max_timesteps", "batch_size", "buffer_size", "eval_episodes")
-CHECKS = [  # (holds, message) on a Config: the first that fails is the usage error
-    *((lambda c, n=n: getattr(c, n) > 0, lambda c, n=n: f"--{n} must be positive, got {getattr(c, n)}")
-      for n in (*COUNTS, "policy_freq", "threads")),
-    *((lambda c, n=n: getattr(c, n) >= 0, lambda c, n=n: f"--{n} must be >= 0, got {getattr(c, n)}")
-      for n in ("seed", "expl_noise", "policy_noise", "noise_clip")),
+POSITIVE = (
+    "start_timesteps eval_freq max_timesteps batch_size buffer_size eval_episodes policy_freq lr threads"
+)
+NONNEG = "seed expl_noise policy_noise noise_clip"
+CHECKS = [  # (holds, message formatted with c=the config): the first that fails is the usage error
+    *((lambda c, n=n: getattr(c, n) > 0, f"--{n} must be positive, got {{c.{n}}}") for n in POSITIVE.split()),
+    *((lambda c, n=n: getattr(c, n) >= 0, f"--{n} must be >= 0, got {{c.{n}}}") for n in NONNEG.split()),
     (lambda c: c.start_timesteps <= c.max_timesteps,
-     lambda c: f"--start_timesteps ({c.start_timesteps}) exceeds --max_timesteps ({c.max_timesteps})"),
+     "--start_timesteps ({c.start_timesteps}) exceeds --max_timesteps ({c.max_timesteps})"),
     (lambda c: c.batch_size <= c.buffer_size,
-     lambda c: f"--batch_size ({c.batch_size}) exceeds --buffer_size ({c.buffer_size})"),
-    (lambda c: 0 < c.tau <= 1, lambda c: f"--tau must be in (0, 1], got {c.tau}"),
-    (lambda c: 0 <= c.discount <= 1, lambda c: f"--discount must be in [0, 1], got {c.discount}"),
-    (lambda c: c.lr > 0, lambda c: f"--lr must be positive, got {c.lr}"),
-    (lambda c: 0 < min(c.hidden) <= max(c.hidden) <= 100_000,
-     lambda c: f"--hidden sizes must be in 1..100000, got {c.hidden}"),
-    (lambda c: not os.path.isdir(c.load_model), lambda c: f"--load_model {c.load_model} is a folder, not a file prefix"),
-    (lambda c: not os.path.exists(c.out) or os.path.isdir(c.out), lambda c: f"--out {c.out} is a file, not a folder"),
+     "--batch_size ({c.batch_size}) exceeds --buffer_size ({c.buffer_size})"),
+    (lambda c: 0 < c.tau <= 1, "--tau must be in (0, 1], got {c.tau}"),
+    (lambda c: 0 <= c.discount <= 1, "--discount must be in [0, 1], got {c.discount}"),
+    (lambda c: 0 < min(c.hidden) <= max(c.hidden) <= 100_000, "--hidden must be 1..100000, got {c.hidden}"),
+    (lambda c: not os.path.isdir(c.load_model), "--load_model {c.load_model} is a folder, not a file prefix"),
+    (lambda c: not os.path.exists(c.out) or os.path.isdir(c.out), "--out {c.out} is a file, not a folder"),
 ]  # fmt: skip
 
 
 def configure_torch(threads: int) -> None:
-    """Thread count (part of what makes a log reproducible) and flush-to-zero: denormals in trained weights and
-    Adam's moments made the update ~1.9x slower (7.9 vs 4.2 ms at step 110k); a TD3 run cannot notice them."""
+    """Thread count (part of what makes a log reproducible) and flush-to-zero: denormals in trained weights
+    and Adam's moments made the update ~1.9x slower (7.9 vs 4.2 ms at step 110k); TD3 cannot notice them."""
     torch.set_num_threads(threads)
     torch.set_flush_denormal(True)
 
@@ -981,30 +931,26 @@ def main(argv: list[str] | None = None) -> int:
         paths, st = RunPaths(cfg), None
         if cfg.resume:
             if not os.path.isfile(paths.state):
-                raise UsageError(
-                    f"--resume: no checkpoint at {paths.state} (see --out, --env, --seed, --policy)"
-                )
+                raise UsageError(f"--resume: no checkpoint at {paths.state} (see --out, --env, --seed)")
             cfg = config_for_resume(cfg, given, st := read_checkpoint(paths.state))
-        for message in (message(cfg) for holds, message in CHECKS if not holds(cfg)):
-            raise UsageError(message)
+        for message in (message for holds, message in CHECKS if not holds(cfg)):
+            raise UsageError(message.format(c=cfg))
         configure_torch(cfg.threads)
-        return start_or_resume(cfg, paths, st)
+        return start_or_resume(Run(cfg, torch.device("cpu")), st)
     except ExitError as e:
         sys.stderr.write(f"td3_ant.py: {e.label}: {e}\n")
         return e.code
     except OSError as e:  # the disk refused a write: every write is atomic, so the last checkpoint is intact
-        sys.stderr.write(
-            f"td3_ant.py: error: cannot write under --out: {e}; the last checkpoint there is kept\n"
-        )
+        sys.stderr.write(f"td3_ant.py: error: cannot write ({e}); the last checkpoint there is kept\n")
         return 1
     finally:
         while _held_lock:
             os.close(_held_lock.pop())
 
 
-def start_or_resume(cfg: Config, paths: RunPaths, st: dict | None) -> int:
-    """What can refuse the run comes before its first write: env, --load_model, --out, the lock, a run there."""
-    run = Run(cfg, torch.device("cpu"))
+def start_or_resume(run: Run, st: dict | None) -> int:
+    """What can refuse the run comes before its first write: env, --load_model, --out, lock, a run there."""
+    cfg, paths = run.cfg, run.paths
     if st is None and cfg.load_model:
         prefix = cfg.load_model.removesuffix("_actor.pth")
         try:
@@ -1016,11 +962,8 @@ def start_or_resume(cfg: Config, paths: RunPaths, st: dict | None) -> int:
     except OSError as e:
         raise UsageError(f"--out {cfg.out} cannot be created ({one_line(e)})") from None
     take_lock(paths)
-    if st is None and paths.existing():
-        found = paths.existing()[0]
-        raise UsageError(
-            f"a run already exists ({found}): continue it with --resume, or choose another --out"
-        )
+    if st is None and (found := paths.existing()):
+        raise UsageError(f"a run already exists ({found[0]}): --resume it, or choose another --out")
     if st is not None:
         restore(run, read_checkpoint(paths.state))  # read again under the lock: the latest one
         if run.t >= cfg.max_timesteps and not run.pending:
@@ -1044,12 +987,9 @@ def c_output_silenced(fd: int):
         os.close(devnull)
 
 
-try:  # registers AntBulletEnv-v0 and the other Bullet envs in gymnasium
-    with c_output_silenced(2):
-        import pybullet  # noqa: F401  (imported here, where its build-time banner is silenced)
-        import pybullet_envs_gymnasium  # noqa: F401
-except ImportError:  # pragma: no cover - the other gymnasium envs still work
-    pybullet_envs_gymnasium = None
+with c_output_silenced(2):  # registers AntBulletEnv-v0 and the other Bullet envs; silences pybullet's banner
+    import pybullet  # noqa: F401
+    import pybullet_envs_gymnasium  # noqa: F401
 
 if __name__ == "__main__":
     sys.exit(main())

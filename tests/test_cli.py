@@ -95,4 +95,4 @@ def test_policy_presets_and_explicit_values():
     assert (ddpg.twin, ddpg.policy_noise, ddpg.policy_freq) == (False, 0.0, 1)
     mixed, _ = td3_ant.config_from_args(["--policy", "DDPG", "--policy_freq", "2", "--twin"])
     assert (mixed.twin, mixed.policy_noise, mixed.policy_freq) == (True, 0.0, 2)
-    assert td3_ant.run_name(ddpg) == "DDPG_AntBulletEnv-v0_0"
+    assert td3_ant.RunPaths(ddpg).name == "DDPG_AntBulletEnv-v0_0"

@@ -154,7 +154,7 @@ def test_a_finished_run_can_be_extended(baseline, tmp_path):
     assert r.returncode == 0 and "already has 2000 steps" in r.stdout
     r = run_cli(*TINY[2:], "--max_timesteps", "2500", "--out", out, "--resume")
     assert r.returncode == 0, r.stderr
-    assert "extending the run from 2000 to 2500 steps" in r.stdout
+    assert "; to step 2500 (extended from 2000)" in r.stdout
     assert rewards(out)[:5] == rewards(baseline) and [s for s, _ in rewards(out)][5:] == [2500]
 
 
@@ -201,7 +201,7 @@ def test_a_bad_checkpoint_is_refused_and_nothing_overwritten(baseline, tmp_path,
     assert r.returncode == 2, r.stderr
     assert r.stderr.startswith("td3_ant.py: error: --resume:") and r.stderr.count("\n") == 1
     expected = {
-        "foreign": "is not a td3_ant-checkpoint-v2 checkpoint",
+        "foreign": f"is not a {td3_ant.CHECKPOINT_FORMAT} checkpoint",
         "missing chunk": "damaged or incomplete",
     }
     assert expected.get(damage, "cannot read") in r.stderr
@@ -278,7 +278,7 @@ def test_a_dead_evaluation_worker_stops_the_run_cleanly_and_resume_finishes_it(b
     r = run_cli(*TINY, "--out", out, signal_at="KILL@worker:700")
     assert r.returncode == 1, r.stderr
     assert re.fullmatch(r"td3_ant.py: error: the evaluation worker process died \(killed by signal 9 \(SIGKILL\)\); "
-                        r"the last checkpoint is kept in .*: continue with --resume \(the evaluation runs again\)\n",
+                        r"the last checkpoint is kept in .*: --resume runs the evaluation again\n",
                         r.stderr), r.stderr  # fmt: skip
     assert all(step <= 1000 for step, _ in rewards(out))  # noticed within about a second, not at the end
     r = run_cli(*TINY, "--out", out, "--resume")

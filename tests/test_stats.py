@@ -19,7 +19,7 @@ def test_interval_means_equal_a_direct_recomputation_from_the_same_batches():
     buf = td3_ant.ReplayBuffer(3, 2, 64, torch.device("cpu"))
     buf.rows[:] = torch.randn(buf.rows.shape)
     buf.count = 64
-    stats = td3_ant.TrainStats(torch.device("cpu"), 0, "")
+    stats = td3_ant.TrainStats(torch.device("cpu"), "")
     critic_losses, actor_losses, q_means = [], [], []
     for _ in range(7):
         batch = buf.sample(16)
@@ -30,21 +30,21 @@ def test_interval_means_equal_a_direct_recomputation_from_the_same_batches():
         if actor is not None:
             actor_losses.append(actor.item())
         stats.record(critic, actor, q)
-    means = stats.interval()
+    means = stats.interval(7)
     assert means == pytest.approx((np.mean(critic_losses), np.mean(actor_losses), np.mean(q_means)), rel=1e-5)
     assert len(actor_losses) == 3  # every second update
-    assert stats.interval() == (None, None, None)  # a new interval, no update in it yet
+    assert stats.interval(7) == (None, None, None)  # a new interval, no update in it yet
 
 
 def test_a_non_finite_actor_loss_is_named_with_the_steps_since_the_last_check():
-    stats = td3_ant.TrainStats(torch.device("cpu"), 100, "; kept")
+    stats = td3_ant.TrainStats(torch.device("cpu"), "; kept")
     one = torch.tensor(1.0)
     stats.record(one, one, one)
-    stats.check()  # steps up to 101 are finite
+    stats.check(101)  # steps up to 101 are finite
     for actor in (None, torch.tensor(float("inf")), one):
         stats.record(one, actor, one)
     with pytest.raises(td3_ant.DivergedError, match=r"^non-finite actor loss in steps 102-104; kept$"):
-        stats.check()
+        stats.check(104)
 
 
 @pytest.fixture(scope="module")
