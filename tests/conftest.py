@@ -131,6 +131,11 @@ gym.register("Terminating-v0", entry_point=CountingEnv, kwargs={"terminate_at": 
 gym.register("Truncating-v0", entry_point=CountingEnv, kwargs={"terminate_at": 0}, max_episode_steps=7)
 
 
+def pytest_collection_modifyitems(items):
+    """The longest tests first, so that the two test processes (pytest.ini) end together."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
 @pytest.fixture
 def out(tmp_path):
     return str(tmp_path / "run")

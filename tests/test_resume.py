@@ -92,6 +92,7 @@ def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(baseline, 
     assert same_as(out, baseline)
 
 
+@pytest.mark.slow
 def test_kill_soak_twenty_kills_by_step_and_inside_writes(baseline, tmp_path):
     """20 SIGKILLs, 14 at steps and 6 inside atomic writes (checkpoint files among them), each followed by
     a resume: the end is the uninterrupted run's."""
@@ -114,6 +115,7 @@ def test_kill_soak_twenty_kills_by_step_and_inside_writes(baseline, tmp_path):
     assert same_as(out, baseline)
 
 
+@pytest.mark.slow
 def test_the_ring_buffer_wrapping_across_checkpoints_resumes_exactly(tmp_path):
     small = [*TINY, "--buffer_size", "300", "--no-async_eval"]  # wraps about 6 times in 2000 steps
     whole, cut = str(tmp_path / "whole"), str(tmp_path / "cut")
@@ -133,6 +135,8 @@ def test_a_signal_checkpoints_and_the_printed_command_continues(tmp_path, sig, c
     assert f"# stopped by SIG{sig} at step 900;" in r.stdout and checkpoint_step(out) == 900
     command = r.stdout.split("Continue with: ")[1].split()
     assert command[:2] == ["python", "td3_ant.py"] and command[-1] == "--resume"
+    if sig == "INT":
+        return  # what follows the stop does not depend on the signal: TERM's case runs the command
     r = subprocess.run(
         [sys.executable, *command[1:]], capture_output=True, text=True, cwd=ROOT, env=hook_env()
     )

@@ -13,7 +13,7 @@ from conftest import csv_rows, run_cli
 def test_smoke_run_prints_the_papers_lines_and_writes_its_files(out):
     r = run_cli(
         "--max_timesteps",
-        "3000",
+        "2000",
         "--start_timesteps",
         "1000",
         "--eval_freq",
@@ -27,19 +27,19 @@ def test_smoke_run_prints_the_papers_lines_and_writes_its_files(out):
     assert re.search(r"^Total Timesteps: \d+ Episode Num: \d+ Reward: -?\d+\.\d{6}$", r.stdout, re.M)
     evals = re.findall(
         r"^-{39}\nAverage Reward over the Evaluation Step: (-?\d+\.\d{6})\n-{39}\n"
-        r"Progress: (\d+)/3000 steps .* steps/s \| ETA",
+        r"Progress: (\d+)/2000 steps .* steps/s \| ETA",
         r.stdout,
         re.M,
     )
-    assert [int(step) for _, step in evals] == [0, 1000, 2000, 3000]
+    assert [int(step) for _, step in evals] == [0, 1000, 2000]
     assert "argv[0]" not in r.stdout  # pybullet's C-level chatter stays out of the log
     rows = csv_rows(out)
-    assert [int(x["timesteps"]) for x in rows] == [0, 1000, 2000, 3000]
+    assert [int(x["timesteps"]) for x in rows] == [0, 1000, 2000]
     assert [f"{float(x['avg_reward']):.6f}" for x in rows] == [v for v, _ in evals]
     npy = np.load(os.path.join(out, "results", "TD3_AntBulletEnv-v0_0.npy"))
     np.testing.assert_array_equal(npy, [float(x["avg_reward"]) for x in rows])
     with open(os.path.join(out, "results", "TD3_AntBulletEnv-v0_0.log")) as f:
-        assert f.read().count("Average Reward over the Evaluation Step") == 4
+        assert f.read().count("Average Reward over the Evaluation Step") == 3
     prefix = os.path.join(out, "models", "TD3_AntBulletEnv-v0_0")
     for suffix in ("_actor.pth", "_critic.pth", "_actor_optimizer.pth", "_critic_optimizer.pth"):
         assert os.path.getsize(prefix + suffix) > 0

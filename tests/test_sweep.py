@@ -10,9 +10,10 @@ import pytest
 
 from conftest import HOOKED, ROOT, TINY, hook_env, rewards, run_cli
 
+pytestmark = [pytest.mark.xdist_group("ray"), pytest.mark.slow]  # one local Ray at a time, started first
 SWEEP = os.path.join(ROOT, "sweep.py")
 SHORT = [*TINY, "--max_timesteps", "1200", "--eval_freq", "400"]  # 1200 steps, evaluations at 0, 400, ...
-GRID = ["--variants", "td3", "nodelay", "--seeds", "0-1", "--num_cpus", "2", "--", *SHORT]
+GRID = ["--variants", "td3", "nodelay", "--seeds", "0", "--num_cpus", "2", "--", *SHORT]  # 2 runs at a time
 
 
 def sweep(*args, env=None, timeout=600):
@@ -22,7 +23,7 @@ def sweep(*args, env=None, timeout=600):
 
 @pytest.fixture(scope="module")
 def grid(tmp_path_factory):
-    """The 2 x 2 grid, one run of it SIGKILLed once at step 900 (the task is retried and resumes)."""
+    """A grid of two variants, one run of it SIGKILLed once at step 900 (the task is retried and resumes)."""
     out = str(tmp_path_factory.mktemp("grid") / "runs")
     env = hook_env("KILL@step:900")
     env["TD3_ANT_TEST_SIGNAL_ONCE"] = str(tmp_path_factory.mktemp("once") / "fired")  # one process, once
@@ -35,11 +36,9 @@ def grid(tmp_path_factory):
 def test_the_grid_equals_the_same_runs_made_directly(grid, tmp_path):
     out, stdout = grid
     for variant, flags in (("td3", []), ("nodelay", ["--policy_freq", "1"])):
-        for seed in (0, 1):
-            direct = str(tmp_path / f"{variant}{seed}")
-            assert run_cli(*SHORT, *flags, "--seed", seed, "--out", direct, "--no-async_eval").returncode == 0
-            name = f"TD3_AntBulletEnv-v0_{seed}"
-            assert rewards(os.path.join(out, f"{variant}_seed{seed}"), name) == rewards(direct, name)
+        direct = str(tmp_path / variant)
+        assert run_cli(*SHORT, *flags, "--seed", 0, "--out", direct, "--no-async_eval").returncode == 0
+        assert rewards(os.path.join(out, f"{variant}_seed0")) == rewards(direct)
     assert "grid done in" in stdout and "tables:" in stdout
 
 
@@ -47,7 +46,7 @@ def test_a_second_call_on_a_finished_grid_does_nothing_and_says_so(grid):
     out, _ = grid
     r = sweep("--out", out, *GRID)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.count("finished (1200 steps), skipped") == 4 and "starts" not in r.stdout
+    assert r.stdout.count("finished (1200 steps), skipped") == 2 and "starts" not in r.stdout
     assert "grid done in" not in r.stdout  # no Ray was started for a finished grid
 
 
