@@ -284,7 +284,7 @@ def test_a_dead_evaluation_worker_stops_the_run_cleanly_and_resume_finishes_it(b
     assert re.fullmatch(r"td3_ant.py: error: the evaluation worker process died \(killed by signal 9 \(SIGKILL\)\); "
                         r"the last checkpoint is kept in .*: --resume runs the evaluation again\n",
                         r.stderr), r.stderr  # fmt: skip
-    assert all(step <= 1000 for step, _ in rewards(out))  # noticed within about a second, not at the end
+    assert checkpoint_step(out) < 700  # noticed at once: a run going on would save again near step 1000
     r = run_cli(*TINY, "--out", out, "--resume")
     assert r.returncode == 0, r.stderr
     assert same_as(out, baseline)
