@@ -357,9 +357,8 @@ def fresh_env(env_id: str, seed: int, render_mode: str | None = None) -> tuple[g
 
 
 def evaluate(actor_flat, shapes, env_id, seed, episodes, precision="fp32", on_step=None) -> float:
-    """Mean return of the deterministic actor (no noise) over `episodes` episodes of a fresh env seeded
-    seed + 100: the same number in any process. `on_step(env, steps)`, if given, is called before each
-    step with a rendering env (watch.py draws its video there); it ends the episode by returning True."""
+    """Mean return of the deterministic actor over `episodes` episodes of a fresh env seeded seed + 100, the
+    same in any process. `on_step(env, steps)` (watch.py's video) runs before each step; True ends it."""
     dtype = torch.bfloat16 if precision == "bf16" else torch.float32  # as the run acts
     actor = in_precision(views(actor_flat, shapes), dtype)  # the snapshot itself, viewed as the actor
     env, obs = fresh_env(env_id, seed + 100, render_mode="rgb_array" if on_step else None)
@@ -386,10 +385,7 @@ def evaluation(step: int, args: tuple) -> tuple:
 
 
 def _worker_main(inbox, outbox, parent: int) -> None:
-    for sig in (
-        signal.SIGINT,
-        signal.SIGTERM,
-    ):  # Ctrl-C (the process group's SIGINT) is the parent's: it checkpoints and stops us
+    for sig in (signal.SIGINT, signal.SIGTERM):  # Ctrl-C reaches the group: the parent saves, then stops us
         signal.signal(sig, signal.SIG_IGN)
     configure_torch(1)  # as the parent computes (denormals flushed), so inline and worker agree
     while os.getppid() == parent:  # else the parent was SIGKILLed: nobody will ever send or read again
@@ -434,7 +430,7 @@ class Evaluator:
         return [(step, avg) for step, avg, _ in out]
 
     def check_alive(self) -> None:  # one waitpid: cheap enough for every step, busy or idle
-        if (code := self.proc.exitcode) is not None:  # it never exits by itself
+        if (code := self.proc.exitcode) is not None:  # it exits only when told to, or orphaned
             how = f"killed by signal {-code} ({signal.Signals(-code).name})" if code < 0 else f"exit {code}"
             raise EvalError(f"the evaluation worker process died ({how})")
 
@@ -612,10 +608,14 @@ def restore(run: Run, st: dict) -> None:
         torch.set_rng_state(st["rng"]["torch"])
         buffer = run.buffer
         for start, stop in st["chunks"]:
-            rows = torch.from_numpy(np.load(run.paths.chunk(start, stop)))  # of other shapes: an error
-            buffer.rows[torch.arange(start, stop) % buffer.capacity] = rows.to(run.device)
+            rows = np.load(run.paths.chunk(start, stop))
+            if rows.shape != (stop - start, buffer.width):
+                raise ValueError(f"{run.paths.chunk(start, stop)} holds {rows.shape} rows")
+            buffer.rows[torch.arange(start, stop) % buffer.capacity] = torch.from_numpy(rows).to(run.device)
         buffer.count = run.saved_count = st["buffer_count"]
-        run.resumed = dict(offset=st["log_offset"], steps=st["config"]["max_timesteps"])
+        run.resumed = dict(
+            offset=st["log_offset"], steps=st["config"]["max_timesteps"], threads=st["threads"]
+        )
     except Exception as e:
         raise UsageError(f"--resume: {run.paths.state} is damaged or incomplete ({one_line(e)})") from None
 
@@ -758,15 +758,15 @@ def run_training(run: Run) -> int:
             run.tensorboard = SummaryWriter(run.paths.tensorboard, purge_step=run.t + 1 if resumed else None)
         if resumed:
             more = "" if resumed["steps"] == cfg.max_timesteps else f" (extended from {resumed['steps']})"
+            if resumed["threads"] != cfg.threads:
+                more += f"; saved with --threads {resumed['threads']}, so not bit-identical"
             run.say(f"# resumed at step {run.t} from {run.paths.state}; to step {cfg.max_timesteps}{more}")
             for step, (snapshot, _, _) in sorted(run.pending.items()):
                 run.submit_eval(step, snapshot)
         else:
             with open(os.path.abspath(__file__), "rb") as f:
                 script = hashlib.sha256(f.read()).hexdigest()[:12]
-            run.say(
-                f"# td3_ant.py sha256:{script} {run.paths.name}: torch {torch.__version__}"
-            )  # threads: below
+            run.say(f"# td3_ant.py sha256:{script} {run.paths.name}: torch {torch.__version__}")
             run.say(f"# cpu: {cpu_facts()}")
             run.say("# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items() if k != "resume"))
             run.launch_eval()  # the untrained policy, as the reference does
@@ -830,10 +830,8 @@ class EvalError(ExitError):  # an evaluation failed or its worker died: the last
         self.trace = trace  # the traceback, for the log
 
 
-class Interrupted(
-    Exception
-):  # SIGINT or SIGTERM (its number): checkpoint, say how to continue, exit 128 + it
-    pass
+class Interrupted(Exception):
+    """SIGINT or SIGTERM (its number): checkpoint, say how to continue, exit 128 + that number."""
 
 
 def one_line(e: BaseException) -> str:

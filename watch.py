@@ -44,8 +44,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def run_precision(log: str) -> str:
-    """The --precision the run was trained with, from its log's config line; fp32 without a log."""
+def run_precision(actor: str) -> str:
+    """The --precision the actor's run trained with: from the config line of the log beside its models/
+    folder (<run>/results/<name>.log); fp32 without a log."""
+    name = os.path.basename(actor).removesuffix("_actor.pth")
+    log = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(actor))), "results", name + ".log")
     if os.path.isfile(log):
         with open(log) as f:
             for word in (w for line in f if line.startswith("# ") for w in line.split()):
@@ -71,7 +74,12 @@ def load_actor(path: str, obs_dim: int, act_dim: int) -> tuple[torch.Tensor, dic
             f"{path}: its actor takes {l1[1]} inputs and gives {l3[0]}; this env has {obs_dim} and {act_dim}"
         )
     shapes = {k: tuple(tensors[k].shape) for k in names}
-    return torch.cat([tensors[k].float().reshape(-1) for k in names]), shapes
+    flat = torch.cat([tensors[k].float().reshape(-1) for k in names])
+    try:  # the layers must chain: one forward pass on a zero state
+        td3_ant.actor_forward(td3_ant.views(flat, shapes), torch.zeros(1, obs_dim), *torch.ones(2, act_dim))
+    except (RuntimeError, IndexError) as e:
+        raise BadInput(f"{path}: its layers do not fit together ({td3_ant.one_line(e)})") from None
+    return flat, shapes
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,18 +91,18 @@ def main(argv: list[str] | None = None) -> int:
             raise BadInput(f"--video must name a .gif file, got {args.video!r}")
         if args.video and not os.path.isdir(os.path.dirname(os.path.abspath(args.video))):
             raise BadInput(f"--video: the folder of {args.video} does not exist")
-        if min(args.eval_episodes, args.video_steps) < 1:
-            raise BadInput("--eval_episodes and --video_steps must be positive")
+        if min(args.eval_episodes, args.video_steps) < 1 or args.seed < 0:
+            raise BadInput("--eval_episodes and --video_steps must be positive, --seed at least 0")
         probe = td3_ant.make_env(args.env)
         obs_dim, act_dim = (math.prod(x.shape) for x in (probe.observation_space, probe.action_space))
         probe.close()
-        actor = args.load_model.removesuffix("_actor.pth") + "_actor.pth" if args.load_model else None
-        flat, shapes = load_actor(actor or paths.model_prefix + "_actor.pth", obs_dim, act_dim)
+        actor = (args.load_model.removesuffix("_actor.pth") or paths.model_prefix) + "_actor.pth"
+        flat, shapes = load_actor(actor, obs_dim, act_dim)
     except (BadInput, td3_ant.UsageError) as e:
         sys.stderr.write(f"watch.py: error: {e}\n")
         return 2
     td3_ant.configure_torch(1)  # as the run's evaluation worker computes
-    precision = args.precision or run_precision(paths.log)
+    precision = args.precision or run_precision(actor)
     if not args.video:
         avg = td3_ant.evaluate(flat, shapes, args.env, args.seed, args.eval_episodes, precision)
         print(f"Average Reward over the Evaluation Step: {avg:.6f} ({args.eval_episodes} episodes)")
@@ -111,7 +119,11 @@ def main(argv: list[str] | None = None) -> int:
 
     first, *rest = (Image.fromarray(f) for f in frames)
     gif = dict(format="GIF", save_all=True, append_images=rest, duration=50, loop=0)
-    td3_ant.atomic_write(args.video, lambda f: first.save(f, **gif))
+    try:
+        td3_ant.atomic_write(args.video, lambda f: first.save(f, **gif))
+    except OSError as e:
+        sys.stderr.write(f"watch.py: error: cannot write {args.video} ({e})\n")
+        return 1
     print(f"Return of the rendered episode: {ret:.6f} (at most {args.video_steps} steps, video {args.video})")
     return 0
 

@@ -1,5 +1,5 @@
 """Runs survive being killed: exact resume, atomic checkpoints, refusals. Every kill is placed by step or
-inside a given write (td3_ant.py's test hook), never by time, and each test checks where it landed."""
+inside a given write (tests/hooked_td3_ant.py), never by time, and each test checks where it landed."""
 
 import os
 import random

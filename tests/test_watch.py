@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import pytest
+import torch
 from PIL import Image
 
 from conftest import ROOT, run_cli
@@ -53,10 +54,14 @@ def test_watch_renders_a_gif_of_one_episode(saved, tmp_path):
     ("no folder", "--video: the folder of"),
     ("other env", "its actor takes 28 inputs and gives 8; this env has 3 and 1"),
     ("junk", "cannot read"),
+    ("layers that do not chain", "its layers do not fit together"),
 ])  # fmt: skip
 def test_watch_refuses_bad_input_with_one_line(saved, tmp_path, case, message):
     junk = tmp_path / "junk_actor.pth"
     junk.write_bytes(b"not a torch file")
+    sizes = {"l1": (16, 28), "l2": (16, 99), "l3": (8, 16)}  # l2 takes 99 inputs, l1 gives 16
+    torch.save({f"{k}.{p}": torch.zeros(s if p == "weight" else s[:1]) for k, s in sizes.items() for p in ("weight", "bias")},
+               tmp_path / "odd_actor.pth")  # fmt: skip
     args = {
         "no model": ["--out", tmp_path],
         "not a gif": ["--out", saved, "--video", tmp_path / "a.mp4"],
@@ -64,10 +69,14 @@ def test_watch_refuses_bad_input_with_one_line(saved, tmp_path, case, message):
         "other env": ["--out", saved, "--env", "Pendulum-v1", "--load_model",
                       os.path.join(saved, "models", "TD3_AntBulletEnv-v0_0")],
         "junk": ["--load_model", junk],
+        "layers that do not chain": ["--load_model", tmp_path / "odd"],
     }[case]  # fmt: skip
     r = watch(*args)
     assert r.returncode == 2 and message in r.stderr and r.stderr.count("\n") == 1, r.stderr
-    assert r.stderr.startswith("watch.py: error: ") and sorted(os.listdir(tmp_path)) == ["junk_actor.pth"]
+    assert r.stderr.startswith("watch.py: error: ") and sorted(os.listdir(tmp_path)) == [
+        "junk_actor.pth",
+        "odd_actor.pth",
+    ]
 
 
 def test_load_model_starts_a_run_from_the_saved_weights(saved, tmp_path):
