@@ -17,6 +17,8 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 
 # A short Ant run with small networks: the same code paths as the paper's run, seconds instead of hours.
+# It evaluates in its own process (an evaluation worker costs a second interpreter); the tests of the worker
+# add ASYNC, and test_resume shows that both give the same run.
 TINY = [
     "--max_timesteps",
     "2000",
@@ -31,7 +33,9 @@ TINY = [
     "32",
     "--batch_size",
     "32",
+    "--no-async_eval",
 ]
+ASYNC = ["--async_eval"]
 
 
 def hook_env(signal_at=None):

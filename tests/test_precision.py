@@ -10,7 +10,7 @@ import pytest
 import torch
 
 import td3_ant
-from conftest import ROOT, TINY, log_lines, rewards, run_cli, same_run
+from conftest import ASYNC, ROOT, TINY, log_lines, rewards, run_cli, same_run
 
 NAME = "TD3_AntBulletEnv-v0_0"
 
@@ -60,7 +60,7 @@ def test_only_the_middle_layers_compute_in_bfloat16():
 @pytest.fixture(scope="module")
 def bf16_run(tmp_path_factory):
     out = str(tmp_path_factory.mktemp("bf16") / "run")
-    r = run_cli(*TINY, "--precision", "bf16", "--out", out)
+    r = run_cli(*TINY, *ASYNC, "--precision", "bf16", "--out", out)  # the worker evaluates in bf16
     assert r.returncode == 0, r.stderr
     return out
 

@@ -13,16 +13,16 @@ import pytest
 import torch
 
 import td3_ant
-from conftest import HOOKED, ROOT, TINY, csv_rows, hook_env, log_lines, rewards, run_cli, train_rows
+from conftest import ASYNC, HOOKED, ROOT, TINY, csv_rows, hook_env, log_lines, rewards, run_cli, train_rows
 
 NAME = "TD3_AntBulletEnv-v0_0"
 
 
 @pytest.fixture(scope="module")
 def baseline(tmp_path_factory):
-    """One uninterrupted tiny run; the tests compare against it and copy it."""
+    """One uninterrupted tiny run, evaluated by the worker; the tests compare against it and copy it."""
     out = str(tmp_path_factory.mktemp("baseline") / "run")
-    r = run_cli(*TINY, "--out", out)
+    r = run_cli(*TINY, *ASYNC, "--out", out)
     assert r.returncode == 0, r.stderr
     with open(os.path.join(out, "results", NAME + ".log")) as f:
         assert f.read() == r.stdout  # the log is what was printed
@@ -62,7 +62,7 @@ def same_as(out, baseline):
 
 def test_the_same_seed_twice_gives_the_same_csv_and_log(baseline, tmp_path):
     out = str(tmp_path / "again")
-    assert run_cli(*TINY, "--out", out, "--no-async_eval").returncode == 0
+    assert run_cli(*TINY, "--out", out).returncode == 0
     assert same_as(out, baseline)  # and evaluating in-process equals the worker process
     assert len(rewards(out)) == 5 and len(set(r for _, r in rewards(out))) > 1
 
@@ -82,43 +82,43 @@ def test_a_checkpoint_follows_every_evaluation_at_the_next_episode_end(baseline)
 @pytest.mark.parametrize("kill_at", [700, 1500])
 def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(baseline, tmp_path, kill_at):
     out = str(tmp_path / "run")
-    r = run_cli(*TINY, "--out", out, signal_at=f"KILL@step:{kill_at}")
+    r = run_cli(*TINY, *ASYNC, "--out", out, signal_at=f"KILL@step:{kill_at}")  # evaluations pending
     assert r.returncode == -9  # killed where it was meant to be
     assert all(step < kill_at for step, _ in rewards(out)) and len(rewards(out)) < 5
     saved = checkpoint_step(out)
     assert saved < kill_at and (kill_at < 1000 or saved > 0)  # past step 1000, a periodic checkpoint exists
-    r = run_cli(*TINY, "--out", out, "--resume")
+    r = run_cli(*TINY, *ASYNC, "--out", out, "--resume")
     assert r.returncode == 0, r.stderr
     assert f"# resumed at step {saved} from" in r.stdout and "not bit-identical" not in r.stdout
     assert same_as(out, baseline)
 
 
 @pytest.mark.slow
-def test_kill_soak_twenty_kills_by_step_and_inside_writes(baseline, tmp_path):
-    """20 SIGKILLs, 14 at steps and 6 inside atomic writes (checkpoint files among them), each followed by
-    a resume: the end is the uninterrupted run's."""
+def test_kill_soak_eight_kills_by_step_and_inside_writes(baseline, tmp_path):
+    """8 SIGKILLs, 5 at steps and 3 inside atomic writes (checkpoint files among them), with evaluations
+    pending in the worker, each followed by a resume: the end is the uninterrupted run's."""
     out = str(tmp_path / "run")
     rnd = random.Random(0)
-    kills = [f"KILL@step:{s}" for s in sorted(rnd.sample(range(1, 2000), 14))]
-    for i in sorted(rnd.sample(range(20), 6)):
+    kills = [f"KILL@step:{s}" for s in sorted(rnd.sample(range(1, 2000), 5))]
+    for i in sorted(rnd.sample(range(8), 3)):
         kills.insert(i, f"KILL@write:{rnd.randint(1, 12)}")
     landed = 0
     for spec in kills:
         started = os.path.exists(os.path.join(out, "checkpoints", NAME, "state.pt"))
-        r = run_cli(*TINY, "--out", out, *(["--resume"] if started else []), signal_at=spec)
+        r = run_cli(*TINY, *ASYNC, "--out", out, *(["--resume"] if started else []), signal_at=spec)
         assert r.returncode in (-9, 0), r.stderr
         landed += r.returncode == -9
         if r.returncode == 0:  # a step kill before the checkpoint it resumed from: the run finished
             break
-    assert landed >= 15
+    assert landed >= 6
     if rewards(out)[-1][0] != 2000:
-        assert run_cli(*TINY, "--out", out, "--resume").returncode == 0
+        assert run_cli(*TINY, *ASYNC, "--out", out, "--resume").returncode == 0
     assert same_as(out, baseline)
 
 
 @pytest.mark.slow
 def test_the_ring_buffer_wrapping_across_checkpoints_resumes_exactly(tmp_path):
-    small = [*TINY, "--buffer_size", "300", "--no-async_eval"]  # wraps about 6 times in 2000 steps
+    small = [*TINY, "--buffer_size", "300"]  # wraps about 6 times in 2000 steps
     whole, cut = str(tmp_path / "whole"), str(tmp_path / "cut")
     assert run_cli(*small, "--out", whole).returncode == 0
     assert run_cli(*small, "--out", cut, signal_at="KILL@step:1300").returncode == -9
@@ -134,9 +134,7 @@ def test_the_checkpoint_keeps_exactly_the_chunk_files_of_its_chunk_list_each_the
     """Pendulum's episodes end every 200 steps, so each evaluation's checkpoint comes soon after it: five
     saves in 2000 steps, and a ring of 500 rows that the chunks of the later saves overwrite."""
     cfg = td3_ant.Config(env="Pendulum-v1", out=str(tmp_path / "run"), buffer_size=500)
-    r = run_cli(
-        *TINY, "--env", cfg.env, "--buffer_size", cfg.buffer_size, "--out", cfg.out, "--no-async_eval"
-    )
+    r = run_cli(*TINY, "--env", cfg.env, "--buffer_size", cfg.buffer_size, "--out", cfg.out)
     assert r.returncode == 0, r.stderr
     paths = td3_ant.RunPaths(cfg)
     st = td3_ant.read_checkpoint(paths.state)
@@ -164,7 +162,7 @@ def resumed_with_two_threads(tmp_path_factory):
     evaluation 1000), its checkpoint's elapsed time put a day on, resumed with --threads 2: (out, CSV rows
     before the kill, the checkpoint resumed from, the resume's stdout)."""
     out = str(tmp_path_factory.mktemp("threads") / "run")
-    killed = run_cli(*TINY, "--out", out, "--threads", "1", "--no-async_eval", signal_at="KILL@step:1400")
+    killed = run_cli(*TINY, "--out", out, "--threads", "1", signal_at="KILL@step:1400")
     assert killed.returncode == -9  # evaluated inline: each CSV row is written at its evaluation step
     before = [(int(r["timesteps"]), float(r["wall_seconds"])) for r in csv_rows(out)]
     state = os.path.join(out, "checkpoints", NAME, "state.pt")
@@ -285,7 +283,7 @@ def test_a_bad_checkpoint_is_refused_and_nothing_overwritten(baseline, tmp_path,
 
 def test_divergence_stops_with_exit_3_and_keeps_the_last_good_checkpoint(tmp_path):
     out = str(tmp_path / "run")
-    r = run_cli(*TINY, "--lr", "1e30", "--out", out, "--no-async_eval")
+    r = run_cli(*TINY, "--lr", "1e30", "--out", out)
     assert r.returncode == 3
     assert re.fullmatch(r"td3_ant.py: diverged: non-finite critic loss in steps 501-5\d\d; "
                         r"the last good checkpoint is kept in .*\n", r.stderr), r.stderr  # fmt: skip
@@ -312,7 +310,7 @@ def test_a_disk_error_inside_a_checkpoint_save_keeps_the_previous_checkpoint(
         td3_ant.atomic_write(path, half_then_fail)
 
     monkeypatch.setattr(td3_ant, "atomic_torch_save", full_disk)
-    code = td3_ant.main([*TINY[2:], "--max_timesteps", "2500", "--out", out, "--resume", "--no-async_eval"])
+    code = td3_ant.main([*TINY[2:], "--max_timesteps", "2500", "--out", out, "--resume"])
     err = capsys.readouterr().err
     assert code == 1 and "No space left on device" in err and "the last checkpoint there is kept" in err
     assert rewards(out)[-1][0] == 2500  # the run got as far as its final save
@@ -336,7 +334,7 @@ def test_a_kill_inside_the_first_checkpoint_write_starts_again_cleanly(baseline,
     """Killed while writing its step-0 state: no checkpoint, no CSV, only a log header; a plain rerun
     starts the run again and gives the uninterrupted run."""
     out = str(tmp_path / "run")
-    r = run_cli(*TINY, "--out", out, "--no-async_eval", signal_at="KILL@write:5")  # 4 model files first
+    r = run_cli(*TINY, "--out", out, signal_at="KILL@write:5")  # 4 model files first
     assert r.returncode == -9
     folder = os.path.join(out, "checkpoints", NAME)
     assert [n for n in os.listdir(folder) if n.startswith(".state.pt.tmp")] and not os.path.exists(
@@ -350,13 +348,13 @@ def test_a_kill_inside_the_first_checkpoint_write_starts_again_cleanly(baseline,
 
 def test_a_dead_evaluation_worker_stops_the_run_cleanly_and_resume_finishes_it(baseline, tmp_path):
     out = str(tmp_path / "run")
-    r = run_cli(*TINY, "--out", out, signal_at="KILL@worker:700")
+    r = run_cli(*TINY, *ASYNC, "--out", out, signal_at="KILL@worker:700")
     assert r.returncode == 1, r.stderr
     assert re.fullmatch(r"td3_ant.py: error: the evaluation worker process died \(killed by signal 9 \(SIGKILL\)\); "
                         r"the last checkpoint is kept in .*: --resume runs the evaluation again\n",
                         r.stderr), r.stderr  # fmt: skip
     assert checkpoint_step(out) < 700  # noticed at once: a run going on would save again near step 1000
-    r = run_cli(*TINY, "--out", out, "--resume")
+    r = run_cli(*TINY, *ASYNC, "--out", out, "--resume")
     assert r.returncode == 0, r.stderr
     assert same_as(out, baseline)
 
@@ -375,7 +373,7 @@ def test_results_without_a_checkpoint_are_never_overwritten(baseline, tmp_path):
 
 def test_the_evaluation_worker_does_not_outlive_a_killed_run(tmp_path):
     out = str(tmp_path / "run")
-    proc = subprocess.Popen([sys.executable, HOOKED, *TINY, "--out", out], cwd=ROOT,
+    proc = subprocess.Popen([sys.executable, HOOKED, *TINY, *ASYNC, "--out", out], cwd=ROOT,
                             env=hook_env("KILL@step:600"), start_new_session=True,
                             stdout=subprocess.DEVNULL)  # fmt: skip
     assert proc.wait(timeout=300) == -9

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import td3_ant
-from conftest import TINY, log_lines, rewards, run_cli, train_rows
+from conftest import ASYNC, TINY, log_lines, rewards, run_cli, train_rows
 
 NAME = "TD3_AntBulletEnv-v0_0"
 
@@ -50,7 +50,7 @@ def test_a_non_finite_actor_loss_is_named_with_the_steps_since_the_last_check():
 @pytest.fixture(scope="module")
 def tb_run(tmp_path_factory):
     out = str(tmp_path_factory.mktemp("tb") / "run")
-    r = run_cli(*TINY, "--out", out, "--tensorboard")
+    r = run_cli(*TINY, *ASYNC, "--out", out, "--tensorboard")  # evaluations pending at checkpoints
     assert r.returncode == 0, r.stderr
     return out, r.stdout
 
@@ -110,7 +110,7 @@ def test_tensorboard_has_each_tag_and_step_once_after_a_sigkill_between_its_flus
 ):
     whole, _ = tb_run
     out = str(tmp_path / "run")
-    r = run_cli(*TINY, "--out", out, "--tensorboard", "--no-async_eval", signal_at=f"KILL@write:{write}")
+    r = run_cli(*TINY, "--out", out, "--tensorboard", signal_at=f"KILL@write:{write}")
     assert r.returncode == -9
     folder = os.path.join(out, "checkpoints", NAME)
     assert [n for n in os.listdir(folder) if n.startswith(".state.pt.tmp")]  # killed inside a state.pt write
