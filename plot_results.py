@@ -24,6 +24,7 @@ import sys
 
 import numpy as np
 
+from plumbing import read_record
 from sweep import VARIANTS
 
 PAPER = {"max": 2364.48, "max_step": 450323, "final": 2271.71, "after_random": 139.58}
@@ -53,26 +54,25 @@ REFERENCE_TITLES = {
 }
 
 
-def read_run(folder: str) -> dict | None:
+def run_csv(folder: str) -> str | None:
+    """The evaluation CSV of the run in `folder` (results/<policy>_<env>_<seed>.csv), if it has one."""
     csvs = sorted(
         p for p in glob.glob(os.path.join(folder, "results", "*.csv")) if not p.endswith("_train.csv")
     )
-    if not csvs:
+    return csvs[0] if csvs else None
+
+
+def read_run(folder: str) -> dict | None:
+    if (path := run_csv(folder)) is None:
         return None
+    csvs = [path]
     with open(csvs[0]) as f:
         rows = [
             (int(r["timesteps"]), float(r["avg_reward"]), float(r["wall_seconds"])) for r in csv.DictReader(f)
         ]
     if not rows:
         return None
-    config = {}
-    log = csvs[0][:-4] + ".log"
-    if os.path.exists(log):
-        with open(log) as f:
-            for line in f:
-                if line.startswith("# ") and "max_timesteps=" in line:
-                    config = dict(kv.split("=", 1) for kv in line[2:].split() if "=" in kv)
-                    break
+    config = (read_record(csvs[0][:-4]) or {}).get("config", {})
     name = os.path.basename(folder.rstrip("/"))
     m = re.fullmatch(r"(.+)_seed(\d+)", name)
     env = os.path.basename(csvs[0])[:-4].split("_", 1)[1].rsplit("_", 1)[0]  # <policy>_<env>_<seed>.csv
@@ -459,9 +459,7 @@ def replace_between_markers(path: str, text: str, start: str = MARK_START, end: 
 def plot_run(folder: str) -> int:
     """One run, finished or still going: its evaluation curve, critic loss and mean Q over steps, into
     <folder>/results/<run>.png."""
-    csvs = sorted(
-        p for p in glob.glob(os.path.join(folder, "results", "*.csv")) if not p.endswith("_train.csv")
-    )
+    csvs = [path] if (path := run_csv(folder)) else []
     if not csvs:
         sys.stderr.write(f"plot_results.py: error: no run CSV under {folder}/results\n")
         return 2

@@ -1,12 +1,23 @@
-"""What td3_ant.py, sweep.py, watch.py and the benchmarks share that is not reinforcement learning: one-line
-errors, durations, file-descriptor redirection, and facts about this CPU. Imports nothing heavy (sweep.py
+"""What td3_ant.py, sweep.py, watch.py, plot_results.py and the benchmarks share that is not reinforcement
+learning: one-line errors, durations, numbers on the command line, atomic writes, run locks, weights-only
+loads, run records, file-descriptor redirection, and facts about this CPU. Imports nothing heavy (sweep.py
 and the tests import it without torch)."""
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import csv
+import ctypes
+import fcntl
+import hashlib
+import json
+import math
+import multiprocessing as mp
 import os
+import pickle
+import queue
+import re
 import signal
 import sys
 
@@ -66,6 +77,19 @@ def usable_cpus() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
+def sha256_of(path: str) -> str:
+    """The first 12 hex digits of a file's sha256."""
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()[:12]
+
+
+def available_memory() -> int | None:
+    """Bytes the kernel can give without swapping (MemAvailable); None where not known (not Linux)."""
+    with contextlib.suppress(OSError), open("/proc/meminfo") as f:
+        return next((int(line.split()[1]) * 1024 for line in f if line.startswith("MemAvailable:")), None)
+    return None
+
+
 def cpu_facts() -> str:
     """The CPU model, torch's CPU capability, and whether bfloat16 products are native (avx512_bf16, AMX)."""
     import torch
@@ -77,3 +101,169 @@ def cpu_facts() -> str:
     bf16 = f"bf16 native ({', '.join(native)})" if native else "bf16 emulated (--precision bf16 is slower)"
     capability = torch.backends.cpu.get_cpu_capability()
     return f"{info.get('model name', 'unknown')}; torch CPU capability {capability}; {bf16}"
+
+
+def number(text: str, whole: bool):
+    """argparse's type for a finite number; a whole one for counts, in the paper's notation too (5e5, 100)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value) or (whole and value != int(value)):
+        raise argparse.ArgumentTypeError(f"not a {'whole' if whole else 'finite'} number: {text!r}")
+    return int(value) if whole else value
+
+
+def atomic_write(path: str, write) -> None:
+    """Write a temp file beside `path`, fsync, rename: a kill leaves the old file or the new, never half."""
+    folder = os.path.dirname(os.path.abspath(path))
+    tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    fd = os.open(folder, os.O_RDONLY)  # the rename itself reaches the disk
+    os.fsync(fd)
+    os.close(fd)
+
+
+def load_file(path: str):
+    """A torch file, read without running any code (weights_only). Raises ValueError naming the file."""
+    import torch
+
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # truncated, corrupted, not a torch file, or a pickle that would call code
+        if isinstance(e, pickle.UnpicklingError) and "GLOBAL" in str(e):
+            raise ValueError(f"{path} is not a weights-only file (loading it would run code)") from None
+        raise ValueError(f"cannot read {path} ({one_line(e)[:160]})") from None
+
+
+_held_locks = []  # open lock files, held until release_locks(): for a command, until the process exits
+
+
+def hold_lock(path: str) -> str | None:
+    """An exclusive flock on `path`, holding this pid, kept until release_locks() or the process's end (a
+    SIGKILL releases it too); if another process holds it, that one's pid instead."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        owner = os.read(fd, 32).decode(errors="replace").strip() or "?"
+        os.close(fd)
+        return owner
+    os.ftruncate(fd, 0)
+    os.write(fd, f"{os.getpid()}\n".encode())
+    _held_locks.append(fd)
+    return None
+
+
+def release_locks() -> None:
+    while _held_locks:
+        os.close(_held_locks.pop())
+
+
+def read_record(results_prefix: str) -> dict | None:
+    """The run record <results_prefix>.json that td3_ant.py writes; for a run made before records, the
+    same fields from its CSV and its log's config line (`legacy`: True); None if neither is there."""
+    try:
+        with open(results_prefix + ".json") as f:
+            return json.load(f)
+    except FileNotFoundError:
+        pass
+    except (OSError, ValueError):  # half a file cannot be (atomic writes); an unreadable one is no record
+        return None
+    try:
+        with open(results_prefix + ".csv") as f:
+            rows = list(csv.DictReader(f))
+    except OSError:
+        return None
+    config = {}
+    with contextlib.suppress(OSError), open(results_prefix + ".log") as f:
+        line = next((x for x in f if x.startswith("# ") and " max_timesteps=" in x), "")
+        config = {k: v if re.search(r"[^\d]", v) else int(v) for k, v in re.findall(r"(\w+)=([^\s(]+)", line)}
+    last = rows[-1] if rows else None
+    steps = int(last["timesteps"]) if last else 0
+    return {
+        "format": "legacy", "legacy": True, "name": os.path.basename(results_prefix), "config": config,
+        "status": "finished" if steps >= config.get("max_timesteps", math.inf) else "unknown",
+        "steps": steps, "max_timesteps": config.get("max_timesteps"), "evaluations": len(rows),
+        "last_evaluation": last and {"timesteps": steps, "avg_reward": float(last["avg_reward"]),
+                                     "wall_seconds": float(last["wall_seconds"])},
+        "steps_per_s": None,
+    }  # fmt: skip
+
+
+# ---------------------------------------------------------------------------- an evaluation worker
+def _worker_main(inbox, outbox, parent: int, job, init) -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):  # Ctrl-C reaches the group: the parent saves, then stops us
+        signal.signal(sig, signal.SIG_IGN)
+    _ = sys.platform == "linux" and ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG: end with
+    # a SIGKILLed parent at once, mid-evaluation too; the loop's test covers a parent gone before this
+    _ = init and init()  # td3_ant.py's: torch as the parent computes, so inline and worker agree
+    while os.getppid() == parent and (args := inbox.get()) is not None:
+        outbox.put(job(*args))
+
+
+class Evaluator:
+    """Runs evaluations in step order, in a worker process or (--no-async_eval) here: one result each.
+    `job(step, args, interrupt)` returns (step, value, None), or (step, None, (one line, traceback)) if it
+    failed: then `error` is raised, as when the worker died. `init` runs first in the worker."""
+
+    def __init__(self, job, worker: bool, init=None, error=RuntimeError):
+        self.job, self.error, self.waiting, self.proc, self.outbox = job, error, 0, None, queue.Queue()
+        if worker:
+            ctx = mp.get_context("spawn")  # fork after torch has started threads can deadlock
+            self.inbox, self.outbox = ctx.Queue(), ctx.Queue()
+            target, args = _worker_main, (self.inbox, self.outbox, os.getpid(), job, init)
+            self.proc = ctx.Process(target=target, args=args)
+            self.proc.daemon = True
+            self.proc.start()
+
+    def submit(self, step: int, args: tuple, interrupt=None) -> None:
+        """Here (--no-async_eval), `interrupt` is called at each step: a stop ends the evaluation."""
+        if self.proc is None:
+            self.outbox.put(self.job(step, args, interrupt))
+        else:
+            self.inbox.put((step, args))
+        self.waiting += 1
+
+    def results(self, block: bool = False, interrupt=lambda: None) -> list[tuple[int, float]]:
+        """Finished evaluations, in order; with block, wait for at least one, calling `interrupt` first and
+        each second meanwhile (it raises to stop waiting). A dead worker raises."""
+        out = []
+        if block:
+            interrupt()
+        while self.waiting:
+            try:
+                out.append(self.outbox.get(timeout=1.0 if block and not out else 0))
+                self.waiting -= 1
+            except queue.Empty:
+                if not block or out:
+                    break
+                self.check_alive()  # waiting for one and none came: is the worker still there?
+                interrupt()
+        if self.proc is not None:
+            self.check_alive()
+        for step, _, failure in out:
+            if failure is not None:
+                raise self.error(f"the evaluation of step {step} failed: {failure[0]}", failure[1])
+        return [(step, avg) for step, avg, _ in out]
+
+    def check_alive(self) -> None:  # one waitpid: cheap enough for every step, busy or idle
+        if (code := self.proc.exitcode) is not None:  # it exits only when told to, or orphaned
+            how = f"killed by signal {-code} ({signal_name(-code)})" if code < 0 else f"exit {code}"
+            raise self.error(f"the evaluation worker process died ({how})")
+
+    def close(self) -> None:
+        if self.proc is not None:  # an evaluation still going is dropped (a resume runs it again)
+            self.inbox.put(None)
+            self.proc.join(timeout=0 if self.waiting else 5)
+            self.proc.kill()
+            self.inbox.cancel_join_thread()  # a job left in a dead worker's pipe must not block our exit

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import csv
 import fcntl
 import json
 import os
@@ -28,7 +27,7 @@ import sys
 import tempfile
 import time
 
-from plumbing import c_output_silenced, fds_to, hms, one_line, one_line_usage, signal_name
+from plumbing import c_output_silenced, fds_to, hms, one_line, one_line_usage, read_record, signal_name
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SCRIPT = os.path.join(HERE, "td3_ant.py")
@@ -79,46 +78,44 @@ class Job:
         self.flags = [*VARIANTS[variant][0], *extra, "--seed", str(seed), "--threads", "1", "--out", self.out]
         self.flags += ["--env", env] if env else []
         try:
-            cfg, _ = td3_ant.config_from_args(self.flags)
-            refusal = next((m.format(c=cfg) for holds, m in td3_ant.CHECKS if not holds(cfg)), None)
-        except SystemExit:
-            refusal = "see the line above"
-        if refusal:
-            raise GridError(f"{self.name}: td3_ant.py refuses {' '.join(extra) or 'the flags'}: {refusal}")
+            cfg, _ = td3_ant.config_from_args(self.flags)  # td3_ant.py's own checks of a config
+        except td3_ant.UsageError as e:
+            raise GridError(
+                f"{self.name}: td3_ant.py refuses {' '.join(extra) or 'the flags'}: {e}"
+            ) from None
+        except SystemExit:  # argparse said it on stderr
+            raise GridError(
+                f"{self.name}: td3_ant.py refuses {' '.join(extra)}: see the line above"
+            ) from None
         self.paths, self.target = td3_ant.RunPaths(cfg), cfg.max_timesteps
 
+    def record(self) -> dict:
+        """The run's record (td3_ant.py writes it at every checkpoint; a run made before records: from its
+        files); empty if the run has none."""
+        return read_record(self.paths.record.removesuffix(".json")) or {}
+
     def steps_done(self) -> int:
-        try:
-            with open(self.paths.csv) as f:
-                rows = list(csv.DictReader(f))
-            return int(rows[-1]["timesteps"]) if rows else 0
-        except (OSError, KeyError, ValueError):
-            return 0
+        """Steps evaluated."""
+        return (self.record().get("last_evaluation") or {}).get("timesteps", 0)
 
     def state(self) -> str:
-        if self.steps_done() >= self.target:
+        record = self.record()
+        if record.get("status") == "finished" and record["steps"] >= self.target:
             return "finished"
         if os.path.exists(self.paths.state):
             return "resume"
-        return "conflict" if os.path.exists(self.paths.csv) else "new"
+        return "conflict" if record or os.path.exists(self.paths.csv) else "new"
 
     def progress(self) -> str:
-        """The run's name, steps, last evaluation, steps/s and ETA, from its log."""
-        last = {"Total": "", "Average": "", "Progress": ""}
-        try:
-            with open(self.paths.log) as f:
-                for line in f:
-                    for key in last:
-                        if line.startswith(key):
-                            last[key] = line.strip()
-        except OSError:
-            pass
-        steps = last["Total"].split()[2] if last["Total"] else "0"
-        avg = last["Average"].split(": ")[-1] if last["Average"] else "-"
-        parts = last["Progress"].split(" | ")
-        rate = parts[2] if len(parts) > 3 else "- steps/s"
-        eta = parts[3] if len(parts) > 3 else "ETA ?"
-        return f"{self.name:>20}: {steps:>7}/{self.target} steps | last evaluation {avg} | {rate} | {eta}"
+        """The run's name, steps, last evaluation, steps/s and ETA, from its record."""
+        record = self.record()
+        steps, rate = record.get("steps", 0), record.get("steps_per_s")
+        last = record.get("last_evaluation")
+        avg = f"{last['avg_reward']:.6f}" if last else "-"
+        speed = (
+            f"{rate:.0f} steps/s | ETA {hms((self.target - steps) / rate)}" if rate else "- steps/s | ETA ?"
+        )
+        return f"{self.name:>20}: {steps:>7}/{self.target} steps | last evaluation {avg} | {speed}"
 
 
 def run_task(flags: list[str], lock: str, stop_file: str, script: str, sweep_id: str) -> int:

@@ -11,27 +11,26 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import ctypes
 import dataclasses
 import difflib
-import fcntl
-import hashlib
+import functools
+import json
 import math
-import multiprocessing as mp
 import os
-import pickle
-import queue
 import signal
 import sys
 import time
 import traceback
 import warnings
+from collections import namedtuple
+from typing import NamedTuple
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from plumbing import c_output_silenced, cpu_facts, hms, one_line, one_line_usage, signal_name, usable_cpus
+import plumbing
+from plumbing import atomic_write, c_output_silenced, hms, load_file, one_line, one_line_usage, signal_name
 
 warnings.filterwarnings("ignore", module="gymnasium")  # its env checker's noise drowns the log
 import gymnasium as gym  # noqa: E402
@@ -47,9 +46,14 @@ def _hp(default, doc, **kw):
     return dataclasses.field(default=default, metadata={"help": doc, **kw})
 
 
+class ConfigError(ValueError):
+    """A value outside its range; the command line says it as a usage error (exit 2)."""
+
+
 @dataclasses.dataclass
 class Config:
-    """Every knob of a run. The defaults are the paper's Table 1 (TD3's paper where Table 1 is silent)."""
+    """Every knob of a run, valid as made: `Config()` is the paper's Table 1 TD3 (TD3's paper where Table 1
+    is silent), `Config(policy="DDPG")` the DDPG-style preset; explicit values win over the preset."""
 
     env: str = _hp("AntBulletEnv-v0", "gymnasium id of the environment (any Box action space)")
     seed: int = _hp(0, "random seed of torch, numpy and the environments, 0 to 2**31 - 1")
@@ -79,11 +83,49 @@ class Config:
     load_model: str = _hp("", "start from saved weights: a models/ file prefix, or 'default'", runtime=True)
     tensorboard: bool = _hp(False, "also write TensorBoard events under <out>/tensorboard/", runtime=True)
 
+    def __post_init__(self):
+        if self.policy not in PRESETS:
+            raise ConfigError(f"--policy must be one of {', '.join(PRESETS)}, got {self.policy!r}")
+        for name, value in PRESETS[self.policy].items():
+            if getattr(self, name) is None:
+                setattr(self, name, value)
+        self.hidden = tuple(self.hidden)
+        for message in (message for holds, message in RANGES if not holds(self)):
+            raise ConfigError(message.format(c=self))
+
+
+POSITIVE = (
+    "start_timesteps eval_freq max_timesteps batch_size buffer_size eval_episodes policy_freq lr threads"
+)
+NONNEG = "seed expl_noise policy_noise noise_clip"
+RANGES = [  # (holds, message formatted with c=the config): the first that fails is the error
+    *((lambda c, n=n: getattr(c, n) > 0, f"--{n} must be positive, got {{c.{n}}}") for n in POSITIVE.split()),
+    *((lambda c, n=n: getattr(c, n) >= 0, f"--{n} must be >= 0, got {{c.{n}}}") for n in NONNEG.split()),
+    (lambda c: c.start_timesteps <= c.max_timesteps,
+     "--start_timesteps ({c.start_timesteps}) exceeds --max_timesteps ({c.max_timesteps})"),
+    (lambda c: c.batch_size <= c.buffer_size,
+     "--batch_size ({c.batch_size}) exceeds --buffer_size ({c.buffer_size})"),
+    (lambda c: 0 < c.tau <= 1, "--tau must be in (0, 1], got {c.tau}"),
+    (lambda c: 0 <= c.discount <= 1, "--discount must be in [0, 1], got {c.discount}"),
+    (lambda c: 0 < min(c.hidden) <= max(c.hidden) <= 100_000, "--hidden must be 1..100000, got {c.hidden}"),
+    (lambda c: c.seed < 2**31, "--seed must be 0 to 2**31 - 1, got {c.seed}"),
+]  # fmt: skip
+
 
 # ============================================================================ replay buffer
+class Batch(NamedTuple):
+    """Transitions, in the one order the buffer stores them and the update takes them."""
+
+    s: torch.Tensor
+    a: torch.Tensor
+    r: torch.Tensor
+    not_done: torch.Tensor
+    s2: torch.Tensor
+
+
 class ReplayBuffer:
-    """A preallocated ring of transitions, one row per step laid out as [s | a | r | not_done | s']: (s, a)
-    side by side feed the critic without a concat. Transition k (0-based, ever added) is row k % capacity."""
+    """A preallocated ring of transitions, one row per step laid out as [s | a | r | not_done | s'].
+    Transition k (0-based, ever added) is row k % capacity."""
 
     def __init__(self, obs_dim: int, act_dim: int, capacity: int, device: torch.device):
         self.obs_dim, self.act_dim, self.capacity = obs_dim, act_dim, capacity
@@ -103,184 +145,22 @@ class ReplayBuffer:
         self.rows[self.count % self.capacity].copy_(torch.from_numpy(row))
         self.count += 1
 
-    def split(self, batch: torch.Tensor):
-        """Column views of a batch of rows: (sa, s, a, r, not_done, s2)."""
+    def split(self, rows: torch.Tensor) -> Batch:
+        """Column views of rows."""
         o, n = self.obs_dim, self.act_dim
-        sa, s, a = batch[:, : o + n], batch[:, :o], batch[:, o : o + n]
-        return sa, s, a, batch[:, o + n : o + n + 1], batch[:, o + n + 1 : o + n + 2], batch[:, o + n + 2 :]
+        return Batch(rows[:, :o], rows[:, o : o + n], rows[:, o + n : o + n + 1], rows[:, o + n + 1 : o + n + 2],
+                     rows[:, o + n + 2 :])  # fmt: skip
 
-    def sample(self, batch_size: int):
+    def sample(self, batch_size: int) -> Batch:
         """Uniform with replacement over the filled rows."""
         idx = torch.randint(0, self.size, (batch_size,), device=self.rows.device)
         return self.split(self.rows.index_select(0, idx))
 
 
 # ============================================================================ networks
-def init_mlp(sizes: tuple, first: int, device) -> dict[str, torch.Tensor]:
-    """Layers l<first>, l<first+1>, ... named as the TD3 author names them, drawn as nn.Linear draws them."""
-    out = {}
-    for i, (fan_in, fan_out) in enumerate(zip(sizes, sizes[1:])):
-        layer = torch.nn.Linear(fan_in, fan_out, device=device)
-        out[f"l{first + i}.weight"], out[f"l{first + i}.bias"] = layer.weight.detach(), layer.bias.detach()
-    return out
-
-
-def init_critics(obs_dim: int, act_dim: int, hidden: tuple, n: int, device) -> dict[str, torch.Tensor]:
-    """n independent Q networks in the TD3 author's layout: Q1 is l1-l3, Q2 is l4-l6."""
-    out = {}
-    for c in range(n):
-        out.update(init_mlp((obs_dim + act_dim, *hidden, 1), 3 * c + 1, device))
-    return out
-
-
-def hidden_layers(p: dict, x: torch.Tensor, first: int) -> torch.Tensor:
-    """Layers l<first>, l<first+1>, each linear -> ReLU; the middle product (400 x 300, 85% of the work) in
-    its weight's dtype: fp32, or bfloat16 under --precision bf16 (`in_precision`)."""
-    h = F.relu(F.linear(x, p[f"l{first}.weight"], p[f"l{first}.bias"]))
-    w = p[f"l{first + 1}.weight"]
-    return F.relu(F.linear(h.to(w.dtype), w, p[f"l{first + 1}.bias"])).float()
-
-
-def actor_forward(p: dict, s: torch.Tensor, scale: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
-    """state -> 400 -> ReLU -> 300 -> ReLU -> action_dim -> tanh, scaled to the action bounds."""
-    h = hidden_layers(p, s, 1)
-    return torch.addcmul(shift, torch.tanh(F.linear(h, p["l3.weight"], p["l3.bias"])), scale)
-
-
-def critic_forward(p: dict, sa: torch.Tensor, c: int = 0) -> torch.Tensor:
-    """Critic c on (state, action) concatenated at the first layer: 400 -> ReLU -> 300 -> ReLU -> 1."""
-    h = hidden_layers(p, sa, 3 * c + 1)
-    return F.linear(h, p[f"l{3 * c + 3}.weight"], p[f"l{3 * c + 3}.bias"])
-
-
-def in_precision(p: dict, dtype: torch.dtype) -> dict:
-    """The parameters as the products use them: themselves in fp32; for bf16, the middle layers (l2, l5)
-    cast once per use (differentiably: their gradients reach the fp32 weights). The first layers stay fp32
-    (their products, 36 inputs deep, are no faster in bfloat16), and so do the last: Q values of several
-    hundred need more than bfloat16's 8-bit mantissa (steps of 2 at Q = 300)."""
-    if dtype == torch.float32:
-        return p
-    return {k: v.to(dtype) if k.startswith(("l2.", "l5.")) else v for k, v in p.items()}
-
-
-# ============================================================================ TD3
-class TD3:
-    """Actor, twin critics, their targets and Adam optimizers; `update` is the paper's Algorithm 1."""
-
-    def __init__(self, obs_dim: int, act_dim: int, low, high, cfg: Config, device: torch.device):
-        self.cfg, self.device = cfg, device
-        self.dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[cfg.precision]  # of the products
-        self.low, self.high = (torch.as_tensor(b, dtype=torch.float32, device=device) for b in (low, high))
-        self.scale, self.shift = (self.high - self.low) / 2, (self.high + self.low) / 2
-        self.policy_noise = self.scale * cfg.policy_noise  # absolute, per action dimension
-        self.noise_clip = self.scale * cfg.noise_clip
-        self.n_critics = 2 if cfg.twin else 1
-        # each network's parameters live in one flat tensor (FlatParams, below the machinery line)
-        self.actor = FlatParams(init_mlp((obs_dim, *cfg.hidden, act_dim), 1, device))
-        self.critic = FlatParams(init_critics(obs_dim, act_dim, cfg.hidden, self.n_critics, device))
-        self.actor_target, self.critic_target = self.actor.frozen_copy(), self.critic.frozen_copy()
-        fused = device.type in ("cpu", "cuda")  # one Adam kernel per network
-        self.actor_opt = torch.optim.Adam([self.actor.flat], lr=cfg.lr, fused=fused)
-        self.critic_opt = torch.optim.Adam([self.critic.flat], lr=cfg.lr, fused=fused)
-        self.updates = 0
-
-    @torch.no_grad()
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        s = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
-        return actor_forward(self.net(self.actor), s, self.scale, self.shift)[0].cpu().numpy()
-
-    def net(self, params: FlatParams) -> dict:
-        return in_precision(params.p, self.dtype)
-
-    @torch.no_grad()
-    def target_action(self, s2: torch.Tensor) -> torch.Tensor:
-        """Target policy smoothing: a~ = actor_target(s') + clip(N(0, policy_noise), -c, c), within bounds."""
-        noise = torch.randn_like(s2[:, : self.low.shape[0]]) * self.policy_noise
-        noise = torch.max(torch.min(noise, self.noise_clip), -self.noise_clip)
-        a2 = actor_forward(self.net(self.actor_target), s2, self.scale, self.shift) + noise
-        return torch.max(torch.min(a2, self.high), self.low)
-
-    @torch.no_grad()
-    def td_target(self, r: torch.Tensor, not_done: torch.Tensor, s2: torch.Tensor) -> torch.Tensor:
-        """y = r + discount * not_done * min_i Q_i'(s', a~): clipped double Q-learning."""
-        sa2 = torch.cat((s2, self.target_action(s2)), 1)
-        critic_target = self.net(self.critic_target)
-        q_next = critic_forward(critic_target, sa2, 0)
-        for c in range(1, self.n_critics):
-            q_next = torch.min(q_next, critic_forward(critic_target, sa2, c))
-        return r + self.cfg.discount * not_done * q_next
-
-    def update(self, sa, s, a, r, not_done, s2):
-        """One critic step; every policy_freq-th call also one actor step and the Polyak averages.
-        Returns (critic_loss, actor_loss or None, mean Q1(s, a)) as 0-d tensors, not synced to the host."""
-        # critics: minimise sum_i MSE(Q_i(s, a), y) against the one target y
-        y = self.td_target(r, not_done, s2)
-        critic = self.net(self.critic)
-        q = [critic_forward(critic, sa, c) for c in range(self.n_critics)]
-        critic_loss = sum(F.mse_loss(q_c, y) for q_c in q)
-        self.critic.grad.zero_()
-        critic_loss.backward()
-        self.critic_opt.step()
-        self.updates += 1
-        actor_loss = None
-        if self.updates % self.cfg.policy_freq == 0:
-            # delayed policy update: the actor maximises Q1(s, actor(s))
-            pi = actor_forward(self.net(self.actor), s, self.scale, self.shift)
-            actor_loss = -critic_forward(self.net(self.critic), torch.cat((s, pi), 1), 0).mean()
-            self.actor.grad.zero_()
-            actor_loss.backward(inputs=list(self.actor.p.values()))  # no weight gradients through the critic
-            self.actor_opt.step()
-            # the targets follow slowly: theta' <- tau * theta + (1 - tau) * theta'
-            with torch.no_grad():
-                self.critic_target.flat.lerp_(self.critic.flat, self.cfg.tau)
-                self.actor_target.flat.lerp_(self.actor.flat, self.cfg.tau)
-            actor_loss = actor_loss.detach()
-        return critic_loss.detach(), actor_loss, q[0].detach().mean()
-
-
-# ============================================================================ training loop
-def train(run: Run) -> None:
-    """Algorithm 1. `run` holds agent, buffer, env, counters and RNG; its methods log, evaluate, save."""
-    cfg, agent, buffer, rng = run.cfg, run.agent, run.buffer, run.rng
-    low, high = run.low, run.high
-    checkpoint_due = False
-    run.new_episode(fresh=True)
-    while run.t < cfg.max_timesteps:
-        run.stop_if_asked()
-        # select an action: uniform at random for start_timesteps steps, then actor(s) + N(0, expl_noise)
-        if run.t < cfg.start_timesteps:
-            action = rng.uniform(low, high).astype(np.float32)
-        else:
-            action = run.finite_action(agent.act(run.obs))
-            noise = rng.normal(0.0, cfg.expl_noise * (high - low) / 2)
-            action = (action + noise).clip(low, high).astype(np.float32)
-        next_obs, reward, terminated, truncated, _ = run.env.step(action)
-        # store (s, a, r, not_done, s'); a time-limit end is not a real end: bootstrap through it
-        buffer.add(run.obs, action, reward, 0.0 if terminated else 1.0, next_obs)
-        run.obs = next_obs
-        run.episode_reward += float(reward)
-        run.t += 1
-        # once learning has started, one TD3 update per environment step
-        if run.t > cfg.start_timesteps:
-            run.stats.record(*agent.update(*buffer.sample(cfg.batch_size)))
-        if terminated or truncated:
-            run.episode_num += 1
-            run.log_episode()
-        # evaluate the deterministic policy every eval_freq steps; checkpoint at the next episode end
-        if run.t % cfg.eval_freq == 0:
-            run.launch_eval()
-            checkpoint_due = True
-        run.collect_evals()
-        if terminated or truncated:
-            saving = checkpoint_due and run.t < cfg.max_timesteps
-            if saving:
-                run.checkpoint()
-                checkpoint_due = False
-            run.new_episode(fresh=saving)
-
-
-# === machinery ==============================================================================
-# Nothing below changes what is computed: it stores, evaluates, logs, checkpoints and parses.
+ACTOR = ("l1", "l2", "l3")  # the TD3 author's nn.Linear names: input, middle and output layer
+CRITICS = (("l1", "l2", "l3"), ("l4", "l5", "l6"))  # Q1 and Q2, one network file as the TD3 author's Critic
+MIDDLE = {ACTOR[1], *(q[1] for q in CRITICS)}  # the 400 x 300 products, most of the work
 
 
 class FlatParams:
@@ -301,10 +181,182 @@ class FlatParams:
     def frozen_copy(self) -> FlatParams:
         return FlatParams({k: v.detach().clone() for k, v in self.p.items()}, trainable=False)
 
+    def zero_grad(self) -> None:
+        self.grad.zero_()
+
+    @torch.no_grad()
+    def lerp_(self, source: FlatParams, weight: float) -> None:
+        """self <- weight * source + (1 - weight) * self, every parameter at once."""
+        self.flat.lerp_(source.flat, weight)
+
 
 def views(flat: torch.Tensor, shapes: dict) -> dict[str, torch.Tensor]:
     offsets = np.cumsum([0] + [math.prod(s) for s in shapes.values()])
     return {name: flat[offsets[i] : offsets[i + 1]].view(s) for i, (name, s) in enumerate(shapes.items())}
+
+
+def init_mlp(sizes: tuple, names: tuple, device) -> dict[str, torch.Tensor]:
+    """Layers `names` of the given sizes, drawn as nn.Linear draws them."""
+    out = {}
+    for name, fan_in, fan_out in zip(names, sizes, sizes[1:]):
+        layer = torch.nn.Linear(fan_in, fan_out, device=device)
+        out[f"{name}.weight"], out[f"{name}.bias"] = layer.weight.detach(), layer.bias.detach()
+    return out
+
+
+def linear(p: dict, name: str, x: torch.Tensor) -> torch.Tensor:
+    return F.linear(x, p[name + ".weight"], p[name + ".bias"])
+
+
+def mlp(p: dict, x: torch.Tensor, names: tuple) -> torch.Tensor:
+    """input -> ReLU -> middle -> ReLU -> output; the middle product in its weight's dtype: fp32, or bfloat16
+    under --precision bf16 (`in_precision`)."""
+    first, middle, last = names
+    h = F.relu(linear(p, first, x))
+    h = F.relu(linear(p, middle, h.to(p[middle + ".weight"].dtype))).float()
+    return linear(p, last, h)
+
+
+def actor_forward(p: dict, s: torch.Tensor, scale: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
+    """state -> 400 -> ReLU -> 300 -> ReLU -> action_dim -> tanh, scaled to the action bounds."""
+    return torch.addcmul(shift, torch.tanh(mlp(p, s, ACTOR)), scale)
+
+
+def critic_forward(p: dict, sa: torch.Tensor, c: int = 0) -> torch.Tensor:
+    """Critic c on (state, action) concatenated at the first layer: 400 -> ReLU -> 300 -> ReLU -> 1."""
+    return mlp(p, sa, CRITICS[c])
+
+
+def in_precision(p: dict, dtype: torch.dtype) -> dict:
+    """The parameters as the products use them: themselves in fp32; for bf16, the middle layers cast once
+    per use (differentiably: their gradients reach the fp32 weights). The first layers stay fp32 (their
+    products, a few dozen inputs deep, are no faster in bfloat16), and so do the last: Q values of several
+    hundred need more than bfloat16's 8-bit mantissa (steps of 2 at Q = 300)."""
+    if dtype == torch.float32:
+        return p
+    return {k: v.to(dtype) if k.split(".")[0] in MIDDLE else v for k, v in p.items()}
+
+
+# ============================================================================ TD3
+class TD3:
+    """Actor, twin critics, their targets and Adam optimizers; `update` is the paper's Algorithm 1."""
+
+    def __init__(self, obs_dim: int, act_dim: int, low, high, cfg: Config, device: torch.device):
+        self.cfg, self.device = cfg, device
+        self.dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[cfg.precision]  # of the products
+        self.low, self.high = (torch.as_tensor(b, dtype=torch.float32, device=device) for b in (low, high))
+        self.scale, self.shift = (self.high - self.low) / 2, (self.high + self.low) / 2
+        self.policy_noise = self.scale * cfg.policy_noise  # absolute, per action dimension
+        self.noise_clip = self.scale * cfg.noise_clip
+        self.n_critics = 2 if cfg.twin else 1
+        self.actor = FlatParams(init_mlp((obs_dim, *cfg.hidden, act_dim), ACTOR, device))
+        critics = [
+            init_mlp((obs_dim + act_dim, *cfg.hidden, 1), q, device) for q in CRITICS[: self.n_critics]
+        ]
+        self.critic = FlatParams({k: v for q in critics for k, v in q.items()})
+        self.actor_target, self.critic_target = self.actor.frozen_copy(), self.critic.frozen_copy()
+        fused = device.type in ("cpu", "cuda")  # one Adam kernel per network
+        self.actor_opt = torch.optim.Adam([self.actor.flat], lr=cfg.lr, fused=fused)
+        self.critic_opt = torch.optim.Adam([self.critic.flat], lr=cfg.lr, fused=fused)
+        self.updates = 0
+
+    def cast(self, params: FlatParams) -> dict:
+        """A network's parameters in the precision of the products."""
+        return in_precision(params.p, self.dtype)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        s = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
+        return actor_forward(self.cast(self.actor), s, self.scale, self.shift)[0].cpu().numpy()
+
+    @torch.no_grad()
+    def target_action(self, s2: torch.Tensor) -> torch.Tensor:
+        """Target policy smoothing: a~ = actor_target(s') + clip(N(0, policy_noise), -c, c), within bounds."""
+        noise = torch.randn_like(s2[:, : self.low.shape[0]]) * self.policy_noise
+        noise = torch.max(torch.min(noise, self.noise_clip), -self.noise_clip)
+        a2 = actor_forward(self.cast(self.actor_target), s2, self.scale, self.shift) + noise
+        return torch.max(torch.min(a2, self.high), self.low)
+
+    @torch.no_grad()
+    def td_target(self, r: torch.Tensor, not_done: torch.Tensor, s2: torch.Tensor) -> torch.Tensor:
+        """y = r + discount * not_done * min_i Q_i'(s', a~): clipped double Q-learning."""
+        sa2 = torch.cat((s2, self.target_action(s2)), 1)
+        critic_target = self.cast(self.critic_target)
+        q_next = critic_forward(critic_target, sa2, 0)
+        for c in range(1, self.n_critics):
+            q_next = torch.min(q_next, critic_forward(critic_target, sa2, c))
+        return r + self.cfg.discount * not_done * q_next
+
+    def update(self, batch: Batch):
+        """One critic step; every policy_freq-th call also one actor step and the Polyak averages.
+        Returns (critic_loss, actor_loss or None, mean Q1(s, a)) as 0-d tensors, not synced to the host."""
+        # critics: minimise sum_i MSE(Q_i(s, a), y) against the one target y
+        y = self.td_target(batch.r, batch.not_done, batch.s2)
+        critic, sa = self.cast(self.critic), torch.cat((batch.s, batch.a), 1)
+        q = [critic_forward(critic, sa, c) for c in range(self.n_critics)]
+        critic_loss = sum(F.mse_loss(q_c, y) for q_c in q)
+        self.critic.zero_grad()
+        critic_loss.backward()
+        self.critic_opt.step()
+        self.updates += 1
+        actor_loss = None
+        if self.updates % self.cfg.policy_freq == 0:
+            # delayed policy update: the actor maximises Q1(s, actor(s))
+            pi = actor_forward(self.cast(self.actor), batch.s, self.scale, self.shift)
+            actor_loss = -critic_forward(self.cast(self.critic), torch.cat((batch.s, pi), 1), 0).mean()
+            self.actor.zero_grad()
+            actor_loss.backward(inputs=list(self.actor.p.values()))  # no weight gradients through the critic
+            self.actor_opt.step()
+            # the targets follow slowly: theta' <- tau * theta + (1 - tau) * theta'
+            self.critic_target.lerp_(self.critic, self.cfg.tau)
+            self.actor_target.lerp_(self.actor, self.cfg.tau)
+            actor_loss = actor_loss.detach()
+        return critic_loss.detach(), actor_loss, q[0].detach().mean()
+
+
+# ============================================================================ training loop
+def train(run: Run) -> None:
+    """Algorithm 1. `run` holds agent, buffer, env, counters and RNG; its methods log, evaluate, save."""
+    cfg, agent, buffer, rng = run.cfg, run.agent, run.buffer, run.rng
+    low, high = run.low, run.high
+    checkpoint_due = False
+    run.new_episode(rebuild_env=True)
+    while run.t < cfg.max_timesteps:
+        run.stop_if_asked()
+        # select an action: uniform at random for start_timesteps steps, then actor(s) + N(0, expl_noise)
+        if run.t < cfg.start_timesteps:
+            action = rng.uniform(low, high).astype(np.float32)
+        else:
+            action = run.finite_action(agent.act(run.obs))
+            noise = rng.normal(0.0, cfg.expl_noise * (high - low) / 2)
+            action = (action + noise).clip(low, high).astype(np.float32)
+        next_obs, reward, terminated, truncated, _ = run.env.step(action)
+        # store (s, a, r, not_done, s'); a time-limit end is not a real end: bootstrap through it
+        buffer.add(run.obs, action, reward, 0.0 if terminated else 1.0, next_obs)
+        run.obs = next_obs
+        run.episode_reward += float(reward)
+        run.t += 1
+        # once learning has started, one TD3 update per environment step
+        if run.t > cfg.start_timesteps:
+            run.stats.record(*agent.update(buffer.sample(cfg.batch_size)))
+        if terminated or truncated:
+            run.episode_num += 1
+            run.log_episode()
+        # evaluate the deterministic policy every eval_freq steps; checkpoint at the next episode end
+        if run.t % cfg.eval_freq == 0:
+            run.launch_eval()
+            checkpoint_due = True
+        run.collect_evals()
+        if terminated or truncated:
+            saving = checkpoint_due and run.t < cfg.max_timesteps
+            if saving:
+                run.checkpoint()
+                checkpoint_due = False
+            run.new_episode(rebuild_env=saving)
+
+
+# === machinery ==============================================================================
+# Nothing below changes what is computed: it stores, evaluates, logs, checkpoints and parses.
 
 
 def save_models(agent: TD3, prefix: str) -> None:
@@ -353,6 +405,14 @@ def make_env(env_id: str, render_mode: str | None = None) -> gym.Env:
     return env
 
 
+def env_dims(env_id: str) -> tuple[int, int, np.ndarray, np.ndarray]:
+    """(observation size, action size, action low, action high) of an env, made once to look."""
+    probe = make_env(env_id)
+    obs, act = probe.observation_space, probe.action_space
+    probe.close()
+    return math.prod(obs.shape), math.prod(act.shape), act.low.astype(np.float32), act.high.astype(np.float32)
+
+
 def fresh_env(env_id: str, seed: int, render_mode: str | None = None) -> tuple[gym.Env, np.ndarray]:
     """A new env and its first observation after reset(seed): identical in any process."""
     env = make_env(env_id, render_mode)
@@ -383,7 +443,7 @@ def evaluate(actor_flat, shapes, env_id, seed, episodes, precision="fp32", on_st
     return total / episodes
 
 
-def evaluation(step: int, args: tuple, interrupt=None) -> tuple:
+def evaluation_result(step: int, args: tuple, interrupt=None) -> tuple:
     """(step, mean return, None), or (step, None, (one line, traceback)) if the evaluation raised."""
     try:
         return step, evaluate(*args, stop=interrupt), None
@@ -391,78 +451,19 @@ def evaluation(step: int, args: tuple, interrupt=None) -> tuple:
         return step, None, (one_line(e), traceback.format_exc())
 
 
-def _worker_main(inbox, outbox, parent: int) -> None:
-    for sig in (signal.SIGINT, signal.SIGTERM):  # Ctrl-C reaches the group: the parent saves, then stops us
-        signal.signal(sig, signal.SIG_IGN)
-    _ = sys.platform == "linux" and ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG: end with
-    # a SIGKILLed parent at once, mid-evaluation too; the loop's test covers a parent gone before this
-    configure_torch(1)  # as the parent computes (denormals flushed), so inline and worker agree
-    while os.getppid() == parent and (job := inbox.get()) is not None:
-        outbox.put(evaluation(*job))
-
-
-class Evaluator:
-    """Evaluates actor snapshots in step order, in a worker process or (--no-async_eval) here: one result."""
-
-    def __init__(self, worker: bool):
-        self.waiting, self.proc, self.outbox = 0, None, queue.Queue()
-        if worker:
-            ctx = mp.get_context("spawn")  # fork after torch has started threads can deadlock
-            self.inbox, self.outbox = ctx.Queue(), ctx.Queue()
-            self.proc = ctx.Process(target=_worker_main, args=(self.inbox, self.outbox, os.getpid()))
-            self.proc.daemon = True
-            self.proc.start()
-
-    def submit(self, step: int, args: tuple, interrupt=None) -> None:
-        """Here (--no-async_eval), `interrupt` is called at each step: a stop ends the evaluation."""
-        if self.proc is None:
-            self.outbox.put(evaluation(step, args, interrupt))
-        else:
-            self.inbox.put((step, args))
-        self.waiting += 1
-
-    def results(self, block: bool = False, interrupt=lambda: None) -> list[tuple[int, float]]:
-        """Finished evaluations, in order; with block, wait for at least one, calling `interrupt` first and
-        each second meanwhile (it raises to stop waiting). A dead worker raises."""
-        out = []
-        if block:
-            interrupt()
-        while self.waiting:
-            try:
-                out.append(self.outbox.get(timeout=1.0 if block and not out else 0))
-                self.waiting -= 1
-            except queue.Empty:
-                if not block or out:
-                    break
-                self.check_alive()  # waiting for one and none came: is the worker still there?
-                interrupt()
-        if self.proc is not None:
-            self.check_alive()
-        for step, _, failure in out:
-            if failure is not None:
-                raise EvalError(f"the evaluation of step {step} failed: {failure[0]}", failure[1])
-        return [(step, avg) for step, avg, _ in out]
-
-    def check_alive(self) -> None:  # one waitpid: cheap enough for every step, busy or idle
-        if (code := self.proc.exitcode) is not None:  # it exits only when told to, or orphaned
-            how = f"killed by signal {-code} ({signal_name(-code)})" if code < 0 else f"exit {code}"
-            raise EvalError(f"the evaluation worker process died ({how})")
-
-    def close(self) -> None:
-        if self.proc is not None:  # an evaluation still going is dropped (a resume runs it again)
-            self.inbox.put(None)
-            self.proc.join(timeout=0 if self.waiting else 5)
-            self.proc.kill()
-            self.inbox.cancel_join_thread()  # a job left in a dead worker's pipe must not block our exit
-
-
 # ---------------------------------------------------------------------------- what a run reports
-class TrainStats:
-    """Sums of critic loss, actor loss, mean Q1(s, a), actor steps and updates per evaluation interval, on the
-    device: added per update, read and checked once per evaluation (a divergence is named by its steps)."""
+Means = namedtuple("Means", "critic_loss actor_loss q_mean")  # of an interval's updates; None: no update
 
-    def __init__(self, device: torch.device, kept: str):
-        self.sums, self.kept, self.clean = torch.zeros(5, device=device), kept, 0  # clean: last step checked
+
+class TrainStats:
+    """Sums of critic loss, actor loss, mean Q1(s, a), actor steps and updates (SUMS) per evaluation interval,
+    on the device: added per update, read and checked once per evaluation (a divergence is named by its steps)."""
+
+    SUMS = ("critic_loss", "actor_loss", "q_mean", "actor_steps", "updates")
+
+    def __init__(self, device: torch.device, kept_note: str):
+        self.sums, self.kept_note = torch.zeros(len(self.SUMS), device=device), kept_note
+        self.checked_to = 0  # the last step whose sums were found finite
         self.zero, self.one = torch.zeros((), device=device), torch.ones((), device=device)
 
     def record(self, critic_loss, actor_loss, q_mean) -> None:
@@ -470,17 +471,20 @@ class TrainStats:
         self.sums.add_(torch.stack((critic_loss, actor, q_mean, stepped, self.one)))
 
     def check(self, t: int) -> None:
-        if not all(finite := torch.isfinite(self.sums).tolist()):
-            loss = "actor" if finite[0] else "critic"
-            raise DivergedError(f"non-finite {loss} loss in steps {self.clean + 1}-{t}{self.kept}")
-        self.clean = t
+        finite = dict(zip(self.SUMS, torch.isfinite(self.sums).tolist()))
+        if not all(finite.values()):
+            loss = "critic" if not finite["critic_loss"] else "actor"
+            raise DivergedError(f"non-finite {loss} loss in steps {self.checked_to + 1}-{t}{self.kept_note}")
+        self.checked_to = t
 
-    def interval(self, t: int) -> tuple:
-        """Means of (critic loss, actor loss, Q) over the updates since the last call (None: no update)."""
+    def interval(self, t: int) -> Means:
+        """The means over the updates since the last call."""
         self.check(t)
-        critic, actor, q, actor_steps, n = self.sums.tolist()
+        critic, actor, q, actor_steps, n = self.sums.tolist()  # as SUMS names them
         self.sums.zero_()
-        return (critic / n if n else None, actor / actor_steps if actor_steps else None, q / n if n else None)
+        return Means(
+            critic / n if n else None, actor / actor_steps if actor_steps else None, q / n if n else None
+        )
 
 
 def progress_line(step: int, total: int, wall: float, rate: float | None, means: tuple) -> str:
@@ -491,55 +495,32 @@ def progress_line(step: int, total: int, wall: float, rate: float | None, means:
     return line + "".join(f" | {k} {v:.2f}" for k, v in zip(names, means) if v is not None)
 
 
-# ---------------------------------------------------------------------------- files
-def atomic_write(path: str, write) -> None:
-    """Write a temp file beside `path`, fsync, rename: a kill leaves the old file or the new, never half."""
-    folder = os.path.dirname(os.path.abspath(path))
-    tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-    fd = os.open(folder, os.O_RDONLY)  # the rename itself reaches the disk
-    os.fsync(fd)
-    os.close(fd)
-
-
 def atomic_torch_save(obj, path: str) -> None:
     atomic_write(path, lambda f: torch.save(obj, f))
 
 
-def load_file(path: str):
-    """A torch file, read without running any code (weights_only). Raises ValueError naming the file."""
-    try:
-        return torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # truncated, corrupted, not a torch file, or a pickle that would call code
-        if isinstance(e, pickle.UnpicklingError) and "GLOBAL" in str(e):
-            raise ValueError(f"{path} is not a weights-only file (loading it would run code)") from None
-        raise ValueError(f"cannot read {path} ({one_line(e)[:160]})") from None
-
-
 # ---------------------------------------------------------------------------- a run's folder and checkpoint
-CHECKPOINT_FORMAT, RESULT_FILES = "td3_ant-checkpoint-v3", (".csv", "_train.csv", ".npy", ".log")
+CHECKPOINT_FORMAT, RECORD_FORMAT = "td3_ant-checkpoint-v3", "td3_ant-run-v1"
+RESULT_FILES = (".csv", "_train.csv", ".npy", ".log", ".json")
 NETS = ("actor", "critic", "actor_target", "critic_target")  # each a FlatParams of the agent
-RUN_STATE = ("t", "episode_num", "history", "train_rows", "pending", "held", "chunks")  # Run's, as they are
+RUN_STATE = {"t": "t", "episode_num": "episode_num", "chunks": "chunks", "held": "held_lines"}  # key: Run's
 
 
 class RunPaths:
     """The files of one run under --out, laid out as the TD3 author's reference does."""
 
     def __init__(self, cfg: Config):
-        name, at = f"{cfg.policy}_{cfg.env}_{cfg.seed}", lambda *parts: os.path.join(cfg.out, *parts)
-        self.name, self.model_prefix, self.tensorboard = name, at("models", name), at("tensorboard", name)
-        self.csv, self.train_csv, self.npy, self.log = (at("results", name + x) for x in RESULT_FILES)
-        self.ckpt_dir, self.lock = at("checkpoints", name), at(f".td3_ant-{name}.lock")
-        self.state, self.chunks = at("checkpoints", name, "state.pt"), at("checkpoints", name, "buffer")
+        name, under = f"{cfg.policy}_{cfg.env}_{cfg.seed}", lambda *parts: os.path.join(cfg.out, *parts)
+        self.name, self.model_prefix, self.tensorboard = (
+            name,
+            under("models", name),
+            under("tensorboard", name),
+        )
+        self.csv, self.train_csv, self.npy, self.log, self.record = (
+            under("results", name + x) for x in RESULT_FILES
+        )
+        self.ckpt_dir, self.lock = under("checkpoints", name), under(f".td3_ant-{name}.lock")
+        self.state, self.chunks = under("checkpoints", name, "state.pt"), under("checkpoints", name, "buffer")
 
     def chunk(self, start: int, stop: int) -> str:
         return os.path.join(self.chunks, f"{start:012d}-{stop:012d}.npy")
@@ -549,37 +530,27 @@ class RunPaths:
         return [p for p in (self.state, self.csv) if os.path.exists(p)]
 
 
-_held_lock = []  # the open lock file, held until main returns: for a command, until the process exits
-
-
 def take_lock(paths: RunPaths) -> None:
     """One writer per run: an exclusive flock, held until this process exits (a SIGKILL releases it too)."""
-    fd = os.open(paths.lock, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        owner = os.read(fd, 32).decode(errors="replace").strip() or "?"
-        os.close(fd)
-        raise UsageError(f"the run {paths.name} under --out is in use by process {owner}") from None
-    os.ftruncate(fd, 0)
-    os.write(fd, f"{os.getpid()}\n".encode())
-    _held_lock.append(fd)
+    if (owner := plumbing.hold_lock(paths.lock)) is not None:
+        raise UsageError(f"the run {paths.name} under --out is in use by process {owner}")
 
 
 def read_checkpoint(path: str) -> dict:
     try:
-        st = load_file(path)
+        saved = load_file(path)
     except ValueError as e:
         raise UsageError(f"--resume: {e}") from None
-    found = st.get("format") if isinstance(st, dict) else None
+    found = saved.get("format") if isinstance(saved, dict) else None
     if found != CHECKPOINT_FORMAT:
         raise UsageError(f"--resume: {path} is not a {CHECKPOINT_FORMAT} checkpoint (format: {found})")
-    return st
+    return saved
 
 
-def save_checkpoint(run: Run) -> float:
+def save_checkpoint(run: Run, status: str = "running", reason: str = "") -> float:
     """Buffer rows added since the last save go to a new chunk file (a save costs what was added), then the
-    state file is renamed into place, then chunks the ring has overwritten go. Returns its seconds."""
+    state file is renamed into place, then chunks the ring has overwritten go; then the run record says
+    `status`. Returns its seconds."""
     t0, buffer, paths, agent = time.perf_counter(), run.buffer, run.paths, run.agent
     run.stats.check(run.t)  # never save diverged weights
     run.flush_tensorboard()
@@ -593,43 +564,71 @@ def save_checkpoint(run: Run) -> float:
     state = {
         "format": CHECKPOINT_FORMAT, "config": dataclasses.asdict(run.cfg),
         "rng": {"numpy": run.rng.bit_generator.state, "torch": torch.get_rng_state()},
-        "updates": agent.updates, "buffer_count": buffer.count, "stats": [run.stats.sums, run.stats.clean],
+        "updates": agent.updates, "buffer_count": buffer.count, "stats": [run.stats.sums, run.stats.checked_to],
         "agent": {name: getattr(agent, name).flat.detach().cpu().clone() for name in NETS}
         | {name + "_opt": getattr(agent, name + "_opt").state_dict() for name in ("actor", "critic")},
         "elapsed": run.elapsed(), "log_offset": run.log.tell(),
         "threads": torch.get_num_threads(), "version": str(torch.__version__), "tb_events": run.tb_events,
-    } | {k: getattr(run, k) for k in RUN_STATE}  # fmt: skip
+        # plain tuples: a weights-only load refuses any class
+        "history": [tuple(e) for e in run.history], "train_rows": [tuple(row) for row in run.train_rows],
+        "pending": {step: (p.snapshot, p.wall, tuple(p.means)) for step, p in run.pending.items()},
+    } | {key: getattr(run, name) for key, name in RUN_STATE.items()}  # fmt: skip
     atomic_torch_save(state, paths.state)
-    run.saved_count = buffer.count
+    run.saved_count, run.saved_step = buffer.count, run.t
     for name in set(os.listdir(paths.chunks)) - {os.path.basename(paths.chunk(*c)) for c in run.chunks}:
         os.unlink(os.path.join(paths.chunks, name))
+    write_record(run, status, reason)
     return time.perf_counter() - t0
 
 
-def restore(run: Run, st: dict) -> None:
+def write_record(run: Run, status: str, reason: str = "") -> None:
+    """results/<run>.json, what tools read (the log is for people). status: running, finished, stopped or
+    failed, `reason` saying why for the last two; `checkpoint`: the step --resume continues from."""
+    last = run.history[-1] if run.history else None
+    record = {
+        "format": RECORD_FORMAT, "name": run.paths.name, "status": status, "reason": reason,
+        "steps": run.t, "max_timesteps": run.cfg.max_timesteps, "evaluations": len(run.history),
+        "last_evaluation": last and dict(last._asdict(), wall_seconds=round(last.wall_seconds, 3)), "checkpoint": run.saved_step,
+        "steps_per_s": run.train_rows[-1].steps_per_s if run.train_rows else None,
+        "elapsed": round(run.elapsed(), 3), "pid": os.getpid(), "resume_command": resume_command(run.cfg),
+        "config": {k: v for k, v in dataclasses.asdict(run.cfg).items() if k != "resume"},
+    } | run.facts  # fmt: skip
+    atomic_write(run.paths.record, lambda f: f.write(json.dumps(record, indent=1).encode() + b"\n"))
+
+
+def resume_command(cfg: Config) -> str:
+    policy = "" if cfg.policy == "TD3" else f" --policy {cfg.policy}"
+    return f"python td3_ant.py --out {cfg.out} --env {cfg.env} --seed {cfg.seed}{policy} --resume"
+
+
+def restore(run: Run, saved: dict) -> None:
     """Everything the checkpoint holds, back into `run`. Damaged or incomplete: a UsageError."""
     try:
         for name in NETS:
-            getattr(run.agent, name).flat.detach().copy_(st["agent"][name])
+            getattr(run.agent, name).flat.detach().copy_(saved["agent"][name])
         for name in ("actor_opt", "critic_opt"):
-            getattr(run.agent, name).load_state_dict(st["agent"][name])
-        for k in RUN_STATE:
-            setattr(run, k, st[k])
-        run.tb_events = st.get("tb_events", [])  # events not yet written (a checkpoint without: none)
-        run.stats.sums.copy_(st["stats"][0])
-        run.stats.clean = st["stats"][1]
-        run.agent.updates, run.elapsed_before = st["updates"], st["elapsed"]
-        run.rng.bit_generator.state = st["rng"]["numpy"]
-        torch.set_rng_state(st["rng"]["torch"])
+            getattr(run.agent, name).load_state_dict(saved["agent"][name])
+        for key, name in RUN_STATE.items():
+            setattr(run, name, saved[key])
+        run.history = [Evaluation(*e) for e in saved["history"]]
+        run.train_rows = [TrainRow(*row) for row in saved["train_rows"]]
+        run.pending = {step: Pending(x, wall, Means(*m)) for step, (x, wall, m) in saved["pending"].items()}
+        run.tb_events = saved.get("tb_events", [])  # events not yet written (a checkpoint without: none)
+        run.stats.sums.copy_(saved["stats"][0])
+        run.stats.checked_to = saved["stats"][1]
+        run.agent.updates, run.elapsed_before = saved["updates"], saved["elapsed"]
+        run.rng.bit_generator.state = saved["rng"]["numpy"]
+        torch.set_rng_state(saved["rng"]["torch"])
         buffer = run.buffer
-        for start, stop in st["chunks"]:
+        for start, stop in saved["chunks"]:
             rows = np.load(run.paths.chunk(start, stop))
             if rows.shape != (stop - start, buffer.width):
                 raise ValueError(f"{run.paths.chunk(start, stop)} holds {rows.shape} rows")
             buffer.rows[torch.arange(start, stop) % buffer.capacity] = torch.from_numpy(rows).to(run.device)
-        buffer.count = run.saved_count = st["buffer_count"]
+        buffer.count = run.saved_count = saved["buffer_count"]
+        run.saved_step = run.t
         run.resumed = dict(
-            offset=st["log_offset"], steps=st["config"]["max_timesteps"], threads=st["threads"]
+            offset=saved["log_offset"], steps=saved["config"]["max_timesteps"], threads=saved["threads"]
         )
     except Exception as e:
         raise UsageError(f"--resume: {run.paths.state} is damaged or incomplete ({one_line(e)})") from None
@@ -641,9 +640,7 @@ def check_memory(cfg: Config, obs_dim: int, act_dim: int) -> None:
     nets = params(obs_dim, act_dim) + (2 if cfg.twin else 1) * params(obs_dim + act_dim, 1)
     nets *= 4 * 5  # bytes: weights, gradients, Adam's two moments, targets
     replay = 4 * cfg.buffer_size * (2 * obs_dim + act_dim + 2)  # bytes: rows [s | a | r | not_done | s']
-    free = None  # what the kernel can give without swapping; not known (not Linux): not checked
-    with contextlib.suppress(OSError), open("/proc/meminfo") as f:
-        free = next((int(line.split()[1]) * 1024 for line in f if line.startswith("MemAvailable:")), None)
+    free = plumbing.available_memory()
     gb = lambda n: f"{n / 1e9:.3g} GB"
     for need, what in ((replay, f"--buffer_size {cfg.buffer_size} needs {{}} of replay memory"),
                        (nets, f"--hidden {' '.join(map(str, cfg.hidden))} needs {{}} for the networks"),
@@ -658,11 +655,7 @@ class Run:
 
     def __init__(self, cfg: Config, device: torch.device):
         self.cfg, self.device, self.paths = cfg, device, RunPaths(cfg)
-        probe = make_env(cfg.env)
-        obs, act = probe.observation_space, probe.action_space
-        self.obs_dim, self.act_dim = math.prod(obs.shape), math.prod(act.shape)
-        self.low, self.high = act.low.astype(np.float32), act.high.astype(np.float32)
-        probe.close()
+        self.obs_dim, self.act_dim, self.low, self.high = env_dims(cfg.env)
         check_memory(cfg, self.obs_dim, self.act_dim)
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)  # exploration noise, random actions, episode seeds
@@ -671,11 +664,15 @@ class Run:
         self.t = self.episode_num = 0  # environment steps done, episodes finished
         self.env, self.obs, self.episode_reward = None, None, 0.0
         self.stats = TrainStats(device, f"; the last good checkpoint is kept in {self.paths.ckpt_dir}")
-        self.history: list[tuple] = []  # (timesteps, avg_reward, wall_seconds), one per evaluation
-        self.train_rows: list[tuple] = []  # (timesteps, critic_loss, actor_loss, q_mean, steps_per_s)
-        self.pending: dict[int, tuple] = {}  # evaluations not finished: step -> (actor snapshot, wall, stats)
-        self.held: list[tuple] = []  # (step, line) of log lines held behind a pending evaluation
+        self.history: list[Evaluation] = []  # one per evaluation, as the CSV has them
+        self.train_rows: list[TrainRow] = []  # one per evaluation, as the train CSV has them
+        self.pending: dict[int, Pending] = {}  # evaluations not finished, by step
+        self.held_lines: list[tuple] = []  # (step, line) of log lines held behind a pending evaluation
         self.saved_count, self.chunks = 0, []  # buffer rows already in chunk files, and those files
+        self.saved_step = None  # of the last checkpoint
+        self.facts = dict(
+            cpu=plumbing.cpu_facts(), torch=str(torch.__version__), script_sha256=plumbing.sha256_of(__file__)
+        )
         self.elapsed_before, self._t0 = 0.0, time.perf_counter()
         self.log = self.evaluator = self.stop_signal = self.resumed = self.tensorboard = None
         self.tb_events: list[tuple] = []  # (tag, value, step), written to TensorBoard at each checkpoint
@@ -683,13 +680,13 @@ class Run:
     def elapsed(self) -> float:
         return self.elapsed_before + time.perf_counter() - self._t0
 
-    def new_episode(self, fresh: bool) -> None:
+    def new_episode(self, rebuild_env: bool) -> None:
         """A reused pybullet env is not bit-identical to a fresh one after reset(seed): after a checkpoint the
         env is rebuilt, so a resumed run starts from exactly the same env state."""
         seed, self.episode_reward = int(self.rng.integers(2**31)), 0.0
-        if fresh and self.env is not None:
+        if rebuild_env and self.env is not None:
             self.env.close()
-        if fresh or self.env is None:
+        if rebuild_env or self.env is None:
             self.env, self.obs = fresh_env(self.cfg.env, seed)
         else:
             self.obs, _ = self.env.reset(seed=seed)
@@ -701,13 +698,13 @@ class Run:
     def finite_action(self, action: np.ndarray) -> np.ndarray:
         if not np.isfinite(action).all():  # diverged weights: name the loss that went first
             self.stats.check(self.t)
-            raise DivergedError(f"non-finite action at step {self.t + 1}{self.stats.kept}")
+            raise DivergedError(f"non-finite action at step {self.t + 1}{self.stats.kept_note}")
         return action
 
     def say(self, text: str, step: int | None = None) -> None:
         """Print and log a line in step order: one for a step after a pending evaluation waits for it."""
         if step is not None and self.pending and step > min(self.pending):
-            return self.held.append((step, text))
+            return self.held_lines.append((step, text))
         print(text, flush=True)
         self.log.write(text + "\n")
         self.log.flush()
@@ -725,7 +722,7 @@ class Run:
     def launch_eval(self) -> None:
         snapshot = self.agent.actor.flat.detach().cpu().clone()
         means = self.stats.interval(self.t)  # and checks for divergence
-        self.pending[self.t] = (snapshot, self.elapsed(), means)
+        self.pending[self.t] = Pending(snapshot, self.elapsed(), means)
         if self.cfg.save_model:  # first: a stop during an evaluation here must not skip them
             os.makedirs(os.path.dirname(self.paths.model_prefix), exist_ok=True)
             save_models(self.agent, self.paths.model_prefix)
@@ -733,20 +730,24 @@ class Run:
 
     def collect_evals(self, block: bool = False) -> None:
         for step, avg in self.evaluator.results(block and bool(self.pending), self.stop_if_asked):
-            _, wall, (critic, actor, q) = self.pending.pop(step)
-            prev_step, prev_wall = self.history[-1][::2] if self.history else (0, 0.0)
-            rate = (step - prev_step) / max(wall - prev_wall, 1e-9) if step > prev_step else None
-            self.history.append((step, avg, wall))
-            self.train_rows.append((step, critic, actor, q, rate))
+            _, wall, means = self.pending.pop(step)
+            before = self.history[-1] if self.history else Evaluation(0, None, 0.0)
+            rate = (
+                (step - before.timesteps) / max(wall - before.wall_seconds, 1e-9)
+                if step > before.timesteps
+                else None
+            )
+            self.history.append(Evaluation(step, avg, wall))
+            self.train_rows.append(TrainRow(step, *means, rate))
             self.write_results()
-            progress = progress_line(step, self.cfg.max_timesteps, wall, rate, (critic, actor, q))
+            progress = progress_line(step, self.cfg.max_timesteps, wall, rate, means)
             for text in ("-" * 39, f"Average Reward over the Evaluation Step: {avg:.6f}", "-" * 39, progress):
                 self.say(text)
-            ready = [h for h in self.held if not self.pending or h[0] <= min(self.pending)]
-            self.held = self.held[len(ready) :]
+            ready = [h for h in self.held_lines if not self.pending or h[0] <= min(self.pending)]
+            self.held_lines = self.held_lines[len(ready) :]
             for _, text in ready:
                 self.say(text)
-            values = zip(TB_TAGS, (avg, critic, actor, q, rate))
+            values = zip(TB_TAGS, (avg, *means, rate))
             self.tb_events += [(tag, v, step) for tag, v in values if v is not None]
 
     def write_results(self) -> None:
@@ -769,7 +770,10 @@ class Run:
         self.tb_events = [e for e in self.tb_events if e[2] >= upto]
 
 
-TRAIN_COLUMNS = "timesteps,critic_loss,actor_loss,q_mean,steps_per_s"
+Evaluation = namedtuple("Evaluation", "timesteps avg_reward wall_seconds")  # a row of the CSV
+TrainRow = namedtuple("TrainRow", "timesteps critic_loss actor_loss q_mean steps_per_s")  # of the train CSV
+Pending = namedtuple("Pending", "snapshot wall means")  # an evaluation not finished: the actor, its interval
+TRAIN_COLUMNS = ",".join(TrainRow._fields)
 TB_TAGS = ("eval/avg_reward", "losses/critic", "losses/actor", "q/mean", "perf/steps_per_s")
 
 
@@ -783,7 +787,9 @@ def run_training(run: Run) -> int:
     on_signal = lambda n, _: setattr(run, "stop_signal", n)  # the next step, or evaluation step, stops
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        run.evaluator = Evaluator(worker=cfg.async_eval)
+        run.evaluator = plumbing.Evaluator(
+            evaluation_result, cfg.async_eval, functools.partial(configure_torch, 1), EvalError
+        )
         if cfg.tensorboard:
             from torch.utils.tensorboard import SummaryWriter  # imported only when asked: slow to import
 
@@ -794,13 +800,14 @@ def run_training(run: Run) -> int:
             if resumed["threads"] != cfg.threads:
                 more += f"; saved with --threads {resumed['threads']}, so not bit-identical"
             run.say(f"# resumed at step {run.t} from {run.paths.state}; to step {cfg.max_timesteps}{more}")
-            for step, (snapshot, _, _) in sorted(run.pending.items()):
-                run.submit_eval(step, snapshot)
+            for step, pending in sorted(run.pending.items()):
+                run.submit_eval(step, pending.snapshot)
+            write_record(run, "running")
         else:
-            with open(os.path.abspath(__file__), "rb") as f:
-                script = hashlib.sha256(f.read()).hexdigest()[:12]
-            run.say(f"# td3_ant.py sha256:{script} {run.paths.name}: torch {torch.__version__}")
-            run.say(f"# cpu: {cpu_facts()}")
+            run.say(
+                f"# td3_ant.py sha256:{run.facts['script_sha256']} {run.paths.name}: torch {torch.__version__}"
+            )
+            run.say(f"# cpu: {run.facts['cpu']}")
             run.say("# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items() if k != "resume"))
             run.launch_eval()  # the untrained policy, as the reference does
             save_checkpoint(run)
@@ -809,22 +816,25 @@ def run_training(run: Run) -> int:
             train(run)
         while run.pending:
             run.collect_evals(block=True)
-        secs = save_checkpoint(run)
+        secs = save_checkpoint(run, "finished")
         run.say(f"# finished {run.t} steps in {hms(run.elapsed())}; checkpoint saved in {secs:.2f} s")
         return 0
     except Interrupted as e:
         with contextlib.suppress(EvalError):  # a failed evaluation is run again by the resume
             run.collect_evals()
-        secs, policy = save_checkpoint(run), "" if cfg.policy == "TD3" else f" --policy {cfg.policy}"
-        command = f"python td3_ant.py --out {cfg.out} --env {cfg.env} --seed {cfg.seed}{policy} --resume"
-        stopped = f"# stopped by {signal_name(e.args[0])} at step {run.t}"
-        run.say(f"{stopped}; checkpoint saved in {secs:.2f} s. Continue with: {command}")
+        stopped = f"stopped by {signal_name(e.args[0])} at step {run.t}"
+        secs = save_checkpoint(run, "stopped", stopped)
+        run.say(f"# {stopped}; checkpoint saved in {secs:.2f} s. Continue with: {resume_command(cfg)}")
         return 128 + e.args[0]
     except EvalError as e:  # the traceback goes to the log, one line to stderr
         for line in e.trace.splitlines():
             run.say("# " + line)
         kept = f"the last checkpoint is kept in {run.paths.ckpt_dir}: --resume runs the evaluation again"
+        failed(run, f"{e}; {kept}")
         raise EvalError(f"{e}; {kept}") from None
+    except (ExitError, OSError) as e:  # diverged, or the disk refused a write
+        failed(run, str(e))
+        raise
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -833,6 +843,12 @@ def run_training(run: Run) -> int:
         for closing in (run.env, run.tensorboard, run.log):
             if closing is not None:
                 closing.close()
+
+
+def failed(run: Run, reason: str) -> None:
+    """The record says the run failed and why (unless the disk refuses that too)."""
+    with contextlib.suppress(OSError):
+        write_record(run, "failed", reason)
 
 
 # ---------------------------------------------------------------------------- errors: one type per exit code
@@ -859,21 +875,10 @@ class Interrupted(BaseException):  # a BaseException: an evaluation's `except Ex
 
 
 # ---------------------------------------------------------------------------- command line
-def _number(text: str, whole: bool):
-    """A finite number; a whole one for counts, in the paper's notation too (5e5, 1e4, 100)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value) or (whole and value != int(value)):
-        raise argparse.ArgumentTypeError(f"not a {'whole' if whole else 'finite'} number: {text!r}")
-    return int(value) if whole else value
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
     one_line_usage(parser, "td3_ant.py")
-    count, real = (lambda t: _number(t, True)), (lambda t: _number(t, False))
+    count, real = (lambda t: plumbing.number(t, True)), (lambda t: plumbing.number(t, False))
     for f in dataclasses.fields(Config):
         shown = " ".join(map(str, f.default)) if f.name == "hidden" else f.default
         kw = {"help": f.metadata["help"] + ("" if f.default is None else f" (default: {shown})")}
@@ -888,24 +893,31 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def config_from_args(argv: list[str]) -> tuple[Config, dict]:
-    """The config, and the options the user gave explicitly (name -> value)."""
+    """The config, and the options the user gave explicitly (name -> value). With --resume, the config
+    names the run and holds the runtime options; the rest comes from the checkpoint (`config_for_resume`)."""
     given = vars(build_parser().parse_args(argv))
     if "hidden" in given:
         given["hidden"] = tuple(given["hidden"])
-    values = {f.name: f.default for f in dataclasses.fields(Config)} | given
-    values |= {name: value for name, value in PRESETS[values["policy"]].items() if values[name] is None}
-    return Config(**values), given
+    try:
+        if given.get("resume"):
+            return Config(**{k: v for k, v in given.items() if k in (*RUNTIME, *RUN_NAME)}), given
+        return Config(**given), given
+    except ConfigError as e:
+        raise UsageError(str(e)) from None
+
+
+RUN_NAME = ("policy", "env", "seed")  # with --out, they name the run (RunPaths)
 
 
 RUNTIME = tuple(f.name for f in dataclasses.fields(Config) if f.metadata.get("runtime"))
 
 
-def config_for_resume(cfg: Config, given: dict, st: dict) -> Config:
+def config_for_resume(cfg: Config, given: dict, saved_state: dict) -> Config:
     """The checkpoint's config; given flags must agree, except runtime ones and a larger --max_timesteps."""
     try:
-        saved = dict(st["config"], hidden=tuple(st["config"]["hidden"]))
+        saved = dict(saved_state["config"], hidden=tuple(saved_state["config"]["hidden"]))
         merged = Config(**(saved | {k: getattr(cfg, k) for k in RUNTIME}))
-    except (KeyError, TypeError) as e:
+    except (KeyError, TypeError, ConfigError) as e:
         raise UsageError(f"--resume: the checkpoint's config is damaged ({one_line(e)})") from None
     for name, value in given.items():
         if name not in (*RUNTIME, "max_timesteps") and value != saved[name]:
@@ -913,25 +925,14 @@ def config_for_resume(cfg: Config, given: dict, st: dict) -> Config:
     steps = given.get("max_timesteps", saved["max_timesteps"])
     if steps < saved["max_timesteps"]:
         raise UsageError(f"--resume: --max_timesteps {steps} is below the run's {saved['max_timesteps']}")
-    return dataclasses.replace(merged, max_timesteps=steps)
+    try:
+        return dataclasses.replace(merged, max_timesteps=steps)
+    except ConfigError as e:  # --start_timesteps above the new --max_timesteps, ...
+        raise UsageError(str(e)) from None
 
 
-POSITIVE = (
-    "start_timesteps eval_freq max_timesteps batch_size buffer_size eval_episodes policy_freq lr threads"
-)
-NONNEG = "seed expl_noise policy_noise noise_clip"
-CHECKS = [  # (holds, message formatted with c=the config): the first that fails is the usage error
-    *((lambda c, n=n: getattr(c, n) > 0, f"--{n} must be positive, got {{c.{n}}}") for n in POSITIVE.split()),
-    *((lambda c, n=n: getattr(c, n) >= 0, f"--{n} must be >= 0, got {{c.{n}}}") for n in NONNEG.split()),
-    (lambda c: c.start_timesteps <= c.max_timesteps,
-     "--start_timesteps ({c.start_timesteps}) exceeds --max_timesteps ({c.max_timesteps})"),
-    (lambda c: c.batch_size <= c.buffer_size,
-     "--batch_size ({c.batch_size}) exceeds --buffer_size ({c.buffer_size})"),
-    (lambda c: 0 < c.tau <= 1, "--tau must be in (0, 1], got {c.tau}"),
-    (lambda c: 0 <= c.discount <= 1, "--discount must be in [0, 1], got {c.discount}"),
-    (lambda c: 0 < min(c.hidden) <= max(c.hidden) <= 100_000, "--hidden must be 1..100000, got {c.hidden}"),
-    (lambda c: c.seed < 2**31, "--seed must be 0 to 2**31 - 1, got {c.seed}"),
-    (lambda c: c.threads <= usable_cpus(), f"--threads must be 1 to {usable_cpus()} (the CPUs), got {{c.threads}}"),
+MACHINE_CHECKS = [  # (holds, message): what a valid Config needs of this machine and its files
+    (lambda c: c.threads <= plumbing.usable_cpus(), f"--threads must be 1 to {plumbing.usable_cpus()} (the CPUs), got {{c.threads}}"),
     (lambda c: not os.path.isdir(c.load_model), "--load_model {c.load_model} is a folder, not a file prefix"),
     (lambda c: not os.path.exists(c.out) or os.path.isdir(c.out), "--out {c.out} is a file, not a folder"),
 ]  # fmt: skip
@@ -947,15 +948,15 @@ def configure_torch(threads: int) -> None:
 def main(argv: list[str] | None = None) -> int:
     try:
         cfg, given = config_from_args(sys.argv[1:] if argv is None else argv)
-        paths, st = RunPaths(cfg), None
+        paths, saved = RunPaths(cfg), None
         if cfg.resume:
             if not os.path.isfile(paths.state):
                 raise UsageError(f"--resume: no checkpoint at {paths.state} (see --out, --env, --seed)")
-            cfg = config_for_resume(cfg, given, st := read_checkpoint(paths.state))
-        for message in (message for holds, message in CHECKS if not holds(cfg)):
+            cfg = config_for_resume(cfg, given, saved := read_checkpoint(paths.state))
+        for message in (message for holds, message in MACHINE_CHECKS if not holds(cfg)):
             raise UsageError(message.format(c=cfg))
         configure_torch(cfg.threads)
-        return start_or_resume(Run(cfg, torch.device("cpu")), st)
+        return start_or_resume(Run(cfg, torch.device("cpu")), saved)
     except ExitError as e:
         sys.stderr.write(f"td3_ant.py: {e.label}: {e}\n")
         return e.code
@@ -963,14 +964,13 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"td3_ant.py: error: cannot write ({e}); the last checkpoint there is kept\n")
         return 1
     finally:
-        while _held_lock:
-            os.close(_held_lock.pop())
+        plumbing.release_locks()
 
 
-def start_or_resume(run: Run, st: dict | None) -> int:
+def start_or_resume(run: Run, saved: dict | None) -> int:
     """What can refuse the run comes before its first write: env, --load_model, --out, lock, a run there."""
     cfg, paths = run.cfg, run.paths
-    if st is None and cfg.load_model:
+    if saved is None and cfg.load_model:
         prefix = cfg.load_model.removesuffix("_actor.pth")
         try:
             load_models(run.agent, paths.model_prefix if prefix == "default" else prefix)
@@ -981,9 +981,9 @@ def start_or_resume(run: Run, st: dict | None) -> int:
     except OSError as e:
         raise UsageError(f"--out {cfg.out} cannot be created ({one_line(e)})") from None
     take_lock(paths)
-    if st is None and (found := paths.existing()):
+    if saved is None and (found := paths.existing()):
         raise UsageError(f"a run already exists ({found[0]}): --resume it, or choose another --out")
-    if st is not None:
+    if saved is not None:
         restore(run, read_checkpoint(paths.state))  # read again under the lock: the latest one
         if run.t >= cfg.max_timesteps and not run.pending:
             print(f"td3_ant.py: the run under {cfg.out} already has {run.t} steps; give more --max_timesteps")

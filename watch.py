@@ -10,14 +10,13 @@ the average equals the run's evaluation of those weights. Bad input: one line on
 """
 
 import argparse
-import math
 import os
 import sys
 
 import torch
 
 import td3_ant
-from plumbing import one_line, one_line_usage
+from plumbing import one_line, one_line_usage, read_record
 
 VIDEO_EVERY = 3  # Ant's step is 16.5 ms: every 3rd frame at 50 ms plays in real time
 
@@ -46,16 +45,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run_precision(actor: str) -> str:
-    """The --precision the actor's run trained with: from the config line of the log beside its models/
-    folder (<run>/results/<name>.log); fp32 without a log."""
+    """The --precision the actor's run trained with: from the run record beside its models/ folder
+    (<run>/results/<name>.json); fp32 without one."""
     name = os.path.basename(actor).removesuffix("_actor.pth")
-    log = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(actor))), "results", name + ".log")
-    if os.path.isfile(log):
-        with open(log) as f:
-            for word in (w for line in f if line.startswith("# ") for w in line.split()):
-                if word.startswith("precision="):
-                    return word.split("=", 1)[1]
-    return "fp32"
+    record = read_record(
+        os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(actor))), "results", name)
+    )
+    return (record or {}).get("config", {}).get("precision", "fp32")
 
 
 def load_actor(path: str, obs_dim: int, act_dim: int) -> tuple[torch.Tensor, dict]:
@@ -66,13 +62,13 @@ def load_actor(path: str, obs_dim: int, act_dim: int) -> tuple[torch.Tensor, dic
         tensors = td3_ant.load_file(path)
     except ValueError as e:
         raise BadInput(str(e)) from None
-    names = [f"l{i}.{kind}" for i in (1, 2, 3) for kind in ("weight", "bias")]
+    names = [f"{layer}.{kind}" for layer in td3_ant.ACTOR for kind in ("weight", "bias")]
     if not isinstance(tensors, dict) or sorted(tensors) != sorted(names):
         raise BadInput(f"{path} does not hold an actor's parameters ({', '.join(names)})")
-    if tensors["l1.weight"].shape[1] != obs_dim or tensors["l3.weight"].shape[0] != act_dim:
-        l1, l3 = tuple(tensors["l1.weight"].shape), tuple(tensors["l3.weight"].shape)
+    first, _, last = (tuple(tensors[layer + ".weight"].shape) for layer in td3_ant.ACTOR)
+    if first[1] != obs_dim or last[0] != act_dim:
         raise BadInput(
-            f"{path}: its actor takes {l1[1]} inputs and gives {l3[0]}; this env has {obs_dim} and {act_dim}"
+            f"{path}: its actor takes {first[1]} inputs and gives {last[0]}; this env has {obs_dim} and {act_dim}"
         )
     shapes = {k: tuple(tensors[k].shape) for k in names}
     flat = torch.cat([tensors[k].float().reshape(-1) for k in names])
@@ -94,9 +90,7 @@ def main(argv: list[str] | None = None) -> int:
             raise BadInput(f"--video: the folder of {args.video} does not exist")
         if min(args.eval_episodes, args.video_steps) < 1 or args.seed < 0:
             raise BadInput("--eval_episodes and --video_steps must be positive, --seed at least 0")
-        probe = td3_ant.make_env(args.env)
-        obs_dim, act_dim = (math.prod(x.shape) for x in (probe.observation_space, probe.action_space))
-        probe.close()
+        obs_dim, act_dim, _, _ = td3_ant.env_dims(args.env)
         actor = (args.load_model.removesuffix("_actor.pth") or paths.model_prefix) + "_actor.pth"
         flat, shapes = load_actor(actor, obs_dim, act_dim)
     except (BadInput, td3_ant.UsageError) as e:

@@ -32,12 +32,12 @@ OBS, ACT, BATCH, FILLED = 28, 8, 100, 100_000  # AntBulletEnv-v0's sizes, Table 
 
 
 def project_update(precision="fp32"):
-    cfg = td3_ant.Config(twin=True, policy_noise=0.2, policy_freq=2, precision=precision)
+    cfg = td3_ant.Config(precision=precision)
     agent = td3_ant.TD3(OBS, ACT, -np.ones(ACT), np.ones(ACT), cfg, torch.device("cpu"))
     buf = td3_ant.ReplayBuffer(OBS, ACT, 1_000_000, torch.device("cpu"))
     buf.rows[:FILLED] = torch.randn(FILLED, buf.width)
     buf.count = FILLED
-    return lambda: agent.update(*buf.sample(BATCH))
+    return lambda: agent.update(buf.sample(BATCH))
 
 
 def plain_update():
@@ -45,8 +45,7 @@ def plain_update():
     buf.fill_random(FILLED, np.random.default_rng(0))
 
     def step():
-        s, a, r, s2, nd = buf.sample(BATCH)
-        agent.train_on(s, a, r, s2, nd)
+        agent.train_on(buf.sample(BATCH))
 
     return step
 
@@ -108,9 +107,6 @@ def end_to_end_steps_per_s(async_eval: bool, start=1000, eval_freq=5000, precisi
             eval_freq=eval_freq,
             save_model=False,
             out=out,
-            twin=True,
-            policy_noise=0.2,
-            policy_freq=2,
             async_eval=async_eval,
             threads=torch.get_num_threads(),
             precision=precision,
@@ -145,8 +141,8 @@ def trained_update_ms(checkpoint, n=300):
     out = {}
     for flush in (True, False):
         torch.set_flush_denormal(flush)
-        ms_per_call(lambda: agent.update(*buf.sample(cfg.batch_size)), 20)
-        out[flush] = ms_per_call(lambda: agent.update(*buf.sample(cfg.batch_size)), n)
+        ms_per_call(lambda: agent.update(buf.sample(cfg.batch_size)), 20)
+        out[flush] = ms_per_call(lambda: agent.update(buf.sample(cfg.batch_size)), n)
     torch.set_flush_denormal(True)
     return st["t"], out[True], out[False]
 

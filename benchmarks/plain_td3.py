@@ -13,6 +13,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from td3_ant import Batch
+
 
 class Actor(nn.Module):
     def __init__(self, obs_dim, act_dim, max_action, hidden=(400, 300)):
@@ -64,8 +66,10 @@ class PlainTD3:
         self.policy_noise, self.noise_clip, self.policy_freq = policy_noise, noise_clip, policy_freq
         self.total_it = 0
 
-    def train_on(self, s, a, r, s2, not_done, noise=None):
-        """One update on a given batch (tensors); `noise` replaces the sampled target noise if given."""
+    def train_on(self, batch, noise=None):
+        """One update on a batch (td3_ant.Batch: s, a, r, not_done, s2); `noise` replaces the sampled target
+        noise if given."""
+        s, a, r, not_done, s2 = batch
         self.total_it += 1
         with torch.no_grad():
             if noise is None:
@@ -111,4 +115,4 @@ class NumpyBuffer:
 
     def sample(self, batch_size):
         i = np.random.randint(0, self.size, size=batch_size)
-        return tuple(torch.FloatTensor(x[i]) for x in (self.s, self.a, self.r, self.s2, self.nd))
+        return Batch(*(torch.FloatTensor(x[i]) for x in (self.s, self.a, self.r, self.nd, self.s2)))

@@ -1,6 +1,7 @@
 """Shared helpers: run td3_ant.py as a user does (a subprocess), read what it wrote, tiny envs."""
 
 import csv
+import json
 import os
 import subprocess
 import sys
@@ -88,29 +89,16 @@ def train_rows(out, name="TD3_AntBulletEnv-v0_0"):
         return list(csv.DictReader(f))
 
 
+def record(out, name="TD3_AntBulletEnv-v0_0"):
+    """The run record results/<name>.json, as the tools read it."""
+    with open(os.path.join(out, "results", name + ".json")) as f:
+        return json.load(f)
+
+
 def log_lines(out, name="TD3_AntBulletEnv-v0_0"):
     """The log without its comment lines and progress lines (those hold wall times)."""
     with open(os.path.join(out, "results", name + ".log")) as f:
         return [x for x in f.read().splitlines() if not x.startswith(("#", "Progress:"))]
-
-
-def wait_for_step(out, step, proc, name="TD3_AntBulletEnv-v0_0", timeout=120):
-    """Block until the run's log shows an episode or an evaluation at or after `step`."""
-    path = os.path.join(out, "results", name + ".log")
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        assert proc.poll() is None, "the run ended before the kill"
-        if os.path.exists(path):
-            with open(path) as f:
-                steps = [
-                    int(x.split()[2]) if x.startswith("Total") else int(x.split()[1].split("/")[0])
-                    for x in f
-                    if x.startswith(("Total Timesteps:", "Progress:"))
-                ]
-            if steps and max(steps) >= step:
-                return
-        time.sleep(0.05)
-    raise AssertionError(f"no step {step} within {timeout} s")
 
 
 class CountingEnv(gym.Env):

@@ -57,7 +57,7 @@ def test_the_process_prints_no_traceback():
 
 
 def save_pendulum_models(prefix):
-    cfg = td3_ant.Config(env="Pendulum-v1", twin=True, policy_noise=0.2, policy_freq=2)
+    cfg = td3_ant.Config(env="Pendulum-v1")
     td3_ant.save_models(
         td3_ant.TD3(3, 1, np.array([-2.0]), np.array([2.0]), cfg, torch.device("cpu")), prefix
     )

@@ -10,15 +10,15 @@ from plain_td3 import PlainTD3
 def test_fast_update_matches_the_plain_reference_weight_for_weight():
     torch.manual_seed(1)
     plain = PlainTD3(28, 8)  # the paper's sizes: 400-300, batch 100, Adam lr 1e-3, policy_freq 2
-    cfg = td3_ant.Config(twin=True, policy_noise=0.2, policy_freq=2)
+    cfg = td3_ant.Config()
     fast = td3_ant.TD3(28, 8, -np.ones(8), np.ones(8), cfg, torch.device("cpu"))
-    with torch.no_grad():  # the same initial weights: critic1 is l1-l3, critic2 l4-l6
+    with torch.no_grad():  # the same initial weights: critic1 is CRITICS[0], critic2 CRITICS[1]
         for k, v in plain.actor.state_dict().items():
             fast.actor.p[k].copy_(v)
-        for c, critic in enumerate((plain.critic1, plain.critic2)):
+        for names, critic in zip(td3_ant.CRITICS, (plain.critic1, plain.critic2)):
             for k, v in critic.state_dict().items():
                 layer, kind = k.split(".")
-                fast.critic.p[f"l{3 * c + int(layer[1])}.{kind}"].copy_(v)
+                fast.critic.p[f"{names[int(layer[1]) - 1]}.{kind}"].copy_(v)
         fast.actor_target.flat.copy_(fast.actor.flat)
         fast.critic_target.flat.copy_(fast.critic.flat)
     initial = {name: getattr(fast, name).flat.clone() for name in ("actor_target", "critic_target")}
@@ -31,9 +31,9 @@ def test_fast_update_matches_the_plain_reference_weight_for_weight():
         )
         r, nd = torch.randn(100, 1, generator=gen), (torch.rand(100, 1, generator=gen) > 0.1).float()
         torch.manual_seed(100 + u)  # both draw the target noise as randn_like(a) * 0.2 from this seed
-        plain.train_on(s, a, r, s2, nd)
+        plain.train_on(td3_ant.Batch(s, a, r, nd, s2))
         torch.manual_seed(100 + u)
-        fast.update(torch.cat((s, a), 1), s, a, r, nd, s2)
+        fast.update(td3_ant.Batch(s, a, r, nd, s2))
 
     def close(mine, module_params):
         ref = torch.cat([p.detach().reshape(-1) for p in module_params])

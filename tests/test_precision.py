@@ -17,7 +17,7 @@ NAME = "TD3_AntBulletEnv-v0_0"
 
 def agent(precision):
     torch.manual_seed(0)
-    cfg = td3_ant.Config(twin=True, policy_noise=0.2, policy_freq=2, precision=precision)
+    cfg = td3_ant.Config(precision=precision)
     return td3_ant.TD3(28, 8, -np.ones(8), np.ones(8), cfg, torch.device("cpu"))
 
 
@@ -36,7 +36,7 @@ def test_bf16_updates_stay_close_to_fp32_from_the_same_weights_and_batches():
         losses = []
         for ag in (fp32, bf16):
             torch.manual_seed(10 + u)  # the same target-policy noise
-            losses.append(ag.update(torch.cat((s, a), 1), s, a, r, nd, s2)[0].item())
+            losses.append(ag.update(td3_ant.Batch(s, a, r, nd, s2))[0].item())
         # bfloat16 keeps 8 bits of mantissa (relative rounding 2^-8 = 0.4% per product): the loss agrees to 5%
         assert abs(losses[1] - losses[0]) <= 0.05 * abs(losses[0]), losses
     for name in ("actor", "critic"):

@@ -34,9 +34,7 @@ def test_an_evaluation_that_raises_is_exit_1_with_one_line_and_its_traceback_in_
 
 
 def test_a_non_finite_action_stops_the_run_with_exit_3():
-    run = td3_ant.Run(
-        td3_ant.Config(env="Pendulum-v1", twin=True, policy_noise=0.2, policy_freq=2), torch.device("cpu")
-    )
+    run = td3_ant.Run(td3_ant.Config(env="Pendulum-v1"), torch.device("cpu"))
     run.t = 41
     try:
         run.finite_action(np.array([np.nan], dtype=np.float32))
@@ -57,12 +55,12 @@ def test_denormals_are_flushed_where_the_run_computes():
 def test_exploration_stays_inside_the_action_bounds_and_uses_all_of_them(tmp_path):
     """Pendulum's torque is in [-2, 2]: random steps and actor + noise are clipped to it, not to tanh's +-1."""
     cfg = td3_ant.Config(env="Pendulum-v1", max_timesteps=400, start_timesteps=200, eval_freq=400, eval_episodes=1,
-                         batch_size=16, hidden=(8, 8), twin=True, policy_noise=0.2, policy_freq=2, async_eval=False,
+                         batch_size=16, hidden=(8, 8), async_eval=False,
                          save_model=False, out=str(tmp_path), expl_noise=2.0)  # fmt: skip
     run = td3_ant.Run(cfg, torch.device("cpu"))
     with contextlib.redirect_stdout(io.StringIO()):
         assert td3_ant.run_training(run) == 0
-    actions = run.buffer.split(run.buffer.rows[:400])[2][:, 0]
+    actions = run.buffer.split(run.buffer.rows[:400]).a[:, 0]
     for part in (actions[:200], actions[200:]):  # random actions, then actor + noise
         assert part.min() >= -2 and part.max() <= 2 and part.abs().max() > 1.5
     assert (actions[200:].abs() == 2).any()  # the noisy actions were clipped at the bounds
@@ -107,9 +105,9 @@ def test_plot_results_regenerates_the_committed_tables(tmp_path):
 def test_the_evaluation_worker_ignores_ctrl_c_and_reports_a_failure_with_its_traceback():
     import signal
 
-    snapshot = td3_ant.FlatParams(td3_ant.init_mlp((3, 4, 4, 1), 1, "cpu"), trainable=False)
+    snapshot = td3_ant.FlatParams(td3_ant.init_mlp((3, 4, 4, 1), td3_ant.ACTOR, "cpu"), trainable=False)
     job = (snapshot.flat, snapshot.shapes, "Pendulum-v1", 0, 1, "fp32")
-    ev = td3_ant.Evaluator(worker=True)
+    ev = td3_ant.plumbing.Evaluator(td3_ant.evaluation_result, True, error=td3_ant.EvalError)
     try:
         ev.submit(0, job)
         first = ev.results(block=True)  # the worker is up and evaluating

@@ -13,7 +13,19 @@ import pytest
 import torch
 
 import td3_ant
-from conftest import ASYNC, HOOKED, ROOT, TINY, csv_rows, hook_env, log_lines, rewards, run_cli, train_rows
+from conftest import (
+    ASYNC,
+    HOOKED,
+    ROOT,
+    TINY,
+    csv_rows,
+    hook_env,
+    log_lines,
+    record,
+    rewards,
+    run_cli,
+    train_rows,
+)
 
 NAME = "TD3_AntBulletEnv-v0_0"
 
@@ -27,6 +39,16 @@ def baseline(tmp_path_factory):
     with open(os.path.join(out, "results", NAME + ".log")) as f:
         assert f.read() == r.stdout  # the log is what was printed
     return out
+
+
+def same_record(mine, other):
+    """Run records alike in all but wall times, the process and the folder."""
+    keep = lambda r: {  # noqa: E731
+        **{k: v for k, v in r.items() if k not in ("elapsed", "pid", "steps_per_s", "resume_command")},
+        "config": {k: v for k, v in r["config"].items() if k != "out"},
+        "last_evaluation": {k: v for k, v in r["last_evaluation"].items() if k != "wall_seconds"},
+    }
+    return keep(mine) == keep(other)
 
 
 def copy_of(baseline, tmp_path):
@@ -86,11 +108,14 @@ def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(baseline, 
     assert r.returncode == -9  # killed where it was meant to be
     assert all(step < kill_at for step, _ in rewards(out)) and len(rewards(out)) < 5
     saved = checkpoint_step(out)
+    killed = record(out)  # as the last checkpoint left it
+    assert (killed["status"], killed["steps"], killed["checkpoint"]) == ("running", saved, saved)
     assert saved < kill_at and (kill_at < 1000 or saved > 0)  # past step 1000, a periodic checkpoint exists
     r = run_cli(*TINY, *ASYNC, "--out", out, "--resume")
     assert r.returncode == 0, r.stderr
     assert f"# resumed at step {saved} from" in r.stdout and "not bit-identical" not in r.stdout
     assert same_as(out, baseline)
+    assert same_record(record(out), record(baseline))
 
 
 @pytest.mark.slow
@@ -111,7 +136,7 @@ def test_kill_soak_eight_kills_by_step_and_inside_writes(baseline, tmp_path):
         if r.returncode == 0:  # a step kill before the checkpoint it resumed from: the run finished
             break
     assert landed >= 6
-    if rewards(out)[-1][0] != 2000:
+    if record(out)["status"] != "finished":  # the last kill landed
         assert run_cli(*TINY, *ASYNC, "--out", out, "--resume").returncode == 0
     assert same_as(out, baseline)
 
@@ -203,6 +228,13 @@ def test_a_signal_checkpoints_and_the_printed_command_continues(tmp_path, sig, c
     assert r.returncode == code, r.stderr
     assert f"# stopped by SIG{sig} at step 900;" in r.stdout and checkpoint_step(out) == 900
     command = r.stdout.split("Continue with: ")[1].split()
+    stopped = record(out)
+    assert (stopped["status"], stopped["reason"], stopped["checkpoint"]) == (
+        "stopped",
+        f"stopped by SIG{sig} at step 900",
+        900,
+    )
+    assert stopped["resume_command"] == " ".join(command)
     assert command[:2] == ["python", "td3_ant.py"] and command[-1] == "--resume"
     if sig == "INT":
         return  # what follows the stop does not depend on the signal: TERM's case runs the command
@@ -289,6 +321,9 @@ def test_divergence_stops_with_exit_3_and_keeps_the_last_good_checkpoint(tmp_pat
                         r"the last good checkpoint is kept in .*\n", r.stderr), r.stderr  # fmt: skip
     st = td3_ant.read_checkpoint(os.path.join(out, "checkpoints", NAME, "state.pt"))
     assert st["t"] <= 500 and bool(torch.isfinite(st["agent"]["critic"]).all())
+    failed = record(out)
+    assert failed["status"] == "failed" and failed["reason"] == r.stderr.split(": diverged: ")[1].strip()
+    assert failed["checkpoint"] == st["t"]
 
 
 def test_a_disk_error_inside_a_checkpoint_save_keeps_the_previous_checkpoint(

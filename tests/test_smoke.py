@@ -1,5 +1,6 @@
 """The smoke run: the paper's env and network, a tiny number of steps, every output checked."""
 
+import dataclasses
 import os
 import re
 
@@ -7,7 +8,7 @@ import numpy as np
 import torch
 
 import td3_ant
-from conftest import csv_rows, run_cli
+from conftest import csv_rows, record, run_cli
 
 
 def test_smoke_run_prints_the_papers_lines_and_writes_its_files(out):
@@ -38,6 +39,21 @@ def test_smoke_run_prints_the_papers_lines_and_writes_its_files(out):
     assert [f"{float(x['avg_reward']):.6f}" for x in rows] == [v for v, _ in evals]
     npy = np.load(os.path.join(out, "results", "TD3_AntBulletEnv-v0_0.npy"))
     np.testing.assert_array_equal(npy, [float(x["avg_reward"]) for x in rows])
+    run = record(out)  # what the tools read
+    assert (run["format"], run["status"], run["steps"], run["evaluations"]) == (
+        "td3_ant-run-v1",
+        "finished",
+        2000,
+        3,
+    )
+    assert run["last_evaluation"] == {
+        k: float(v) if k != "timesteps" else int(v) for k, v in rows[-1].items()
+    }
+    cfg = dataclasses.asdict(
+        td3_ant.Config(max_timesteps=2000, start_timesteps=1000, eval_freq=1000, eval_episodes=2, out=out)
+    )
+    assert run["config"] == {k: list(v) if k == "hidden" else v for k, v in cfg.items() if k != "resume"}
+    assert run["torch"] == torch.__version__ and run["cpu"] in r.stdout and run["checkpoint"] == 2000
     with open(os.path.join(out, "results", "TD3_AntBulletEnv-v0_0.log")) as f:
         assert f.read().count("Average Reward over the Evaluation Step") == 3
     prefix = os.path.join(out, "models", "TD3_AntBulletEnv-v0_0")

@@ -14,7 +14,7 @@ NAME = "TD3_AntBulletEnv-v0_0"
 
 def test_interval_means_equal_a_direct_recomputation_from_the_same_batches():
     torch.manual_seed(0)
-    cfg = td3_ant.Config(twin=True, policy_noise=0.2, policy_freq=2, hidden=(8, 6))
+    cfg = td3_ant.Config(hidden=(8, 6))
     agent = td3_ant.TD3(3, 2, -np.ones(2), np.ones(2), cfg, torch.device("cpu"))
     buf = td3_ant.ReplayBuffer(3, 2, 64, torch.device("cpu"))
     buf.rows[:] = torch.randn(buf.rows.shape)
@@ -24,8 +24,10 @@ def test_interval_means_equal_a_direct_recomputation_from_the_same_batches():
     for _ in range(7):
         batch = buf.sample(16)
         with torch.no_grad():  # Q1(s, a) of this batch with the critic before its step, recomputed here
-            q_means.append(td3_ant.critic_forward(agent.critic.p, batch[0], 0).mean().item())
-        critic, actor, q = agent.update(*batch)
+            q_means.append(
+                td3_ant.critic_forward(agent.critic.p, torch.cat((batch.s, batch.a), 1), 0).mean().item()
+            )
+        critic, actor, q = agent.update(batch)
         critic_losses.append(critic.item())
         if actor is not None:
             actor_losses.append(actor.item())

@@ -17,14 +17,11 @@ def stored_transitions(env_id, out, steps=20):
         async_eval=False,
         save_model=False,
         out=out,
-        twin=True,
-        policy_noise=0.2,
-        policy_freq=2,
         hidden=(4, 3),
     )
     run = td3_ant.Run(cfg, torch.device("cpu"))
     assert td3_ant.run_training(run) == 0
-    _, s, _, _, nd, s2 = run.buffer.split(run.buffer.rows[:steps])
+    s, _, _, nd, s2 = run.buffer.split(run.buffer.rows[:steps])
     return s[:, 0].numpy(), s2[:, 0].numpy(), nd[:, 0].numpy(), run.episode_num
 
 

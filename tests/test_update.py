@@ -84,7 +84,7 @@ def test_actor_and_targets_change_only_every_policy_freq_th_update_critics_every
     buf.count = 64
     for u in range(1, 7):
         before = flats(agent)
-        _, actor_loss, _ = agent.update(*buf.sample(16))
+        _, actor_loss, _ = agent.update(buf.sample(16))
         after = flats(agent)
         assert not torch.equal(before["critic"], after["critic"]), u
         delayed = u % 3 == 0
@@ -99,7 +99,7 @@ def test_polyak_moves_each_target_exactly_by_tau():
     buf.rows[:] = torch.randn(buf.rows.shape)
     buf.count = 64
     before = flats(agent)
-    agent.update(*buf.sample(16))
+    agent.update(buf.sample(16))
     after = flats(agent)
     for net in ("actor", "critic"):
         expected = before[net + "_target"] + 0.25 * (after[net] - before[net + "_target"])
@@ -112,7 +112,7 @@ def test_the_critic_loss_is_the_sum_of_both_mse_to_the_same_target():
     set_constant(agent.critic, [1.0, -2.0])
     rows = torch.zeros(8, 2 * 2 + 1 + 2)
     rows[:, 3] = 4.0  # r
-    critic_loss, _, q_mean = agent.update(*td3_ant.ReplayBuffer(2, 1, 8, CPU).split(rows))
+    critic_loss, _, q_mean = agent.update(td3_ant.ReplayBuffer(2, 1, 8, CPU).split(rows))
     assert critic_loss.item() == pytest.approx((4 - 1) ** 2 + (4 + 2) ** 2)
     assert q_mean.item() == pytest.approx(1.0)  # mean Q1(s, a), before the step
 
@@ -122,7 +122,7 @@ def test_buffer_wraps_at_capacity_and_samples_only_filled_rows():
     for k in range(3):
         buf.add([k], [0.5], float(k), 1.0, [k + 1])
     assert buf.size == 3
-    _, s, a, r, nd, s2 = buf.sample(2000)
+    s, a, r, nd, s2 = buf.sample(2000)
     assert set(s[:, 0].tolist()) == {0.0, 1.0, 2.0}  # all filled rows, nothing else
     torch.testing.assert_close(s2, s + 1)
     assert bool((a == 0.5).all()) and bool((nd == 1).all()) and torch.equal(r, s)
@@ -130,4 +130,4 @@ def test_buffer_wraps_at_capacity_and_samples_only_filled_rows():
         buf.add([k], [0.5], float(k), 0.0 if k == 6 else 1.0, [k + 1])
     assert (buf.count, buf.size) == (7, 5)
     assert buf.rows[:, 0].tolist() == [5.0, 6.0, 2.0, 3.0, 4.0]  # transitions 5 and 6 replaced 0 and 1
-    assert set(buf.sample(2000)[1][:, 0].tolist()) == {2.0, 3.0, 4.0, 5.0, 6.0}
+    assert set(buf.sample(2000).s[:, 0].tolist()) == {2.0, 3.0, 4.0, 5.0, 6.0}
