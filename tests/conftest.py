@@ -1,8 +1,10 @@
 """Shared helpers: run td3_ant.py as a user does (a subprocess), read what it wrote, tiny envs."""
 
 import csv
+import fcntl
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -126,6 +128,22 @@ gym.register("Truncating-v0", entry_point=CountingEnv, kwargs={"terminate_at": 0
 def pytest_collection_modifyitems(items):
     """The longest tests first, so that the two test processes (pytest.ini) end together."""
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
+def made_once(tmp_path_factory, key, make):
+    """What `make(folder)` returns (JSON), made once per test session in a folder of its own and shared by
+    the test processes (pytest-xdist): the first to ask makes it under a lock, the others wait and read it.
+    For runs the tests only read."""
+    base = tmp_path_factory.getbasetemp()
+    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # the session's, shared by workers
+    folder, done = root / f"shared-{key}", root / f"shared-{key}.json"
+    with open(root / f"shared-{key}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir()
+            done.write_text(json.dumps(make(str(folder))))
+        return json.loads(done.read_text())
 
 
 @pytest.fixture

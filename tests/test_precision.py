@@ -10,7 +10,7 @@ import pytest
 import torch
 
 import td3_ant
-from conftest import ASYNC, ROOT, TINY, log_lines, rewards, run_cli, same_run
+from conftest import ASYNC, ROOT, TINY, log_lines, made_once, rewards, run_cli, same_run
 
 NAME = "TD3_AntBulletEnv-v0_0"
 
@@ -57,12 +57,15 @@ def test_only_the_middle_layers_compute_in_bfloat16():
     assert td3_ant.Config().precision == "fp32"
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def bf16_run(tmp_path_factory):
-    out = str(tmp_path_factory.mktemp("bf16") / "run")
-    r = run_cli(*TINY, *ASYNC, "--precision", "bf16", "--out", out)  # the worker evaluates in bf16
-    assert r.returncode == 0, r.stderr
-    return out
+    def make(folder):
+        out = os.path.join(folder, "run")
+        r = run_cli(*TINY, *ASYNC, "--precision", "bf16", "--out", out)  # the worker evaluates in bf16
+        assert r.returncode == 0, r.stderr
+        return out
+
+    return made_once(tmp_path_factory, "bf16", make)
 
 
 def test_a_sigkilled_bf16_run_refuses_an_fp32_resume_and_resumes_as_the_uninterrupted_bf16_run(

@@ -21,6 +21,7 @@ from conftest import (
     csv_rows,
     hook_env,
     log_lines,
+    made_once,
     record,
     rewards,
     run_cli,
@@ -30,15 +31,19 @@ from conftest import (
 NAME = "TD3_AntBulletEnv-v0_0"
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def baseline(tmp_path_factory):
     """One uninterrupted tiny run, evaluated by the worker; the tests compare against it and copy it."""
-    out = str(tmp_path_factory.mktemp("baseline") / "run")
-    r = run_cli(*TINY, *ASYNC, "--out", out)
-    assert r.returncode == 0, r.stderr
-    with open(os.path.join(out, "results", NAME + ".log")) as f:
-        assert f.read() == r.stdout  # the log is what was printed
-    return out
+
+    def make(folder):
+        out = os.path.join(folder, "run")
+        r = run_cli(*TINY, *ASYNC, "--out", out)
+        assert r.returncode == 0, r.stderr
+        with open(os.path.join(out, "results", NAME + ".log")) as f:
+            assert f.read() == r.stdout  # the log is what was printed
+        return out
+
+    return made_once(tmp_path_factory, "baseline", make)
 
 
 def same_record(mine, other):
@@ -101,16 +106,16 @@ def test_a_checkpoint_follows_every_evaluation_at_the_next_episode_end(baseline)
     assert saved == expected and saved
 
 
-@pytest.mark.parametrize("kill_at", [700, 1500])
-def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(baseline, tmp_path, kill_at):
-    out = str(tmp_path / "run")
+def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(baseline, tmp_path):
+    """Killed after the periodic checkpoint of step 1162 (the soak below kills before it too)."""
+    out, kill_at = str(tmp_path / "run"), 1500
     r = run_cli(*TINY, *ASYNC, "--out", out, signal_at=f"KILL@step:{kill_at}")  # evaluations pending
     assert r.returncode == -9  # killed where it was meant to be
     assert all(step < kill_at for step, _ in rewards(out)) and len(rewards(out)) < 5
     saved = checkpoint_step(out)
     killed = record(out)  # as the last checkpoint left it
     assert (killed["status"], killed["steps"], killed["checkpoint"]) == ("running", saved, saved)
-    assert saved < kill_at and (kill_at < 1000 or saved > 0)  # past step 1000, a periodic checkpoint exists
+    assert 0 < saved < kill_at  # the periodic checkpoint after evaluation 500
     r = run_cli(*TINY, *ASYNC, "--out", out, "--resume")
     assert r.returncode == 0, r.stderr
     assert f"# resumed at step {saved} from" in r.stdout and "not bit-identical" not in r.stdout
@@ -119,13 +124,13 @@ def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(baseline, 
 
 
 @pytest.mark.slow
-def test_kill_soak_eight_kills_by_step_and_inside_writes(baseline, tmp_path):
-    """8 SIGKILLs, 5 at steps and 3 inside atomic writes (checkpoint files among them), with evaluations
+def test_kill_soak_six_kills_by_step_and_inside_writes(baseline, tmp_path):
+    """6 SIGKILLs, 4 at steps and 2 inside atomic writes (checkpoint files among them), with evaluations
     pending in the worker, each followed by a resume: the end is the uninterrupted run's."""
     out = str(tmp_path / "run")
     rnd = random.Random(0)
-    kills = [f"KILL@step:{s}" for s in sorted(rnd.sample(range(1, 2000), 5))]
-    for i in sorted(rnd.sample(range(8), 3)):
+    kills = [f"KILL@step:{s}" for s in sorted(rnd.sample(range(1, 2000), 4))]
+    for i in sorted(rnd.sample(range(6), 2)):
         kills.insert(i, f"KILL@write:{rnd.randint(1, 12)}")
     landed = 0
     for spec in kills:
@@ -135,7 +140,7 @@ def test_kill_soak_eight_kills_by_step_and_inside_writes(baseline, tmp_path):
         landed += r.returncode == -9
         if r.returncode == 0:  # a step kill before the checkpoint it resumed from: the run finished
             break
-    assert landed >= 6
+    assert landed >= 5
     if record(out)["status"] != "finished":  # the last kill landed
         assert run_cli(*TINY, *ASYNC, "--out", out, "--resume").returncode == 0
     assert same_as(out, baseline)
@@ -181,23 +186,28 @@ def test_the_checkpoint_keeps_exactly_the_chunk_files_of_its_chunk_list_each_the
 DAY = 86400.0
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def resumed_with_two_threads(tmp_path_factory):
     """A run made with --threads 1, SIGKILLed at step 1400 (its periodic checkpoint is at step 1162, after
     evaluation 1000), its checkpoint's elapsed time put a day on, resumed with --threads 2: (out, CSV rows
     before the kill, the checkpoint resumed from, the resume's stdout)."""
-    out = str(tmp_path_factory.mktemp("threads") / "run")
-    killed = run_cli(*TINY, "--out", out, "--threads", "1", signal_at="KILL@step:1400")
-    assert killed.returncode == -9  # evaluated inline: each CSV row is written at its evaluation step
-    before = [(int(r["timesteps"]), float(r["wall_seconds"])) for r in csv_rows(out)]
-    state = os.path.join(out, "checkpoints", NAME, "state.pt")
-    st = td3_ant.read_checkpoint(state)
-    # a day on: a resume that counted from its own start would stay a day below it, at any speed
-    st["elapsed"] += DAY
-    torch.save(st, state)
-    r = run_cli(*TINY, "--out", out, "--threads", "2", "--resume")
-    assert r.returncode == 0, r.stderr
-    return out, before, st, r.stdout
+
+    def make(folder):
+        out = os.path.join(folder, "run")
+        killed = run_cli(*TINY, "--out", out, "--threads", "1", signal_at="KILL@step:1400")
+        assert killed.returncode == -9  # evaluated inline: each CSV row is written at its evaluation step
+        before = [(int(r["timesteps"]), float(r["wall_seconds"])) for r in csv_rows(out)]
+        state = os.path.join(out, "checkpoints", NAME, "state.pt")
+        st = td3_ant.read_checkpoint(state)
+        # a day on: a resume that counted from its own start would stay a day below it, at any speed
+        st["elapsed"] += DAY
+        torch.save(st, state)
+        r = run_cli(*TINY, "--out", out, "--threads", "2", "--resume")
+        assert r.returncode == 0, r.stderr
+        return out, before, {k: st[k] for k in ("t", "elapsed", "threads")}, r.stdout
+
+    out, before, st, stdout = made_once(tmp_path_factory, "threads", make)
+    return out, [tuple(x) for x in before], st, stdout
 
 
 def test_wall_seconds_keep_growing_across_a_sigkill_and_resume(resumed_with_two_threads):

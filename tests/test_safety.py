@@ -53,25 +53,28 @@ def stopped(proc):
     return open(f"/proc/{proc.pid}/stat").read().rsplit(") ", 1)[1][0] == "T"
 
 
+SHORTER = [*TINY, "--max_timesteps", "1000"]  # a run to hold its lock: no more steps needed
+
+
 def test_a_second_run_while_the_first_holds_the_lock_is_refused_naming_the_first_ones_pid(tmp_path):
     out = str(tmp_path / "run")
     # the first run stops itself inside its first atomic write (a model file): it holds the lock, and no
     # checkpoint or CSV exists yet, so nothing but the lock can refuse the second run
-    first = subprocess.Popen([sys.executable, HOOKED, *TINY, "--out", out], cwd=ROOT, env=hook_env("STOP@write:1"),
+    first = subprocess.Popen([sys.executable, HOOKED, *SHORTER, "--out", out], cwd=ROOT, env=hook_env("STOP@write:1"),
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
         while not stopped(first):
             assert first.poll() is None, "the first run ended before its first write"
             time.sleep(0.05)
         assert not td3_ant.RunPaths(td3_ant.Config(out=out)).existing()
-        r = run_cli(*TINY, "--out", out)
+        r = run_cli(*SHORTER, "--out", out)
         assert r.returncode == 2, r.stderr
         assert r.stderr == f"td3_ant.py: error: the run {NAME} under --out is in use by process {first.pid}\n"
     finally:
         first.send_signal(signal.SIGCONT)
         _, err = first.communicate(timeout=300)
     assert first.returncode == 0, err  # the refused run left the first one's run alone
-    assert [s for s, _ in rewards(out)] == [0, 500, 1000, 1500, 2000]
+    assert [s for s, _ in rewards(out)] == [0, 500, 1000]
 
 
 def test_resume_beside_a_live_run_is_refused_and_a_sigkilled_owner_leaves_no_lock(tmp_path):

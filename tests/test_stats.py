@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import td3_ant
-from conftest import ASYNC, TINY, log_lines, rewards, run_cli, train_rows
+from conftest import ASYNC, TINY, log_lines, made_once, rewards, run_cli, train_rows
 
 NAME = "TD3_AntBulletEnv-v0_0"
 
@@ -49,12 +49,15 @@ def test_a_non_finite_actor_loss_is_named_with_the_steps_since_the_last_check():
         stats.check(104)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def tb_run(tmp_path_factory):
-    out = str(tmp_path_factory.mktemp("tb") / "run")
-    r = run_cli(*TINY, *ASYNC, "--out", out, "--tensorboard")  # evaluations pending at checkpoints
-    assert r.returncode == 0, r.stderr
-    return out, r.stdout
+    def make(folder):
+        out = os.path.join(folder, "run")
+        r = run_cli(*TINY, *ASYNC, "--out", out, "--tensorboard")  # evaluations pending at checkpoints
+        assert r.returncode == 0, r.stderr
+        return out, r.stdout
+
+    return made_once(tmp_path_factory, "tb", make)
 
 
 def scalars(out):
@@ -97,13 +100,14 @@ def test_tensorboard_holds_the_csv_and_log_values_at_the_evaluation_and_episode_
 COLUMNS = {"losses/critic": "critic_loss", "losses/actor": "actor_loss", "q/mean": "q_mean",
            "perf/steps_per_s": "steps_per_s"}  # fmt: skip
 
-# With --no-async_eval a run's atomic writes come in a fixed order: 4 model files and state.pt at step 0,
-# the 3 result files before training and after each evaluation, 4 model files at each evaluation, and
-# each checkpoint's buffer chunk and state.pt. The tiny run's checkpoints are at steps 0, 1162 (the first
-# episode end after evaluation 500) and 2000: write 27 is the state.pt of step 1162 (evaluation 0 still
-# pending in the step-0 checkpoint it falls back to), write 43 the final state.pt (nothing pending in the
-# checkpoint of step 1162). Each kill lands after its checkpoint's TensorBoard flush, before the rename.
-WRITES = [27, 43]
+# Evaluating in-process, a run's atomic writes come in a fixed order: 4 model files, state.pt and the run
+# record at step 0, the 3 result files before training and after each evaluation, 4 model files at each
+# evaluation, and each checkpoint's buffer chunk, state.pt and record. The tiny run's checkpoints are at
+# steps 0, 1162 (the first episode end after evaluation 500) and 2000: write 28 is the state.pt of step
+# 1162 (evaluation 0 still pending in the step-0 checkpoint it falls back to), write 45 the final state.pt
+# (nothing pending in the checkpoint of step 1162). Each kill lands after its checkpoint's TensorBoard
+# flush, before the rename.
+WRITES = [28, 45]
 
 
 @pytest.mark.parametrize("write", WRITES)
@@ -117,7 +121,7 @@ def test_tensorboard_has_each_tag_and_step_once_after_a_sigkill_between_its_flus
     folder = os.path.join(out, "checkpoints", NAME)
     assert [n for n in os.listdir(folder) if n.startswith(".state.pt.tmp")]  # killed inside a state.pt write
     saved = td3_ant.read_checkpoint(os.path.join(folder, "state.pt"))["t"]
-    assert saved == {27: 0, 43: 1162}[write]  # the checkpoint before the one being written
+    assert saved == {28: 0, 45: 1162}[write]  # the checkpoint before the one being written
     flushed = scalars(out)
     # the flush before the kill wrote events past the checkpoint resumed from: the resume writes them again
     assert max(s for events in flushed.values() for s, _ in events) > saved

@@ -22,7 +22,7 @@ def watch(*args):
                           text=True, cwd=ROOT, timeout=300)  # fmt: skip
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def saved(tmp_path_factory):
     out = str(tmp_path_factory.mktemp("saved") / "run")
     assert run_cli(*TINY_RUN, "--out", out).returncode == 0
