@@ -39,6 +39,9 @@ TINY = [
     "--no-async_eval",
 ]
 ASYNC = ["--async_eval"]
+# The same on Pendulum (no pybullet, 200-step episodes): for what does not depend on the env, at a third less
+# CPU. What pybullet's envs need (rebuilt after each checkpoint for an exact resume) is tested on TINY.
+PENDULUM, PENDULUM_NAME = [*TINY, "--env", "Pendulum-v1"], "TD3_Pendulum-v1_0"
 
 
 def hook_env(signal_at=None):

@@ -16,6 +16,8 @@ import td3_ant
 from conftest import (
     ASYNC,
     HOOKED,
+    PENDULUM,
+    PENDULUM_NAME,
     ROOT,
     TINY,
     csv_rows,
@@ -25,6 +27,7 @@ from conftest import (
     record,
     rewards,
     run_cli,
+    same_run,
     train_rows,
 )
 
@@ -74,8 +77,8 @@ def digest(folder):
     return h.hexdigest()
 
 
-def checkpoint_step(out):
-    return td3_ant.read_checkpoint(os.path.join(out, "checkpoints", NAME, "state.pt"))["t"]
+def checkpoint_step(out, name=NAME):
+    return td3_ant.read_checkpoint(os.path.join(out, "checkpoints", name, "state.pt"))["t"]
 
 
 def same_as(out, baseline):
@@ -148,14 +151,15 @@ def test_kill_soak_six_kills_by_step_and_inside_writes(baseline, tmp_path):
 
 @pytest.mark.slow
 def test_the_ring_buffer_wrapping_across_checkpoints_resumes_exactly(tmp_path):
-    small = [*TINY, "--buffer_size", "300"]  # wraps about 6 times in 2000 steps
+    small = [*PENDULUM, "--buffer_size", "300"]  # wraps about 6 times in 2000 steps
     whole, cut = str(tmp_path / "whole"), str(tmp_path / "cut")
     assert run_cli(*small, "--out", whole).returncode == 0
     assert run_cli(*small, "--out", cut, signal_at="KILL@step:1300").returncode == -9
-    assert checkpoint_step(cut) > 600  # the buffer had wrapped at the checkpoint
+    assert checkpoint_step(cut, PENDULUM_NAME) == 1000  # the buffer had wrapped at the checkpoint
     assert run_cli(*small, "--out", cut, "--resume", signal_at="KILL@step:1900").returncode == -9
+    assert checkpoint_step(cut, PENDULUM_NAME) == 1600
     assert run_cli(*small, "--out", cut, "--resume").returncode == 0
-    assert same_as(cut, whole)
+    assert same_run(cut, whole, PENDULUM_NAME)
 
 
 def test_the_checkpoint_keeps_exactly_the_chunk_files_of_its_chunk_list_each_the_rows_since_the_last_save(
@@ -188,21 +192,21 @@ DAY = 86400.0
 
 @pytest.fixture(scope="session")
 def resumed_with_two_threads(tmp_path_factory):
-    """A run made with --threads 1, SIGKILLed at step 1400 (its periodic checkpoint is at step 1162, after
-    evaluation 1000), its checkpoint's elapsed time put a day on, resumed with --threads 2: (out, CSV rows
-    before the kill, the checkpoint resumed from, the resume's stdout)."""
+    """A run made with --threads 1, SIGKILLed at step 1700 (its periodic checkpoint is at step 1600, the
+    episode end after evaluation 1500), its checkpoint's elapsed time put a day on, resumed with --threads 2:
+    (out, CSV rows before the kill, the checkpoint resumed from, the resume's stdout)."""
 
     def make(folder):
         out = os.path.join(folder, "run")
-        killed = run_cli(*TINY, "--out", out, "--threads", "1", signal_at="KILL@step:1400")
+        killed = run_cli(*PENDULUM, "--out", out, "--threads", "1", signal_at="KILL@step:1700")
         assert killed.returncode == -9  # evaluated inline: each CSV row is written at its evaluation step
-        before = [(int(r["timesteps"]), float(r["wall_seconds"])) for r in csv_rows(out)]
-        state = os.path.join(out, "checkpoints", NAME, "state.pt")
+        before = [(int(r["timesteps"]), float(r["wall_seconds"])) for r in csv_rows(out, PENDULUM_NAME)]
+        state = os.path.join(out, "checkpoints", PENDULUM_NAME, "state.pt")
         st = td3_ant.read_checkpoint(state)
         # a day on: a resume that counted from its own start would stay a day below it, at any speed
         st["elapsed"] += DAY
         torch.save(st, state)
-        r = run_cli(*TINY, "--out", out, "--threads", "2", "--resume")
+        r = run_cli(*PENDULUM, "--out", out, "--threads", "2", "--resume")
         assert r.returncode == 0, r.stderr
         return out, before, {k: st[k] for k in ("t", "elapsed", "threads")}, r.stdout
 
@@ -213,18 +217,18 @@ def resumed_with_two_threads(tmp_path_factory):
 def test_wall_seconds_keep_growing_across_a_sigkill_and_resume(resumed_with_two_threads):
     out, before, st, _ = resumed_with_two_threads
     # every evaluation before the kill was launched before the checkpoint the resume continues from
-    assert [s for s, _ in before] == [0, 500, 1000] and 1000 < st["t"] < 1400
-    walls = [(int(r["timesteps"]), float(r["wall_seconds"])) for r in csv_rows(out)]
-    assert [s for s, _ in walls] == [0, 500, 1000, 1500, 2000] and walls[:3] == before
+    assert [s for s, _ in before] == [0, 500, 1000, 1500] and 1500 < st["t"] < 1700
+    walls = [(int(r["timesteps"]), float(r["wall_seconds"])) for r in csv_rows(out, PENDULUM_NAME)]
+    assert [s for s, _ in walls] == [0, 500, 1000, 1500, 2000] and walls[:4] == before
     assert all(a < b for (_, a), (_, b) in zip(walls, walls[1:]))  # strictly increasing
     # the resumed run counts on from the checkpoint's elapsed time (which comes after the rows before it),
     # not from its own start
-    assert walls[3][1] > st["elapsed"] and st["elapsed"] - DAY > before[-1][1]
+    assert walls[4][1] > st["elapsed"] and st["elapsed"] - DAY > before[-1][1]
 
 
 def test_a_resume_with_another_threads_count_says_it_is_not_bit_identical(resumed_with_two_threads):
     out, _, st, stdout = resumed_with_two_threads
-    with open(os.path.join(out, "results", NAME + ".log")) as f:
+    with open(os.path.join(out, "results", PENDULUM_NAME + ".log")) as f:
         resumed = [x for x in f.read().splitlines() if x.startswith("# resumed at step ")]
     assert st["threads"] == 1 and len(resumed) == 1 and resumed[0] in stdout.splitlines()
     assert resumed[0].startswith(f"# resumed at step {st['t']} from ")
@@ -234,11 +238,11 @@ def test_a_resume_with_another_threads_count_says_it_is_not_bit_identical(resume
 @pytest.mark.parametrize("sig, code", [("TERM", 143), ("INT", 130)])
 def test_a_signal_checkpoints_and_the_printed_command_continues(tmp_path, sig, code):
     out = str(tmp_path / "run")
-    r = run_cli(*TINY, "--out", out, signal_at=f"{sig}@step:900")
+    r = run_cli(*PENDULUM, "--out", out, signal_at=f"{sig}@step:900")
     assert r.returncode == code, r.stderr
-    assert f"# stopped by SIG{sig} at step 900;" in r.stdout and checkpoint_step(out) == 900
+    assert f"# stopped by SIG{sig} at step 900;" in r.stdout and checkpoint_step(out, PENDULUM_NAME) == 900
     command = r.stdout.split("Continue with: ")[1].split()
-    stopped = record(out)
+    stopped = record(out, PENDULUM_NAME)
     assert (stopped["status"], stopped["reason"], stopped["checkpoint"]) == (
         "stopped",
         f"stopped by SIG{sig} at step 900",
@@ -252,8 +256,8 @@ def test_a_signal_checkpoints_and_the_printed_command_continues(tmp_path, sig, c
         [sys.executable, *command[1:]], capture_output=True, text=True, cwd=ROOT, env=hook_env()
     )
     assert r.returncode == 0, r.stderr
-    assert [s for s, _ in rewards(out)] == [0, 500, 1000, 1500, 2000]  # no evaluation lost or written twice
-    assert log_lines(out).count("-" * 39) == 10
+    assert [s for s, _ in rewards(out, PENDULUM_NAME)] == [0, 500, 1000, 1500, 2000]  # none lost, none twice
+    assert log_lines(out, PENDULUM_NAME).count("-" * 39) == 10
 
 
 def test_resume_needs_only_the_run_name_and_out(baseline, tmp_path):

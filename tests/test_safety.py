@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 import td3_ant
-from conftest import HOOKED, ROOT, TINY, hook_env, rewards, run_cli
+from conftest import HOOKED, PENDULUM, PENDULUM_NAME, ROOT, TINY, hook_env, rewards, run_cli
 
 NAME = "TD3_AntBulletEnv-v0_0"
 
@@ -53,7 +53,7 @@ def stopped(proc):
     return open(f"/proc/{proc.pid}/stat").read().rsplit(") ", 1)[1][0] == "T"
 
 
-SHORTER = [*TINY, "--max_timesteps", "1000"]  # a run to hold its lock: no more steps needed
+SHORTER = [*PENDULUM, "--max_timesteps", "1000"]  # a run to hold its lock: no more steps needed
 
 
 def test_a_second_run_while_the_first_holds_the_lock_is_refused_naming_the_first_ones_pid(tmp_path):
@@ -66,32 +66,35 @@ def test_a_second_run_while_the_first_holds_the_lock_is_refused_naming_the_first
         while not stopped(first):
             assert first.poll() is None, "the first run ended before its first write"
             time.sleep(0.05)
-        assert not td3_ant.RunPaths(td3_ant.Config(out=out)).existing()
+        assert not td3_ant.RunPaths(td3_ant.Config(out=out, env="Pendulum-v1")).existing()
         r = run_cli(*SHORTER, "--out", out)
         assert r.returncode == 2, r.stderr
-        assert r.stderr == f"td3_ant.py: error: the run {NAME} under --out is in use by process {first.pid}\n"
+        assert (
+            r.stderr
+            == f"td3_ant.py: error: the run {PENDULUM_NAME} under --out is in use by process {first.pid}\n"
+        )
     finally:
         first.send_signal(signal.SIGCONT)
         _, err = first.communicate(timeout=300)
     assert first.returncode == 0, err  # the refused run left the first one's run alone
-    assert [s for s, _ in rewards(out)] == [0, 500, 1000]
+    assert [s for s, _ in rewards(out, PENDULUM_NAME)] == [0, 500, 1000]
 
 
 def test_resume_beside_a_live_run_is_refused_and_a_sigkilled_owner_leaves_no_lock(tmp_path):
     out = str(tmp_path / "run")
-    owner = subprocess.Popen([sys.executable, HOOKED, *TINY, "--out", out], cwd=ROOT,
+    owner = subprocess.Popen([sys.executable, HOOKED, *PENDULUM, "--out", out], cwd=ROOT,
                              env=hook_env("STOP@step:1200"), stdout=subprocess.DEVNULL)  # fmt: skip
     while open(f"/proc/{owner.pid}/stat").read().rsplit(") ", 1)[1][0] != "T":  # it stops itself at step 1200
         assert owner.poll() is None, "the run ended before its step 1200"
         time.sleep(0.05)
-    assert td3_ant.read_checkpoint(os.path.join(out, "checkpoints", NAME, "state.pt"))["t"] > 0
-    r = run_cli(*TINY, "--out", out, "--resume")  # beside the live owner, which holds the run
+    assert td3_ant.read_checkpoint(os.path.join(out, "checkpoints", PENDULUM_NAME, "state.pt"))["t"] > 0
+    r = run_cli(*PENDULUM, "--out", out, "--resume")  # beside the live owner, which holds the run
     assert r.returncode == 2 and f"in use by process {owner.pid}" in r.stderr, r.stderr
     owner.kill()
     owner.wait()
-    r = run_cli(*TINY, "--out", out, "--resume")  # the lock died with it
+    r = run_cli(*PENDULUM, "--out", out, "--resume")  # the lock died with it
     assert r.returncode == 0, r.stderr
-    assert [s for s, _ in rewards(out)] == [0, 500, 1000, 1500, 2000]
+    assert [s for s, _ in rewards(out, PENDULUM_NAME)] == [0, 500, 1000, 1500, 2000]
 
 
 @pytest.mark.parametrize("case", ["out is a file", "out cannot be created", "load_model is a folder"])
