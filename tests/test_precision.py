@@ -10,9 +10,9 @@ import pytest
 import torch
 
 import td3_ant
-from conftest import ASYNC, ROOT, TINY, log_lines, made_once, rewards, run_cli, same_run
+from conftest import ASYNC, PENDULUM, PENDULUM_NAME, ROOT, log_lines, made_once, rewards, run_cli, same_run
 
-NAME = "TD3_AntBulletEnv-v0_0"
+NAME = PENDULUM_NAME
 
 
 def agent(precision):
@@ -61,7 +61,7 @@ def test_only_the_middle_layers_compute_in_bfloat16():
 def bf16_run(tmp_path_factory):
     def make(folder):
         out = os.path.join(folder, "run")
-        r = run_cli(*TINY, *ASYNC, "--precision", "bf16", "--out", out)  # the worker evaluates in bf16
+        r = run_cli(*PENDULUM, *ASYNC, "--precision", "bf16", "--out", out)  # the worker evaluates in bf16
         assert r.returncode == 0, r.stderr
         return out
 
@@ -72,17 +72,19 @@ def test_a_sigkilled_bf16_run_refuses_an_fp32_resume_and_resumes_as_the_uninterr
     bf16_run, tmp_path
 ):
     out = str(tmp_path / "run")
-    assert run_cli(*TINY, "--precision", "bf16", "--out", out, signal_at="KILL@step:1400").returncode == -9
+    assert (
+        run_cli(*PENDULUM, "--precision", "bf16", "--out", out, signal_at="KILL@step:1400").returncode == -9
+    )
     st = td3_ant.read_checkpoint(os.path.join(out, "checkpoints", NAME, "state.pt"))
     assert 0 < st["t"] < 1400 and st["config"]["precision"] == "bf16"  # resumes from a periodic checkpoint
-    r = run_cli(*TINY, "--precision", "fp32", "--out", out, "--resume")
+    r = run_cli(*PENDULUM, "--precision", "fp32", "--out", out, "--resume")
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert "--precision is 'fp32' but the run under --out has 'bf16'" in r.stderr
-    r = run_cli(*TINY, "--out", out, "--resume")  # no --precision: the checkpoint's bf16
+    r = run_cli(*PENDULUM, "--out", out, "--resume")  # no --precision: the checkpoint's bf16
     assert r.returncode == 0, r.stderr
     assert f"# resumed at step {st['t']} from" in r.stdout
-    assert same_run(out, bf16_run)
-    assert len(set(reward for _, reward in rewards(out))) > 1 and log_lines(out)
+    assert same_run(out, bf16_run, NAME)
+    assert len(set(reward for _, reward in rewards(out, NAME))) > 1 and log_lines(out, NAME)
 
 
 def watch(*args):
@@ -91,9 +93,9 @@ def watch(*args):
 
 
 def test_watch_finds_a_runs_bf16_by_itself_and_averages_its_last_evaluation(bf16_run):
-    last = rewards(bf16_run)[-1][1]  # the models/ files hold the weights of the last evaluation
-    r = watch("--out", bf16_run, "--eval_episodes", "1")
+    last = rewards(bf16_run, NAME)[-1][1]  # the models/ files hold the weights of the last evaluation
+    r = watch("--out", bf16_run, "--env", "Pendulum-v1", "--eval_episodes", "1")
     assert r.returncode == 0, r.stderr
     assert r.stdout == f"Average Reward over the Evaluation Step: {float(last):.6f} (1 episodes)\n"
-    r = watch("--out", bf16_run, "--eval_episodes", "1", "--precision", "fp32")
+    r = watch("--out", bf16_run, "--env", "Pendulum-v1", "--eval_episodes", "1", "--precision", "fp32")
     assert r.returncode == 0 and r.stdout.split()[6] != f"{float(last):.6f}", r.stdout  # fp32 acts otherwise

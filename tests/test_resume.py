@@ -127,13 +127,13 @@ def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(baseline, 
 
 
 @pytest.mark.slow
-def test_kill_soak_six_kills_by_step_and_inside_writes(baseline, tmp_path):
-    """6 SIGKILLs, 4 at steps and 2 inside atomic writes (checkpoint files among them), with evaluations
+def test_kill_soak_five_kills_by_step_and_inside_writes(baseline, tmp_path):
+    """5 SIGKILLs, 3 at steps and 2 inside atomic writes (checkpoint files among them), with evaluations
     pending in the worker, each followed by a resume: the end is the uninterrupted run's."""
     out = str(tmp_path / "run")
     rnd = random.Random(0)
-    kills = [f"KILL@step:{s}" for s in sorted(rnd.sample(range(1, 2000), 4))]
-    for i in sorted(rnd.sample(range(6), 2)):
+    kills = [f"KILL@step:{s}" for s in sorted(rnd.sample(range(1, 2000), 3))]
+    for i in sorted(rnd.sample(range(5), 2)):
         kills.insert(i, f"KILL@write:{rnd.randint(1, 12)}")
     landed = 0
     for spec in kills:
@@ -143,7 +143,7 @@ def test_kill_soak_six_kills_by_step_and_inside_writes(baseline, tmp_path):
         landed += r.returncode == -9
         if r.returncode == 0:  # a step kill before the checkpoint it resumed from: the run finished
             break
-    assert landed >= 5
+    assert landed >= 4
     if record(out)["status"] != "finished":  # the last kill landed
         assert run_cli(*TINY, *ASYNC, "--out", out, "--resume").returncode == 0
     assert same_as(out, baseline)

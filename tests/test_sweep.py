@@ -12,7 +12,7 @@ from conftest import HOOKED, ROOT, TINY, hook_env, process_state, rewards, run_c
 pytestmark = [pytest.mark.xdist_group("ray"), pytest.mark.slow]  # one local Ray at a time, started first
 SWEEP = os.path.join(ROOT, "sweep.py")
 SHORT = [*TINY, "--max_timesteps", "1200", "--eval_freq", "400"]  # 1200 steps, evaluations at 0, 400, ...
-ENVS = ["AntBulletEnv-v0", "Pendulum-v1"]
+ENVS = ["HopperBulletEnv-v0", "Pendulum-v1"]  # a Bullet env and a gymnasium one
 GRID = ["--envs", *ENVS, "--variants", "nodelay", "--seeds", "0", "--num_cpus", "2", "--", *SHORT]  # 2 runs
 
 
