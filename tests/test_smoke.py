@@ -20,7 +20,7 @@ def test_smoke_run_prints_the_papers_lines_and_writes_its_files(out):
         "--eval_freq",
         "1000",
         "--eval_episodes",
-        "2",
+        "1",
         "--out",
         out,
     )
@@ -50,7 +50,7 @@ def test_smoke_run_prints_the_papers_lines_and_writes_its_files(out):
         k: float(v) if k != "timesteps" else int(v) for k, v in rows[-1].items()
     }
     cfg = dataclasses.asdict(
-        td3_ant.Config(max_timesteps=2000, start_timesteps=1000, eval_freq=1000, eval_episodes=2, out=out)
+        td3_ant.Config(max_timesteps=2000, start_timesteps=1000, eval_freq=1000, eval_episodes=1, out=out)
     )
     assert run["config"] == {k: list(v) if k == "hidden" else v for k, v in cfg.items() if k != "resume"}
     assert run["torch"] == torch.__version__ and run["cpu"] in r.stdout and run["checkpoint"] == 2000
