@@ -153,7 +153,11 @@ def test_a_driver_without_the_heads_token_is_refused_in_one_line(head, tmp_path)
     home = tmp_path / "home"  # no ~/.ray/auth_token, no RAY_AUTH_TOKEN: as on a node not given the token
     home.mkdir()
     out = tmp_path / "runs"
-    r = sweep(grid(out, "--address", head.address), clean_env(head.tmp, HOME=str(home)))
+    # Ray asks a head that refuses the driver 20 times, 2 s apart, before it gives up: here twice
+    r = sweep(
+        grid(out, "--address", head.address),
+        clean_env(head.tmp, HOME=str(home), RAY_NUM_REDIS_GET_RETRIES="2"),
+    )
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert "refused this driver's authentication token; set RAY_AUTH_TOKEN" in r.stderr
     assert not out.exists()
