@@ -8,6 +8,7 @@ import shutil
 import subprocess
 import sys
 import time
+import types
 
 import gymnasium as gym
 import numpy as np
@@ -67,6 +68,16 @@ def run_cli(*args, timeout=300, signal_at=None):
         cwd=ROOT,
         env=hook_env(signal_at),
     )
+
+
+def run_main(capsys, *args):
+    """td3_ant.main in this process, as run_cli answers: for refusals that come before the config is
+    applied to torch (no start-up of a process; the ones after are run_cli's)."""
+    import td3_ant
+
+    code = td3_ant.main([str(a) for a in args])
+    said = capsys.readouterr()
+    return types.SimpleNamespace(returncode=code, stdout=said.out, stderr=said.err)
 
 
 def start_cli(*args, signal_at=None):

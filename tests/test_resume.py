@@ -1,6 +1,7 @@
 """Runs survive being killed: exact resume, atomic checkpoints, refusals. Every kill is placed by step or
 inside a given write (tests/hooked_td3_ant.py), never by time, and each test checks where it landed."""
 
+import functools
 import os
 import re
 import shutil
@@ -26,6 +27,7 @@ from conftest import (
     record,
     rewards,
     run_cli,
+    run_main,
     same_run,
     train_rows,
 )
@@ -288,17 +290,17 @@ def test_an_existing_run_is_never_overwritten(baseline, tmp_path):
     (["--tau", "0.01"], "--tau is 0.01 but the run under --out has 0.005"),
     (["--max_timesteps", "1000"], "--max_timesteps 1000 is below the run's 2000"),
 ])  # fmt: skip
-def test_resume_refuses_differences(baseline, tmp_path, change, message):
+def test_resume_refuses_differences(baseline, tmp_path, capsys, change, message):
     out = copy_of(baseline, tmp_path)
     before = digest(out)
-    r = run_cli(*TINY, *change, "--out", out, "--resume")
+    r = run_main(capsys, *TINY, *change, "--out", out, "--resume")
     assert r.returncode == 2 and message in r.stderr, r.stderr
     assert r.stderr.count("\n") == 1
     assert digest(out) == before
 
 
 @pytest.mark.parametrize("damage", ["truncated", "corrupted", "foreign", "missing chunk"])
-def test_a_bad_checkpoint_is_refused_and_nothing_overwritten(baseline, tmp_path, damage):
+def test_a_bad_checkpoint_is_refused_and_nothing_overwritten(baseline, tmp_path, capsys, damage):
     out = copy_of(baseline, tmp_path)
     state = os.path.join(out, "checkpoints", NAME, "state.pt")
     data = open(state, "rb").read()
@@ -312,7 +314,10 @@ def test_a_bad_checkpoint_is_refused_and_nothing_overwritten(baseline, tmp_path,
         chunks = os.path.join(out, "checkpoints", NAME, "buffer")
         os.unlink(os.path.join(chunks, sorted(os.listdir(chunks))[0]))
     before = digest(out)
-    r = run_cli(*TINY, "--out", out, "--resume")
+    run = (
+        run_cli if damage == "missing chunk" else functools.partial(run_main, capsys)
+    )  # refused in restore()
+    r = run(*TINY, "--out", out, "--resume")
     assert r.returncode == 2, r.stderr
     assert r.stderr.startswith("td3_ant.py: error: --resume:") and r.stderr.count("\n") == 1
     expected = {

@@ -1,5 +1,6 @@
 """One writer per run, nothing loaded that can run code, bad paths refused before anything is written."""
 
+import functools
 import os
 import signal
 import subprocess
@@ -12,7 +13,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 import td3_ant
-from conftest import HOOKED, PENDULUM, PENDULUM_NAME, ROOT, TINY, hook_env, rewards, run_cli
+from conftest import HOOKED, PENDULUM, PENDULUM_NAME, ROOT, TINY, hook_env, rewards, run_cli, run_main
 
 NAME = "TD3_AntBulletEnv-v0_0"
 
@@ -98,7 +99,7 @@ def test_resume_beside_a_live_run_is_refused_and_a_sigkilled_owner_leaves_no_loc
 
 
 @pytest.mark.parametrize("case", ["out is a file", "out cannot be created", "load_model is a folder"])
-def test_bad_paths_fail_before_anything_is_written(tmp_path, case):
+def test_bad_paths_fail_before_anything_is_written(tmp_path, capsys, case):
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
     argv, message = {
@@ -106,7 +107,10 @@ def test_bad_paths_fail_before_anything_is_written(tmp_path, case):
         "out cannot be created": (["--out", a_file / "run"], "cannot be created"),
         "load_model is a folder": (["--out", tmp_path / "run", "--load_model", tmp_path], "is a folder"),
     }[case]  # fmt: skip
-    r = run_cli(*TINY, *argv)
+    run = (
+        run_cli if case == "out cannot be created" else functools.partial(run_main, capsys)
+    )  # the last: later
+    r = run(*TINY, *argv)
     assert r.returncode == 2 and message in r.stderr and r.stderr.count("\n") == 1, r.stderr
     assert sorted(os.listdir(tmp_path)) == ["a_file"] and a_file.read_text() == "x"
 
