@@ -171,7 +171,8 @@ def release_locks() -> None:
 
 def read_record(results_prefix: str) -> dict | None:
     """The run record <results_prefix>.json that td3_ant.py writes; for a run made before records, the
-    same fields from its CSV and its log's config line (`legacy`: True); None if neither is there."""
+    same fields from its CSVs and its log's config line (`legacy`: True; the config's values that are not
+    whole numbers stay strings); None if neither is there."""
     try:
         with open(results_prefix + ".json") as f:
             return json.load(f)
@@ -182,21 +183,24 @@ def read_record(results_prefix: str) -> dict | None:
     try:
         with open(results_prefix + ".csv") as f:
             rows = list(csv.DictReader(f))
-    except OSError:
+        speed = None
+        with contextlib.suppress(OSError), open(results_prefix + "_train.csv") as f:
+            speed = ([None] + [row["steps_per_s"] for row in csv.DictReader(f)])[-1]
+        last = rows[-1] if rows else None
+        evaluated = last and {"timesteps": int(last["timesteps"]), "avg_reward": float(last["avg_reward"]),
+                              "wall_seconds": float(last["wall_seconds"])}  # fmt: skip
+    except (OSError, KeyError, ValueError, TypeError):  # no CSV yet, or not one td3_ant.py wrote
         return None
     config = {}
     with contextlib.suppress(OSError), open(results_prefix + ".log") as f:
         line = next((x for x in f if x.startswith("# ") and " max_timesteps=" in x), "")
         config = {k: v if re.search(r"[^\d]", v) else int(v) for k, v in re.findall(r"(\w+)=([^\s(]+)", line)}
-    last = rows[-1] if rows else None
-    steps = int(last["timesteps"]) if last else 0
+    steps = evaluated["timesteps"] if evaluated else 0
     return {
         "format": "legacy", "legacy": True, "name": os.path.basename(results_prefix), "config": config,
         "status": "finished" if steps >= config.get("max_timesteps", math.inf) else "unknown",
         "steps": steps, "max_timesteps": config.get("max_timesteps"), "evaluations": len(rows),
-        "last_evaluation": last and {"timesteps": steps, "avg_reward": float(last["avg_reward"]),
-                                     "wall_seconds": float(last["wall_seconds"])},
-        "steps_per_s": None,
+        "last_evaluation": evaluated, "steps_per_s": float(speed) if speed else None,
     }  # fmt: skip
 
 

@@ -79,14 +79,13 @@ class Job:
         self.flags += ["--env", env] if env else []
         try:
             cfg, _ = td3_ant.config_from_args(self.flags)  # td3_ant.py's own checks of a config
+            refusal = next((m.format(c=cfg) for holds, m in td3_ant.MACHINE_CHECKS if not holds(cfg)), None)
         except td3_ant.UsageError as e:
-            raise GridError(
-                f"{self.name}: td3_ant.py refuses {' '.join(extra) or 'the flags'}: {e}"
-            ) from None
+            refusal = str(e)
         except SystemExit:  # argparse said it on stderr
-            raise GridError(
-                f"{self.name}: td3_ant.py refuses {' '.join(extra)}: see the line above"
-            ) from None
+            refusal = "see the line above"
+        if refusal:
+            raise GridError(f"{self.name}: td3_ant.py refuses {' '.join(extra) or 'the flags'}: {refusal}")
         self.paths, self.target = td3_ant.RunPaths(cfg), cfg.max_timesteps
 
     def record(self) -> dict:
@@ -104,7 +103,7 @@ class Job:
             return "finished"
         if os.path.exists(self.paths.state):
             return "resume"
-        return "conflict" if record or os.path.exists(self.paths.csv) else "new"
+        return "conflict" if os.path.exists(self.paths.csv) else "new"  # as td3_ant.py decides
 
     def progress(self) -> str:
         """The run's name, steps, last evaluation, steps/s and ETA, from its record."""

@@ -511,11 +511,7 @@ class RunPaths:
 
     def __init__(self, cfg: Config):
         name, under = f"{cfg.policy}_{cfg.env}_{cfg.seed}", lambda *parts: os.path.join(cfg.out, *parts)
-        self.name, self.model_prefix, self.tensorboard = (
-            name,
-            under("models", name),
-            under("tensorboard", name),
-        )
+        self.name, self.model_prefix, self.tensorboard = name, under("models", name), under("tensorboard", name)  # fmt: skip
         self.csv, self.train_csv, self.npy, self.log, self.record = (
             under("results", name + x) for x in RESULT_FILES
         )
@@ -732,11 +728,8 @@ class Run:
         for step, avg in self.evaluator.results(block and bool(self.pending), self.stop_if_asked):
             _, wall, means = self.pending.pop(step)
             before = self.history[-1] if self.history else Evaluation(0, None, 0.0)
-            rate = (
-                (step - before.timesteps) / max(wall - before.wall_seconds, 1e-9)
-                if step > before.timesteps
-                else None
-            )
+            done, took = step - before.timesteps, wall - before.wall_seconds
+            rate = done / max(took, 1e-9) if done > 0 else None
             self.history.append(Evaluation(step, avg, wall))
             self.train_rows.append(TrainRow(step, *means, rate))
             self.write_results()
@@ -804,9 +797,8 @@ def run_training(run: Run) -> int:
                 run.submit_eval(step, pending.snapshot)
             write_record(run, "running")
         else:
-            run.say(
-                f"# td3_ant.py sha256:{run.facts['script_sha256']} {run.paths.name}: torch {torch.__version__}"
-            )
+            script, name = run.facts["script_sha256"], run.paths.name
+            run.say(f"# td3_ant.py sha256:{script} {name}: torch {torch.__version__}")
             run.say(f"# cpu: {run.facts['cpu']}")
             run.say("# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items() if k != "resume"))
             run.launch_eval()  # the untrained policy, as the reference does
@@ -823,7 +815,12 @@ def run_training(run: Run) -> int:
         with contextlib.suppress(EvalError):  # a failed evaluation is run again by the resume
             run.collect_evals()
         stopped = f"stopped by {signal_name(e.args[0])} at step {run.t}"
-        secs = save_checkpoint(run, "stopped", stopped)
+        done = run.t >= cfg.max_timesteps and not run.pending  # the last evaluation came in before the stop
+        try:
+            secs = save_checkpoint(run, "finished" if done else "stopped", "" if done else stopped)
+        except (ExitError, OSError) as failure:  # diverged since the last evaluation, or the disk is full
+            failed(run, str(failure))
+            raise
         run.say(f"# {stopped}; checkpoint saved in {secs:.2f} s. Continue with: {resume_command(cfg)}")
         return 128 + e.args[0]
     except EvalError as e:  # the traceback goes to the log, one line to stderr
@@ -832,8 +829,8 @@ def run_training(run: Run) -> int:
         kept = f"the last checkpoint is kept in {run.paths.ckpt_dir}: --resume runs the evaluation again"
         failed(run, f"{e}; {kept}")
         raise EvalError(f"{e}; {kept}") from None
-    except (ExitError, OSError) as e:  # diverged, or the disk refused a write
-        failed(run, str(e))
+    except Exception as e:  # diverged, the disk refused a write, or the unforeseen
+        failed(run, str(e) if isinstance(e, ExitError | OSError) else one_line(e))
         raise
     finally:
         for sig, handler in previous.items():
@@ -917,7 +914,7 @@ def config_for_resume(cfg: Config, given: dict, saved_state: dict) -> Config:
     try:
         saved = dict(saved_state["config"], hidden=tuple(saved_state["config"]["hidden"]))
         merged = Config(**(saved | {k: getattr(cfg, k) for k in RUNTIME}))
-    except (KeyError, TypeError, ConfigError) as e:
+    except (KeyError, TypeError, ValueError) as e:  # ConfigError among them
         raise UsageError(f"--resume: the checkpoint's config is damaged ({one_line(e)})") from None
     for name, value in given.items():
         if name not in (*RUNTIME, "max_timesteps") and value != saved[name]:

@@ -36,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--load_model", default="", help="an actor file or its prefix, instead of the run's")
     parser.add_argument("--eval_episodes", type=int, default=10, help="episodes to average (default: 10)")
     parser.add_argument(
-        "--precision", choices=("fp32", "bf16"), help="as the run trained (default: its log's)"
+        "--precision", choices=("fp32", "bf16"), help="as the run trained (default: its run record's)"
     )
     parser.add_argument("--video", default="", help="render one episode to this .gif instead")
     parser.add_argument("--video_steps", type=int, default=1000, help="with --video: at most this many steps")
@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         obs_dim, act_dim, _, _ = td3_ant.env_dims(args.env)
         actor = (args.load_model.removesuffix("_actor.pth") or paths.model_prefix) + "_actor.pth"
         flat, shapes = load_actor(actor, obs_dim, act_dim)
-    except (BadInput, td3_ant.UsageError) as e:
+    except (BadInput, td3_ant.UsageError, td3_ant.ConfigError) as e:
         sys.stderr.write(f"watch.py: error: {e}\n")
         return 2
     td3_ant.configure_torch(1)  # as the run's evaluation worker computes

@@ -68,6 +68,7 @@ def test_a_second_call_on_a_finished_grid_does_nothing_and_says_so(grid):
     (["--envs", "CartPole-v1"], "needs a continuous (Box) action space"),
     (["--envs", "Pendulum-v1", "--", "--env", "Pendulum-v1"], "--env after -- is set by the sweep for each run"),
     (["--", "--out", "elsewhere"], "--out after -- is set by the sweep for each run"),
+    (["--", "--load_model", "."], "--load_model . is a folder, not a file prefix"),
     (["--envs", "Hopper-v5"], "--envs: --env Hopper-v5: DependencyNotInstalled"),
 ])  # fmt: skip
 def test_bad_grid_input_exits_2_with_one_line_and_writes_nothing(tmp_path, args, message):

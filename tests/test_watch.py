@@ -62,6 +62,7 @@ def test_watch_renders_a_gif_of_one_episode(saved, tmp_path):
     ("other env", "its actor takes 28 inputs and gives 8; this env has 3 and 1"),
     ("junk", "cannot read"),
     ("layers that do not chain", "its layers do not fit together"),
+    ("seed out of range", "--seed must be 0 to 2**31 - 1"),
 ])  # fmt: skip
 def test_watch_refuses_bad_input_with_one_line(saved, tmp_path, case, message):
     junk = tmp_path / "junk_actor.pth"
@@ -77,6 +78,7 @@ def test_watch_refuses_bad_input_with_one_line(saved, tmp_path, case, message):
                       os.path.join(saved, "models", "TD3_AntBulletEnv-v0_0")],
         "junk": ["--load_model", junk],
         "layers that do not chain": ["--load_model", tmp_path / "odd"],
+        "seed out of range": ["--out", saved, "--seed", 2**31],
     }[case]  # fmt: skip
     r = watch(*args)
     assert r.returncode == 2 and message in r.stderr and r.stderr.count("\n") == 1, r.stderr
