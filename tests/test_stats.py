@@ -7,9 +7,9 @@ import pytest
 import torch
 
 import td3_ant
-from conftest import ASYNC, TINY, log_lines, made_once, rewards, run_cli, train_rows
+from conftest import ASYNC, PENDULUM, PENDULUM_NAME, log_lines, made_once, rewards, run_cli, train_rows
 
-NAME = "TD3_AntBulletEnv-v0_0"
+NAME = PENDULUM_NAME  # the runs here are on Pendulum: 200-step episodes
 
 
 def test_interval_means_equal_a_direct_recomputation_from_the_same_batches():
@@ -53,7 +53,7 @@ def test_a_non_finite_actor_loss_is_named_with_the_steps_since_the_last_check():
 def tb_run(tmp_path_factory):
     def make(folder):
         out = os.path.join(folder, "run")
-        r = run_cli(*TINY, *ASYNC, "--out", out, "--tensorboard")  # evaluations pending at checkpoints
+        r = run_cli(*PENDULUM, *ASYNC, "--out", out, "--tensorboard")  # evaluations pending at checkpoints
         assert r.returncode == 0, r.stderr
         return out, r.stdout
 
@@ -70,7 +70,7 @@ def scalars(out):
 
 def test_the_train_csv_and_progress_lines_have_one_row_per_evaluation(tb_run):
     out, stdout = tb_run
-    rows = train_rows(out)
+    rows = train_rows(out, NAME)
     assert [int(r["timesteps"]) for r in rows] == [0, 500, 1000, 1500, 2000]
     assert all(r["critic_loss"] == "" for r in rows[:2])  # no update before step 500
     assert all(float(r["critic_loss"]) >= 0 and r["actor_loss"] and r["q_mean"] for r in rows[2:])
@@ -83,14 +83,14 @@ def test_tensorboard_holds_the_csv_and_log_values_at_the_evaluation_and_episode_
     out, _ = tb_run
     tags = scalars(out)
     f32 = lambda text: float(np.float32(text))  # an event's scalar is a float32
-    assert tags["eval/avg_reward"] == [(s, f32(r)) for s, r in rewards(out)]
+    assert tags["eval/avg_reward"] == [(s, f32(r)) for s, r in rewards(out, NAME)]
     assert [s for s, _ in tags["eval/avg_reward"]] == [0, 500, 1000, 1500, 2000]
-    rows = train_rows(out)
+    rows = train_rows(out, NAME)
     for tag, column in COLUMNS.items():
         assert tags[tag] == [(int(r["timesteps"]), f32(r[column])) for r in rows if r[column]], tag
     assert [s for s, _ in tags["losses/critic"]] == [1000, 1500, 2000]  # no update before step 500
     assert [s for s, _ in tags["perf/steps_per_s"]] == [500, 1000, 1500, 2000]
-    logged = [x.split() for x in log_lines(out) if x.startswith("Total Timesteps:")]
+    logged = [x.split() for x in log_lines(out, NAME) if x.startswith("Total Timesteps:")]
     episodes = [(int(x[2]), float(x[-1])) for x in logged]
     assert [s for s, _ in tags["train/episode_return"]] == [s for s, _ in episodes] and episodes
     for (_, got), (_, want) in zip(tags["train/episode_return"], episodes):
@@ -102,12 +102,12 @@ COLUMNS = {"losses/critic": "critic_loss", "losses/actor": "actor_loss", "q/mean
 
 # Evaluating in-process, a run's atomic writes come in a fixed order: 4 model files, state.pt and the run
 # record at step 0, the 3 result files before training and after each evaluation, 4 model files at each
-# evaluation, and each checkpoint's buffer chunk, state.pt and record. The tiny run's checkpoints are at
-# steps 0, 1162 (the first episode end after evaluation 500) and 2000: write 28 is the state.pt of step
-# 1162 (evaluation 0 still pending in the step-0 checkpoint it falls back to), write 45 the final state.pt
-# (nothing pending in the checkpoint of step 1162). Each kill lands after its checkpoint's TensorBoard
-# flush, before the rename.
-WRITES = [28, 45]
+# evaluation, and each checkpoint's buffer chunk, state.pt and record. The tiny Pendulum run's checkpoints
+# are at steps 0, 600 (the episode end after evaluation 500), 1000, 1600 and 2000: write 21 is the state.pt
+# of step 600 (evaluation 0 still pending in the step-0 checkpoint it falls back to), write 51 the final
+# state.pt (nothing pending in the checkpoint of step 1600). Each kill lands after its checkpoint's
+# TensorBoard flush, before the rename.
+WRITES = [21, 51]
 
 
 @pytest.mark.parametrize("write", WRITES)
@@ -116,18 +116,18 @@ def test_tensorboard_has_each_tag_and_step_once_after_a_sigkill_between_its_flus
 ):
     whole, _ = tb_run
     out = str(tmp_path / "run")
-    r = run_cli(*TINY, "--out", out, "--tensorboard", signal_at=f"KILL@write:{write}")
+    r = run_cli(*PENDULUM, "--out", out, "--tensorboard", signal_at=f"KILL@write:{write}")
     assert r.returncode == -9
     folder = os.path.join(out, "checkpoints", NAME)
     assert [n for n in os.listdir(folder) if n.startswith(".state.pt.tmp")]  # killed inside a state.pt write
     saved = td3_ant.read_checkpoint(os.path.join(folder, "state.pt"))["t"]
-    assert saved == {28: 0, 45: 1162}[write]  # the checkpoint before the one being written
+    assert saved == {21: 0, 51: 1600}[write]  # the checkpoint before the one being written
     flushed = scalars(out)
     # the flush before the kill wrote events past the checkpoint resumed from: the resume writes them again
     assert max(s for events in flushed.values() for s, _ in events) > saved
-    assert run_cli(*TINY, "--out", out, "--tensorboard", "--resume").returncode == 0
+    assert run_cli(*PENDULUM, "--out", out, "--tensorboard", "--resume").returncode == 0
     strip = lambda rows: [{k: v for k, v in r.items() if k != "steps_per_s"} for r in rows]  # noqa: E731
-    assert strip(train_rows(out)) == strip(train_rows(whole))
+    assert strip(train_rows(out, NAME)) == strip(train_rows(whole, NAME))
     got, want = scalars(out), scalars(whole)
     assert got.keys() == want.keys()
     for tag in want:  # each step once, the same values (steps/s is wall time)
