@@ -128,11 +128,12 @@ def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(baseline, 
 
 
 @pytest.mark.slow
-def test_kill_soak_four_kills_by_step_and_inside_writes(baseline, tmp_path):
-    """4 SIGKILLs, 2 at steps and 2 inside atomic writes (the step-0 state.pt among them), with evaluations
-    pending in the worker, each followed by a resume: the end is the uninterrupted run's."""
+def test_kill_soak_three_kills_by_step_and_inside_a_write(baseline, tmp_path):
+    """3 SIGKILLs, 2 at steps and 1 inside an atomic write of a resumed run, with evaluations pending in the
+    worker, each followed by a resume: the end is the uninterrupted run's (a kill inside the step-0
+    checkpoint has its own test below)."""
     out = str(tmp_path / "run")
-    kills = ["KILL@write:5", "KILL@step:789", "KILL@write:9", "KILL@step:1553"]
+    kills = ["KILL@step:789", "KILL@write:9", "KILL@step:1553"]
     landed = 0
     for spec in kills:
         started = os.path.exists(os.path.join(out, "checkpoints", NAME, "state.pt"))
@@ -141,7 +142,7 @@ def test_kill_soak_four_kills_by_step_and_inside_writes(baseline, tmp_path):
         landed += r.returncode == -9
         if r.returncode == 0:  # a step kill before the checkpoint it resumed from: the run finished
             break
-    assert landed >= 3
+    assert landed == 3
     if record(out)["status"] != "finished":  # the last kill landed
         assert run_cli(*TINY, *ASYNC, "--out", out, "--resume").returncode == 0
     assert same_as(out, baseline)
