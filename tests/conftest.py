@@ -145,11 +145,13 @@ def pytest_collection_modifyitems(items):
 
 
 def made_once(tmp_path_factory, key, make):
-    """What `make(folder)` returns (JSON), made once per test session in a folder of its own and shared by
+    """What `make(folder)` returns (JSON), made once per pytest run in a folder of its own and shared by
     the test processes (pytest-xdist): the first to ask makes it under a lock, the others wait and read it.
     For runs the tests only read."""
     base = tmp_path_factory.getbasetemp()
-    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # the session's, shared by workers
+    root = (
+        base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    )  # this pytest run's, shared by workers
     folder, done = root / f"shared-{key}", root / f"shared-{key}.json"
     with open(root / f"shared-{key}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)

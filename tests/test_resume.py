@@ -29,7 +29,6 @@ from conftest import (
     run_cli,
     run_main,
     same_run,
-    train_rows,
 )
 
 NAME = "TD3_AntBulletEnv-v0_0"
@@ -82,19 +81,10 @@ def checkpoint_step(out, name=NAME):
     return td3_ant.read_checkpoint(os.path.join(out, "checkpoints", name, "state.pt"))["t"]
 
 
-def same_as(out, baseline):
-    """CSV rewards, log lines and the training statistics (all but wall-clock steps/s) of an uninterrupted run."""
-    assert rewards(out) == rewards(baseline)
-    assert log_lines(out) == log_lines(baseline)  # no line lost, none twice
-    strip = lambda rows: [{k: v for k, v in r.items() if k != "steps_per_s"} for r in rows]  # noqa: E731
-    assert strip(train_rows(out)) == strip(train_rows(baseline))
-    return True
-
-
 def test_the_same_seed_twice_gives_the_same_csv_and_log(baseline, tmp_path):
     out = str(tmp_path / "again")
     assert run_cli(*TINY, "--out", out).returncode == 0
-    assert same_as(out, baseline)  # and evaluating in-process equals the worker process
+    assert same_run(out, baseline)  # and evaluating in-process equals the worker process
     assert len(rewards(out)) == 5 and len(set(r for _, r in rewards(out))) > 1
 
 
@@ -123,7 +113,7 @@ def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(baseline, 
     r = run_cli(*TINY, *ASYNC, "--out", out, "--resume")
     assert r.returncode == 0, r.stderr
     assert f"# resumed at step {saved} from" in r.stdout and "not bit-identical" not in r.stdout
-    assert same_as(out, baseline)
+    assert same_run(out, baseline)
     assert same_record(record(out), record(baseline))
 
 
@@ -145,7 +135,7 @@ def test_kill_soak_three_kills_by_step_and_inside_a_write(baseline, tmp_path):
     assert landed == 3
     if record(out)["status"] != "finished":  # the last kill landed
         assert run_cli(*TINY, *ASYNC, "--out", out, "--resume").returncode == 0
-    assert same_as(out, baseline)
+    assert same_run(out, baseline)
 
 
 @pytest.mark.slow
@@ -394,7 +384,7 @@ def test_a_kill_inside_the_first_checkpoint_write_starts_again_cleanly(baseline,
     r = run_cli(*TINY, "--out", out, "--resume")
     assert r.returncode == 2 and "no checkpoint at" in r.stderr
     assert run_cli(*TINY, "--out", out).returncode == 0
-    assert same_as(out, baseline)
+    assert same_run(out, baseline)
 
 
 def test_a_dead_evaluation_worker_stops_the_run_cleanly_and_resume_finishes_it(baseline, tmp_path):
@@ -407,7 +397,7 @@ def test_a_dead_evaluation_worker_stops_the_run_cleanly_and_resume_finishes_it(b
     assert checkpoint_step(out) < 700  # noticed at once: a run going on would save again near step 1000
     r = run_cli(*TINY, *ASYNC, "--out", out, "--resume")
     assert r.returncode == 0, r.stderr
-    assert same_as(out, baseline)
+    assert same_run(out, baseline)
 
 
 def test_results_without_a_checkpoint_are_never_overwritten(baseline, tmp_path):
