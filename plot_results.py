@@ -72,7 +72,8 @@ def read_run(folder: str) -> dict | None:
         ]
     if not rows:
         return None
-    config = (read_record(csvs[0][:-4]) or {}).get("config", {})
+    record = read_record(csvs[0][:-4]) or {}
+    config = record.get("config", {})
     name = os.path.basename(folder.rstrip("/"))
     m = re.fullmatch(r"(.+)_seed(\d+)", name)
     env = os.path.basename(csvs[0])[:-4].split("_", 1)[1].rsplit("_", 1)[0]  # <policy>_<env>_<seed>.csv
@@ -98,6 +99,7 @@ def read_run(folder: str) -> dict | None:
         "reach2000": int(steps[reach[0]]) if len(reach) else None,
         "wall": walls[-1],
         "done": int(steps[-1]) >= target,
+        "machines": record.get("machines", []),  # (from_step, cpu, ...) of each stretch; none: not recorded
     }
 
 
@@ -322,6 +324,14 @@ def run_state(r: dict) -> str:
     return f"{r['final_step']:,}" if r["done"] else f"{r['final_step']:,} of {r['target']:,} steps, running"
 
 
+def fmt_machines(r: dict) -> str:
+    """The CPU model the run ran on; of each stretch, from its step, if it ran on several."""
+    cpus = [(m["from_step"], m.get("cpu", "not recorded").split(";")[0]) for m in r["machines"]]
+    if len({cpu for _, cpu in cpus}) <= 1:
+        return cpus[0][1] if cpus else "not recorded"
+    return ", ".join(f"{cpu} from step {step:,}" for step, cpu in cpus)
+
+
 def budget_cells(stats: dict | None) -> list[str]:
     """final | max (step) | last 10 of one run at one budget."""
     if stats is None:
@@ -336,20 +346,22 @@ def budget_cells(stats: dict | None) -> list[str]:
 def env_table(env: str, runs: list[dict]) -> list[str]:
     """One row per seed, their mean +- std at each budget (over the seeds that reached it), the reference."""
     columns = [f"{label}: {c}" for label in BUDGETS.values() for c in ("final", "max (step)", f"last {LAST}")]
-    out = ["| run | steps | " + " | ".join(columns) + " |", "|---" * (2 + len(columns)) + "|"]
+    out = ["| run | steps | CPU | " + " | ".join(columns) + " |", "|---" * (3 + len(columns)) + "|"]
     for r in runs:
         cells = [c for b in BUDGETS for c in budget_cells(at_budget(r, b))]
-        out.append(f"| seed {r['seed']} | {run_state(r)} | " + " | ".join(cells) + " |")
+        out.append(f"| seed {r['seed']} | {run_state(r)} | {fmt_machines(r)} | " + " | ".join(cells) + " |")
     counts, cells = [], []
     for b, label in BUDGETS.items():
         reached = [s for s in (at_budget(r, b) for r in runs) if s is not None]
         counts.append(f"{label}: {fmt_seeds(len(reached))}")
         cells += [mean_std([s[k] for s in reached]) for k in ("final", "max", "last_mean")]
-    out.append(f"| mean +- std | {'; '.join(counts)} | " + " | ".join(cells) + " |")
+    out.append(f"| mean +- std | {'; '.join(counts)} | - | " + " | ".join(cells) + " |")
     fujimoto = REFERENCES.get(env, {}).get("fujimoto")
     if fujimoto:
         cells = [c for b in BUDGETS for c in (fmt_ref(fujimoto.get(b)), "-", "-")]
-        out.append(f"| reference, not ours: {REFERENCE_TITLES['fujimoto']} | - | " + " | ".join(cells) + " |")
+        out.append(
+            f"| reference, not ours: {REFERENCE_TITLES['fujimoto']} | - | - | " + " | ".join(cells) + " |"
+        )
     return out
 
 
@@ -361,9 +373,11 @@ def suite_markdown(by_env: dict[str, list[dict]]) -> str:
         f'the "{high_label}:" columns its evaluations up to step {high:,}. final: the last evaluation;',
         f"max: the best one (at its step); last {LAST}: the mean of the last {LAST} evaluations. mean +- std",
         "is over the seeds that reached that budget (sample std; one seed: its value). A run still going",
-        'shows its steps so far and "-" at a budget it has not reached. The reference row is not ours: the',
-        "TD3 author's code run on pybullet by the georgesung/TD3 fork (10 seeds, mean +- sample std;",
-        "how its protocol differs from ours is said below the tables).",
+        'shows its steps so far and "-" at a budget it has not reached. CPU: the model the run ran on (its',
+        "run record's machines). Float results differ across CPU models, so a run continued on another model",
+        "names each with the step it took over from, and no one machine reproduces it. The reference row is",
+        "not ours: the TD3 author's code run on pybullet by the georgesung/TD3 fork (10 seeds, mean +- sample",
+        "std; how its protocol differs from ours is said below the tables).",
     ]
     for env, runs in by_env.items():
         lines += ["", f"### {env}", "", *env_table(env, runs)]

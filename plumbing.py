@@ -103,6 +103,20 @@ def cpu_facts() -> str:
     return f"{info.get('model name', 'unknown')}; torch CPU capability {capability}; {bf16}"
 
 
+def machine_facts(script: str) -> dict:
+    """What a run's numbers depend on besides its config and thread count: the CPU, torch, the script."""
+    import torch
+
+    return dict(cpu=cpu_facts(), torch=str(torch.__version__), script_sha256=sha256_of(script))
+
+
+def changed_facts(was: dict, now: dict) -> str:
+    """The facts of `now` that differ from `was` (a checkpoint's), as "key 'was' -> 'now'"; "" if none."""
+    return ", ".join(
+        f"{k} {was.get(k, 'not recorded')!r} -> {v!r}" for k, v in now.items() if was.get(k) != v
+    )
+
+
 def number(text: str, whole: bool):
     """argparse's type for a finite number; a whole one for counts, in the paper's notation too (5e5, 100)."""
     try:

@@ -563,7 +563,7 @@ def save_checkpoint(run: Run, status: str = "running", reason: str = "") -> floa
         "updates": agent.updates, "buffer_count": buffer.count, "stats": [run.stats.sums, run.stats.checked_to],
         "agent": {name: getattr(agent, name).flat.detach().cpu().clone() for name in NETS}
         | {name + "_opt": getattr(agent, name + "_opt").state_dict() for name in ("actor", "critic")},
-        "elapsed": run.elapsed(), "log_offset": run.log.tell(),
+        "elapsed": run.elapsed(), "log_offset": run.log.tell(), "machines": run.machines,
         "threads": torch.get_num_threads(), "version": str(torch.__version__), "tb_events": run.tb_events,
         # plain tuples: a weights-only load refuses any class
         "history": [tuple(e) for e in run.history], "train_rows": [tuple(row) for row in run.train_rows],
@@ -588,7 +588,7 @@ def write_record(run: Run, status: str, reason: str = "") -> None:
         "steps_per_s": run.train_rows[-1].steps_per_s if run.train_rows else None,
         "elapsed": round(run.elapsed(), 3), "pid": os.getpid(), "resume_command": resume_command(run.cfg),
         "config": {k: v for k, v in dataclasses.asdict(run.cfg).items() if k != "resume"},
-    } | run.facts  # fmt: skip
+    } | run.facts | {"machines": run.machines}  # fmt: skip
     atomic_write(run.paths.record, lambda f: f.write(json.dumps(record, indent=1).encode() + b"\n"))
 
 
@@ -610,6 +610,7 @@ def restore(run: Run, saved: dict) -> None:
         run.train_rows = [TrainRow(*row) for row in saved["train_rows"]]
         run.pending = {step: Pending(x, wall, Means(*m)) for step, (x, wall, m) in saved["pending"].items()}
         run.tb_events = saved.get("tb_events", [])  # events not yet written (a checkpoint without: none)
+        run.machines = saved.get("machines", [{"from_step": 0}])  # a checkpoint without: not recorded
         run.stats.sums.copy_(saved["stats"][0])
         run.stats.checked_to = saved["stats"][1]
         run.agent.updates, run.elapsed_before = saved["updates"], saved["elapsed"]
@@ -666,9 +667,8 @@ class Run:
         self.held_lines: list[tuple] = []  # (step, line) of log lines held behind a pending evaluation
         self.saved_count, self.chunks = 0, []  # buffer rows already in chunk files, and those files
         self.saved_step = None  # of the last checkpoint
-        self.facts = dict(
-            cpu=plumbing.cpu_facts(), torch=str(torch.__version__), script_sha256=plumbing.sha256_of(__file__)
-        )
+        self.facts = plumbing.machine_facts(__file__)  # cpu, torch, script_sha256
+        self.machines = [dict(from_step=0) | self.facts]  # what ran each stretch of steps; a resume adds one
         self.elapsed_before, self._t0 = 0.0, time.perf_counter()
         self.log = self.evaluator = self.stop_signal = self.resumed = self.tensorboard = None
         self.tb_events: list[tuple] = []  # (tag, value, step), written to TensorBoard at each checkpoint
@@ -792,6 +792,9 @@ def run_training(run: Run) -> int:
             more = "" if resumed["steps"] == cfg.max_timesteps else f" (extended from {resumed['steps']})"
             if resumed["threads"] != cfg.threads:
                 more += f"; saved with --threads {resumed['threads']}, so not bit-identical"
+            if changed := plumbing.changed_facts(run.machines[-1], run.facts):
+                more += f"; saved on another machine ({changed}), so not bit-identical"
+                run.machines.append(dict(from_step=run.t) | run.facts)
             run.say(f"# resumed at step {run.t} from {run.paths.state}; to step {cfg.max_timesteps}{more}")
             for step, pending in sorted(run.pending.items()):
                 run.submit_eval(step, pending.snapshot)

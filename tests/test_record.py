@@ -4,7 +4,10 @@ and a run made before records (the committed 5e5 runs) still reads from its CSV 
 import os
 import shutil
 
+import torch
+
 import plot_results
+import plumbing
 import sweep
 import td3_ant
 import watch
@@ -26,6 +29,7 @@ def test_the_tools_read_the_record_not_the_log(tmp_path, capsys):
     assert watch.run_precision(os.path.join(out, "models", NAME + "_actor.pth")) == "bf16"
     run = plot_results.read_run(out)
     assert (run["target"], run["done"], run["final"]) == (400, True, made["last_evaluation"]["avg_reward"])
+    assert plot_results.fmt_machines(run) == plumbing.cpu_facts().split(";")[0]  # the model alone
     job = sweep.Job("bf16", 0, str(tmp_path), RUN)
     assert job.state() == "finished" and job.steps_done() == 400
     assert "400/400 steps | last evaluation" in job.progress()
@@ -41,6 +45,40 @@ def test_a_run_made_before_records_reads_from_its_csv_and_log(tmp_path):
     copy = tmp_path / "bf16_seed0"
     shutil.copytree(os.path.join(committed, "results"), copy / "results")
     assert plot_results.read_run(str(copy))["target"] == 500_000
+    assert plot_results.fmt_machines(plot_results.read_run(str(copy))) == "not recorded"
     assert watch.run_precision(str(copy / "models" / "TD3_AntBulletEnv-v0_0_actor.pth")) == "bf16"
     job = sweep.Job("bf16", 0, str(tmp_path), [])
     assert job.state() == "finished" and job.steps_done() == 500_000
+
+
+def test_the_record_names_the_machine_of_each_stretch_and_a_resume_elsewhere_says_so(tmp_path, capsys):
+    """Float results differ across CPU models: a run continued on another machine (or from a checkpoint
+    that does not say) adds a stretch to `machines` and says in its log that it is not bit-identical."""
+    out = str(tmp_path / "run")
+    state = os.path.join(out, "checkpoints", NAME, "state.pt")
+
+    def resume_to(steps, edit=None):
+        if edit:
+            saved = torch.load(state, weights_only=True)
+            edit(saved)
+            torch.save(saved, state)
+        assert td3_ant.main([*RUN, "--out", out, "--resume", "--max_timesteps", str(steps)]) == 0
+        line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("# resumed"))
+        return record(out, NAME)["machines"], line
+
+    assert td3_ant.main([*RUN, "--out", out]) == 0
+    made = record(out, NAME)
+    here = {k: made[k] for k in ("cpu", "torch", "script_sha256")}
+    assert made["machines"] == [{"from_step": 0, **here}] and made["cpu"] == plumbing.cpu_facts()
+    machines, line = resume_to(600)  # the same machine: one stretch
+    assert machines == [{"from_step": 0, **here}] and "another machine" not in line
+    machines, line = resume_to(800, lambda saved: saved.pop("machines"))  # a checkpoint that does not say
+    assert machines == [{"from_step": 0}, {"from_step": 600, **here}]
+    assert f"saved on another machine (cpu 'not recorded' -> {here['cpu']!r}, torch" in line
+    assert line.endswith("so not bit-identical")
+    machines, line = resume_to(1000, lambda saved: saved["machines"][-1].update(cpu="Another CPU"))
+    assert [m["from_step"] for m in machines] == [0, 600, 800] and machines[-1] == {"from_step": 800, **here}
+    assert f"(cpu 'Another CPU' -> {here['cpu']!r}), so not bit-identical" in line
+    model = here["cpu"].split(";")[0]
+    expected = f"not recorded from step 0, Another CPU from step 600, {model} from step 800"
+    assert plot_results.fmt_machines(plot_results.read_run(out)) == expected
