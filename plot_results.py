@@ -324,10 +324,24 @@ def run_state(r: dict) -> str:
     return f"{r['final_step']:,}" if r["done"] else f"{r['final_step']:,} of {r['target']:,} steps, running"
 
 
+def cpu_label(cpu: str) -> str:
+    """ "AMD EPYC (AVX2)" of plumbing.cpu_facts' "AMD EPYC; torch CPU capability AVX2; ...": the model and
+    the instructions torch uses (virtual machines often name only the vendor's line)."""
+    model, *rest = cpu.split("; ")
+    capability = next(
+        (x.removeprefix("torch CPU capability ") for x in rest if x.startswith("torch CPU")), ""
+    )
+    return f"{model} ({capability})" if capability else model
+
+
 def fmt_machines(r: dict) -> str:
-    """The CPU model the run ran on; of each stretch, from its step, if it ran on several."""
-    cpus = [(m["from_step"], m.get("cpu", "not recorded").split(";")[0]) for m in r["machines"]]
-    if len({cpu for _, cpu in cpus}) <= 1:
+    """The CPU the run ran on; if it ran on several, each with the step it ran from."""
+    cpus = []
+    for m in r["machines"]:
+        label = cpu_label(m["cpu"]) if "cpu" in m else "not recorded"
+        if not cpus or cpus[-1][1] != label:  # a stretch on the same CPU (another torch, script): one
+            cpus.append((m["from_step"], label))
+    if len(cpus) <= 1:
         return cpus[0][1] if cpus else "not recorded"
     return ", ".join(f"{cpu} from step {step:,}" for step, cpu in cpus)
 
@@ -373,11 +387,12 @@ def suite_markdown(by_env: dict[str, list[dict]]) -> str:
         f'the "{high_label}:" columns its evaluations up to step {high:,}. final: the last evaluation;',
         f"max: the best one (at its step); last {LAST}: the mean of the last {LAST} evaluations. mean +- std",
         "is over the seeds that reached that budget (sample std; one seed: its value). A run still going",
-        'shows its steps so far and "-" at a budget it has not reached. CPU: the model the run ran on (its',
-        "run record's machines). Float results differ across CPU models, so a run continued on another model",
-        "names each with the step it took over from, and no one machine reproduces it. The reference row is",
-        "not ours: the TD3 author's code run on pybullet by the georgesung/TD3 fork (10 seeds, mean +- sample",
-        "std; how its protocol differs from ours is said below the tables).",
+        'shows its steps so far and "-" at a budget it has not reached. CPU: the model the run ran on and',
+        "the instructions torch used, from its run record's machines; a run continued on another CPU lists",
+        "each with the step it ran from (float results can differ across CPUs, so no single machine",
+        'reproduces such a run bit for bit); "not recorded": a run without a record that says. The',
+        "reference row is not ours: the TD3 author's code run on pybullet by the georgesung/TD3 fork",
+        "(10 seeds, mean +- sample std; how its protocol differs from ours is said below the tables).",
     ]
     for env, runs in by_env.items():
         lines += ["", f"### {env}", "", *env_table(env, runs)]

@@ -111,7 +111,8 @@ def machine_facts(script: str) -> dict:
 
 
 def changed_facts(was: dict, now: dict) -> str:
-    """The facts of `now` that differ from `was` (a checkpoint's), as "key 'was' -> 'now'"; "" if none."""
+    """The facts of `now` that differ from `was` (a checkpoint's), as "key 'was' -> 'now'"; "" if none.
+    A fact the checkpoint does not hold is 'not recorded'."""
     return ", ".join(
         f"{k} {was.get(k, 'not recorded')!r} -> {v!r}" for k, v in now.items() if was.get(k) != v
     )

@@ -793,7 +793,7 @@ def run_training(run: Run) -> int:
             if resumed["threads"] != cfg.threads:
                 more += f"; saved with --threads {resumed['threads']}, so not bit-identical"
             if changed := plumbing.changed_facts(run.machines[-1], run.facts):
-                more += f"; saved on another machine ({changed}), so not bit-identical"
+                more += f"; {changed} since the checkpoint, so not necessarily bit-identical"
                 run.machines.append(dict(from_step=run.t) | run.facts)
             run.say(f"# resumed at step {run.t} from {run.paths.state}; to step {cfg.max_timesteps}{more}")
             for step, pending in sorted(run.pending.items()):

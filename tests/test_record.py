@@ -29,7 +29,8 @@ def test_the_tools_read_the_record_not_the_log(tmp_path, capsys):
     assert watch.run_precision(os.path.join(out, "models", NAME + "_actor.pth")) == "bf16"
     run = plot_results.read_run(out)
     assert (run["target"], run["done"], run["final"]) == (400, True, made["last_evaluation"]["avg_reward"])
-    assert plot_results.fmt_machines(run) == plumbing.cpu_facts().split(";")[0]  # the model alone
+    model, capability = plumbing.cpu_facts().split("; ")[:2]
+    assert plot_results.fmt_machines(run) == f"{model} ({capability.split()[-1]})"  # as "AMD EPYC (AVX2)"
     job = sweep.Job("bf16", 0, str(tmp_path), RUN)
     assert job.state() == "finished" and job.steps_done() == 400
     assert "400/400 steps | last evaluation" in job.progress()
@@ -52,8 +53,8 @@ def test_a_run_made_before_records_reads_from_its_csv_and_log(tmp_path):
 
 
 def test_the_record_names_the_machine_of_each_stretch_and_a_resume_elsewhere_says_so(tmp_path, capsys):
-    """Float results differ across CPU models: a run continued on another machine (or from a checkpoint
-    that does not say) adds a stretch to `machines` and says in its log that it is not bit-identical."""
+    """Float results can differ across CPU models: a run continued on another machine (or from a checkpoint
+    that does not say) adds a stretch to `machines`, and its log says it is not necessarily bit-identical."""
     out = str(tmp_path / "run")
     state = os.path.join(out, "checkpoints", NAME, "state.pt")
 
@@ -71,14 +72,17 @@ def test_the_record_names_the_machine_of_each_stretch_and_a_resume_elsewhere_say
     here = {k: made[k] for k in ("cpu", "torch", "script_sha256")}
     assert made["machines"] == [{"from_step": 0, **here}] and made["cpu"] == plumbing.cpu_facts()
     machines, line = resume_to(600)  # the same machine: one stretch
-    assert machines == [{"from_step": 0, **here}] and "another machine" not in line
+    assert machines == [{"from_step": 0, **here}] and "since the checkpoint" not in line
     machines, line = resume_to(800, lambda saved: saved.pop("machines"))  # a checkpoint that does not say
     assert machines == [{"from_step": 0}, {"from_step": 600, **here}]
-    assert f"saved on another machine (cpu 'not recorded' -> {here['cpu']!r}, torch" in line
-    assert line.endswith("so not bit-identical")
-    machines, line = resume_to(1000, lambda saved: saved["machines"][-1].update(cpu="Another CPU"))
+    assert f"; cpu 'not recorded' -> {here['cpu']!r}, torch 'not recorded' -> " in line
+    assert line.endswith(" since the checkpoint, so not necessarily bit-identical")
+    machines, line = resume_to(
+        1000, lambda saved: saved["machines"][-1].update(cpu="Another CPU; torch CPU capability X")
+    )
     assert [m["from_step"] for m in machines] == [0, 600, 800] and machines[-1] == {"from_step": 800, **here}
-    assert f"(cpu 'Another CPU' -> {here['cpu']!r}), so not bit-identical" in line
-    model = here["cpu"].split(";")[0]
-    expected = f"not recorded from step 0, Another CPU from step 600, {model} from step 800"
+    assert line.endswith(
+        f"; cpu 'Another CPU; torch CPU capability X' -> {here['cpu']!r} since the checkpoint, so not necessarily bit-identical"
+    )
+    expected = f"not recorded from step 0, Another CPU (X) from step 600, {plot_results.cpu_label(here['cpu'])} from step 800"
     assert plot_results.fmt_machines(plot_results.read_run(out)) == expected

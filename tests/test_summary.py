@@ -34,7 +34,8 @@ def suite_grid(runs):
     write_suite_run(runs, "HalfCheetahBulletEnv-v0", 0, lambda s: s / 1000 + 0.5)  # one seed: no +- std
     write_suite_run(runs, "AntBulletEnv-v0", 0, lambda s: 7.0)  # the suite's Ant: not the Ant experiment's
     one, two = [{"from_step": 0, "cpu": "CPU A; avx2"}], [{"from_step": 400_000, "cpu": "CPU B; avx512"}]
-    write_record(runs, hopper, 0, one)  # seed 2 has no record: its CPU is not recorded
+    again = [{"from_step": 200_000, "cpu": "CPU A; avx2", "script_sha256": "edited"}]  # the same CPU: one
+    write_record(runs, hopper, 0, one + again)  # seed 2 has no record: its CPU is not recorded
     write_record(runs, hopper, 1, one + two)  # continued on another CPU model at step 400,000
 
 
