@@ -83,11 +83,46 @@ def sha256_of(path: str) -> str:
         return hashlib.sha256(f.read()).hexdigest()[:12]
 
 
-def available_memory() -> int | None:
-    """Bytes the kernel can give without swapping (MemAvailable); None where not known (not Linux)."""
-    with contextlib.suppress(OSError), open("/proc/meminfo") as f:
-        return next((int(line.split()[1]) * 1024 for line in f if line.startswith("MemAvailable:")), None)
-    return None
+CGROUP_V2 = ("memory.max", "memory.current", "inactive_file")  # limit, usage, page cache it can drop
+CGROUP_V1 = ("memory.limit_in_bytes", "memory.usage_in_bytes", "total_inactive_file")
+
+
+def available_memory(proc: str = "/proc", cgroups: str = "/sys/fs/cgroup") -> int | None:
+    """Bytes this process can have without swapping or its memory cgroup's OOM killer (a container, a
+    cluster's job): the least of MemAvailable and each limit less its working set; None where not known."""
+    free = []
+    with contextlib.suppress(OSError, ValueError), open(os.path.join(proc, "meminfo")) as f:
+        free += [int(line.split()[1]) * 1024 for line in f if line.startswith("MemAvailable:")]
+    with contextlib.suppress(OSError):
+        with open(os.path.join(proc, "self", "cgroup")) as f:  # "0::/path" (v2), "4:memory:/path" (v1)
+            paths = dict(line.rstrip("\n").split(":", 2)[1:] for line in f if line.count(":") >= 2)
+        v1 = os.path.join(cgroups, "memory")
+        for where, files in (  # the process's own cgroup; in a container the mount's root is its own
+            (os.path.join(cgroups, paths.get("", "/").lstrip("/")), CGROUP_V2),
+            (os.path.join(v1, paths.get("memory", "/").lstrip("/")), CGROUP_V1),
+            (cgroups, CGROUP_V2),
+            (v1, CGROUP_V1),
+        ):
+            if (left := cgroup_free(where, *files)) is not None:
+                free.append(left)
+    return min(free, default=None)
+
+
+def cgroup_free(folder: str, limit: str, usage: str, cache: str) -> int | None:
+    """A memory cgroup's limit less its usage, the page cache it can drop not counted; None: no limit."""
+
+    def read(name):
+        with open(os.path.join(folder, name)) as f:
+            return f.read()
+
+    try:
+        cap = read(limit).strip()
+        if cap == "max" or int(cap) >= 2**62:  # v1 writes "no limit" as a huge number
+            return None
+        stat = dict(line.split() for line in read("memory.stat").splitlines() if line.count(" ") == 1)
+        return int(cap) - int(read(usage)) + int(stat.get(cache, 0))
+    except (OSError, ValueError):
+        return None
 
 
 def cpu_facts() -> str:

@@ -632,7 +632,7 @@ def restore(run: Run, saved: dict) -> None:
 
 
 def check_memory(cfg: Config, obs_dim: int, act_dim: int) -> None:
-    """Refuse a replay buffer or networks larger than the memory this machine has free, before allocating."""
+    """Refuse a replay buffer or networks larger than the memory this run can have, before allocating."""
     params = lambda n_in, n_out: sum((a + 1) * b for a, b in zip((n_in, *cfg.hidden), (*cfg.hidden, n_out)))
     nets = params(obs_dim, act_dim) + (2 if cfg.twin else 1) * params(obs_dim + act_dim, 1)
     nets *= 4 * 5  # bytes: weights, gradients, Adam's two moments, targets

@@ -12,6 +12,7 @@ import torch
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
+import plumbing
 import td3_ant
 from conftest import HOOKED, PENDULUM, PENDULUM_NAME, ROOT, TINY, hook_env, rewards, run_cli, run_main
 
@@ -212,6 +213,30 @@ def test_any_command_line_exits_0_or_2_with_one_line_and_nothing_under_out(tmp_p
 def test_command_lines_at_the_edges_of_every_range_reach_training(tmp_path, argv):
     code, err, trained = call_main_until_training(tmp_path / "run", argv)
     assert code == 0 and err == "" and trained, err
+
+
+def fake_machine(root, cgroup_line, files):
+    """A /proc and a /sys/fs/cgroup under `root`: MemAvailable 8 GB, the process in `cgroup_line`'s cgroup."""
+    for path, text in {"proc/meminfo": "MemTotal: 9999999 kB\nMemAvailable: 8000000 kB\n",
+                       "proc/self/cgroup": cgroup_line + "\n", **files}.items():  # fmt: skip
+        os.makedirs(os.path.dirname(root / path), exist_ok=True)
+        (root / path).write_text(text)
+    return plumbing.available_memory(str(root / "proc"), str(root / "cgroup"))
+
+
+def test_free_memory_is_the_least_of_the_machine_and_its_memory_cgroup(tmp_path):
+    """A container's or a cluster job's limit, less what it uses (page cache it can drop not counted)."""
+    v2 = {"cgroup/job/memory.max": "2000000000\n", "cgroup/job/memory.current": "1500000000\n",
+          "cgroup/job/memory.stat": "anon 1000000000\ninactive_file 500000000\n"}  # fmt: skip
+    assert fake_machine(tmp_path / "v2", "0::/job", v2) == 1_000_000_000
+    unlimited = {**v2, "cgroup/job/memory.max": "max\n"}
+    assert fake_machine(tmp_path / "none", "0::/job", unlimited) == 8_192_000_000  # MemAvailable
+    v1 = {"cgroup/memory/memory.limit_in_bytes": "3000000000\n", "cgroup/memory/memory.usage_in_bytes":
+          "1000000000\n", "cgroup/memory/memory.stat": "cache 0\ntotal_inactive_file 0\n"}  # fmt: skip
+    assert fake_machine(tmp_path / "v1", "4:memory:/docker/abc", v1) == 2_000_000_000  # the mount's root
+    huge = {**v1, "cgroup/memory/memory.limit_in_bytes": "9223372036854771712\n"}  # v1's "no limit"
+    assert fake_machine(tmp_path / "v1none", "4:memory:/", huge) == 8_192_000_000
+    assert plumbing.available_memory(str(tmp_path / "nothing"), str(tmp_path / "nothing")) is None
 
 
 @pytest.mark.parametrize("argv, message", [
