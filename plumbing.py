@@ -255,9 +255,13 @@ def read_record(results_prefix: str) -> dict | None:
 
 
 # ---------------------------------------------------------------------------- an evaluation worker
+STOPS = {signal.SIGINT, signal.SIGTERM}
+
+
 def _worker_main(inbox, outbox, parent: int, job, init) -> None:
-    for sig in (signal.SIGINT, signal.SIGTERM):  # Ctrl-C reaches the group: the parent saves, then stops us
-        signal.signal(sig, signal.SIG_IGN)
+    for sig in STOPS:  # Ctrl-C reaches the group: the parent saves, then stops us
+        signal.signal(sig, signal.SIG_IGN)  # a stop held blocked since the spawn is dropped here
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOPS)
     _ = sys.platform == "linux" and ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG: end with
     # a SIGKILLed parent at once, mid-evaluation too; the loop's test covers a parent gone before this
     _ = init and init()  # td3_ant.py's: torch as the parent computes, so inline and worker agree
@@ -278,7 +282,11 @@ class Evaluator:
             target, args = _worker_main, (self.inbox, self.outbox, os.getpid(), job, init)
             self.proc = ctx.Process(target=target, args=args)
             self.proc.daemon = True
-            self.proc.start()
+            held = signal.pthread_sigmask(signal.SIG_BLOCK, STOPS)  # the worker starts with them blocked:
+            try:  # a Ctrl-C while it imports waits, then _worker_main ignores it (ours waits for the unblock)
+                self.proc.start()
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
     def submit(self, step: int, args: tuple, interrupt=None) -> None:
         """Here (--no-async_eval), `interrupt` is called at each step: a stop ends the evaluation."""

@@ -102,13 +102,14 @@ def test_plot_results_regenerates_the_committed_tables(tmp_path):
         assert (tmp_path / generated[path]).read_bytes() == data, path
 
 
-def test_the_evaluation_worker_ignores_ctrl_c_and_reports_a_failure_with_its_traceback():
+def test_the_evaluation_worker_ignores_ctrl_c_from_its_start_and_reports_a_failure_with_its_traceback():
     import signal
 
     snapshot = td3_ant.FlatParams(td3_ant.init_mlp((3, 4, 4, 1), td3_ant.ACTOR, "cpu"), trainable=False)
     job = (snapshot.flat, snapshot.shapes, "Pendulum-v1", 0, 1, "fp32")
     ev = td3_ant.plumbing.Evaluator(td3_ant.evaluation_result, True, error=td3_ant.EvalError)
     try:
+        os.kill(ev.proc.pid, signal.SIGINT)  # at once: the worker is still starting (importing torch)
         ev.submit(0, job)
         first = ev.results(block=True)  # the worker is up and evaluating
         os.kill(ev.proc.pid, signal.SIGINT)  # what a Ctrl-C sends to the whole process group
