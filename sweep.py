@@ -412,6 +412,9 @@ def watch_grid(todo: list[Job], args, argv: list[str], show) -> int:
             show.flush()
         if stop:
             open(stop_file, "w").close()
+            for ref in pending:  # one still queued (a busy cluster) would wait for a CPU: it is cancelled
+                if not read_attempts(refs[ref].out, sweep_id):  # (one starting now sees the stop file)
+                    ray.cancel(ref)
             for ref in pending:
                 with contextlib.suppress(Exception):
                     ray.get(ref)

@@ -277,3 +277,43 @@ def test_a_node_lost_mid_grid_loses_nothing_and_the_sweep_names_the_retry(direct
     assert resumed_at(log) == 400
     for variant in ("td3", "nodelay"):
         assert grid_rewards(out, variant) == direct(variant)
+
+
+BLOCKER = """
+import sys, time, ray
+ray.init(address=sys.argv[3])
+
+@ray.remote(num_cpus=1)
+def hold(path):
+    open(path, "w").close()
+    time.sleep(3600)
+
+ray.get([hold.remote(f"{sys.argv[1]}.{i}") for i in range(int(sys.argv[2]))])
+"""
+
+
+def test_a_stop_while_the_runs_wait_for_a_busy_cluster_ends_the_sweep_without_them(head, tmp_path):
+    """Another driver holds every CPU of the head: the grid's run waits in Ray's queue, and SIGTERM ends the
+    sweep then, not once a CPU is free (the queued run is cancelled: nothing of it is written)."""
+    held, out = tmp_path / "held", tmp_path / "runs"
+    command = [sys.executable, "-c", BLOCKER, str(held), "2", head.address]
+    blocker = subprocess.Popen(command, env=clean_env(head.tmp, RAY_AUTH_MODE="token"),
+                               stdout=subprocess.DEVNULL, stderr=open(tmp_path / "blocker.log", "w"))  # fmt: skip
+    driver = None
+    try:
+        wait_for(
+            lambda: all(os.path.exists(f"{held}.{i}") for i in range(2)), (tmp_path / "blocker.log").read_text
+        )
+        driver = subprocess.Popen(grid(out, "--address", head.address), cwd=ROOT, env=clean_env(head.tmp),
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+        assert driver.stdout.readline().endswith("starts\n")  # submitted ...
+        assert driver.stdout.readline().startswith(f"{ENV}_td3_seed0:       0/1200 steps")  # ... and queued
+        driver.send_signal(signal.SIGTERM)
+        stdout, stderr = driver.communicate(timeout=120)  # a bound: without the cancel it waits an hour
+    finally:
+        for proc in (driver, blocker):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    assert driver.returncode == 128 + signal.SIGTERM and "stopped: every run checkpointed" in stdout, stderr
+    assert not os.path.exists(out / f"{ENV}_td3_seed0" / "results")  # it never started
