@@ -18,7 +18,7 @@ import torch
 import td3_ant
 from plumbing import one_line, one_line_usage, read_record
 
-VIDEO_EVERY = 3  # Ant's step is 16.5 ms: every 3rd frame at 50 ms plays in real time
+STEP_MS = 16.5  # a step of pybullet's locomotion envs: every 3rd frame at 50 ms plays in real time
 
 
 class BadInput(Exception):
@@ -40,6 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--video", default="", help="render one episode to this .gif instead")
     parser.add_argument("--video_steps", type=int, default=1000, help="with --video: at most this many steps")
+    parser.add_argument(
+        "--video_every", type=int, default=3, help="with --video: keep every Nth step's frame (real time)"
+    )
     one_line_usage(parser, "watch.py")
     return parser
 
@@ -88,8 +91,9 @@ def main(argv: list[str] | None = None) -> int:
             raise BadInput(f"--video must name a .gif file, got {args.video!r}")
         if args.video and not os.path.isdir(os.path.dirname(os.path.abspath(args.video))):
             raise BadInput(f"--video: the folder of {args.video} does not exist")
-        if min(args.eval_episodes, args.video_steps) < 1 or args.seed < 0:
-            raise BadInput("--eval_episodes and --video_steps must be positive, --seed at least 0")
+        for flag in ("eval_episodes", "video_steps", "video_every"):
+            if getattr(args, flag) < 1:
+                raise BadInput(f"--{flag} must be positive, got {getattr(args, flag)}")
         obs_dim, act_dim, _, _ = td3_ant.env_dims(args.env)
         actor = (args.load_model.removesuffix("_actor.pth") or paths.model_prefix) + "_actor.pth"
         flat, shapes = load_actor(actor, obs_dim, act_dim)
@@ -104,8 +108,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     frames = []
 
-    def draw(env, steps: int) -> bool:  # before each step: keep every VIDEO_EVERY-th frame, stop at the limit
-        if steps < args.video_steps and steps % VIDEO_EVERY == 0:
+    def draw(env, steps: int) -> bool:  # before each step: keep every Nth frame, stop at the limit
+        if steps < args.video_steps and steps % args.video_every == 0:
             frames.append(env.render())
         return steps >= args.video_steps
 
@@ -113,7 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     from PIL import Image
 
     first, *rest = (Image.fromarray(f) for f in frames)
-    gif = dict(format="GIF", save_all=True, append_images=rest, duration=50, loop=0)
+    shown = round(args.video_every * STEP_MS, -1)  # ms per frame: GIFs count in hundredths of a second
+    gif = dict(format="GIF", save_all=True, append_images=rest, duration=shown, loop=0)
     try:
         td3_ant.atomic_write(args.video, lambda f: first.save(f, **gif))
     except OSError as e:

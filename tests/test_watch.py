@@ -53,6 +53,10 @@ def test_watch_renders_a_gif_of_one_episode(saved, tmp_path):
     for a, b in zip(frames, frames[1:]):  # the ant moves: at least 1% of the pixels change between frames
         assert (a != b).any(axis=2).mean() > 0.01
     assert frames[0].shape == (240, 320, 3) and len(frames) == 4  # every 3rd of 12 steps
+    r = watch("--out", saved, "--video", gif, "--video_steps", "12", "--video_every", "6")
+    with Image.open(gif) as im:
+        shown = (im.n_frames, im.info["duration"])
+    assert r.returncode == 0 and shown == (2, 100)  # every 6th of 12 steps, 6 steps of 16.5 ms apart
 
 
 @pytest.mark.parametrize("case, message", [
@@ -63,6 +67,7 @@ def test_watch_renders_a_gif_of_one_episode(saved, tmp_path):
     ("junk", "cannot read"),
     ("layers that do not chain", "its layers do not fit together"),
     ("seed out of range", "--seed must be 0 to 2**31 - 1"),
+    ("no frames", "--video_every must be positive"),
 ])  # fmt: skip
 def test_watch_refuses_bad_input_with_one_line(saved, tmp_path, case, message):
     junk = tmp_path / "junk_actor.pth"
@@ -79,6 +84,7 @@ def test_watch_refuses_bad_input_with_one_line(saved, tmp_path, case, message):
         "junk": ["--load_model", junk],
         "layers that do not chain": ["--load_model", tmp_path / "odd"],
         "seed out of range": ["--out", saved, "--seed", 2**31],
+        "no frames": ["--out", saved, "--video", tmp_path / "a.gif", "--video_every", 0],
     }[case]  # fmt: skip
     r = watch(*args)
     assert r.returncode == 2 and message in r.stderr and r.stderr.count("\n") == 1, r.stderr
