@@ -390,7 +390,7 @@ def suite_markdown(by_env: dict[str, list[dict]]) -> str:
         'shows its steps so far and "-" at a budget it has not reached. CPU: the model the run ran on and',
         "the instructions torch used, from its run record's machines; a run continued on another CPU lists",
         "each with the step it ran from (float results can differ across CPUs, so no single machine",
-        'reproduces such a run bit for bit); "not recorded": a run without a record that says. The',
+        'reproduces such a run bit for bit); "not recorded": a run whose record does not name its CPU. The',
         "reference row is not ours: the TD3 author's code run on pybullet by the georgesung/TD3 fork",
         "(10 seeds, mean +- sample std; how its protocol differs from ours is said below the tables).",
     ]

@@ -96,15 +96,12 @@ def available_memory(proc: str = "/proc", cgroups: str = "/sys/fs/cgroup") -> in
     with contextlib.suppress(OSError):
         with open(os.path.join(proc, "self", "cgroup")) as f:  # "0::/path" (v2), "4:memory:/path" (v1)
             paths = dict(line.rstrip("\n").split(":", 2)[1:] for line in f if line.count(":") >= 2)
-        v1 = os.path.join(cgroups, "memory")
-        for where, files in (  # the process's own cgroup; in a container the mount's root is its own
-            (os.path.join(cgroups, paths.get("", "/").lstrip("/")), CGROUP_V2),
-            (os.path.join(v1, paths.get("memory", "/").lstrip("/")), CGROUP_V1),
-            (cgroups, CGROUP_V2),
-            (v1, CGROUP_V1),
-        ):
-            if (left := cgroup_free(where, *files)) is not None:
-                free.append(left)
+        for root, own, files in ((cgroups, paths.get(""), CGROUP_V2),
+                                 (os.path.join(cgroups, "memory"), paths.get("memory"), CGROUP_V1)):  # fmt: skip
+            parts = [p for p in (own or "").split("/") if p]  # a limit may sit on any cgroup above ours
+            for depth in range(len(parts), -1, -1):  # in a container the mount's root is its own cgroup
+                if (left := cgroup_free(os.path.join(root, *parts[:depth]), *files)) is not None:
+                    free.append(left)
     return min(free, default=None)
 
 
@@ -120,7 +117,7 @@ def cgroup_free(folder: str, limit: str, usage: str, cache: str) -> int | None:
         if cap == "max" or int(cap) >= 2**62:  # v1 writes "no limit" as a huge number
             return None
         stat = dict(line.split() for line in read("memory.stat").splitlines() if line.count(" ") == 1)
-        return int(cap) - int(read(usage)) + int(stat.get(cache, 0))
+        return max(0, int(cap) - int(read(usage)) + int(stat.get(cache, 0)))  # v1's usage is approximate
     except (OSError, ValueError):
         return None
 
@@ -283,7 +280,7 @@ class Evaluator:
             self.proc = ctx.Process(target=target, args=args)
             self.proc.daemon = True
             held = signal.pthread_sigmask(signal.SIG_BLOCK, STOPS)  # the worker starts with them blocked:
-            try:  # a Ctrl-C while it imports waits, then _worker_main ignores it (ours waits for the unblock)
+            try:  # a Ctrl-C while it imports waits, then _worker_main ignores it (ours is handled after)
                 self.proc.start()
             finally:
                 signal.pthread_sigmask(signal.SIG_SETMASK, held)

@@ -643,7 +643,7 @@ def check_memory(cfg: Config, obs_dim: int, act_dim: int) -> None:
                        (nets, f"--hidden {' '.join(map(str, cfg.hidden))} needs {{}} for the networks"),
                        (replay + nets, "the replay buffer and the networks need {} together")):  # fmt: skip
         if free is not None and need > free:
-            raise UsageError(f"{what.format(gb(need))}; this machine has {gb(free)} available")
+            raise UsageError(f"{what.format(gb(need))}; this run can have {gb(free)}")
 
 
 # ---------------------------------------------------------------------------- the run

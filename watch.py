@@ -41,7 +41,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--video", default="", help="render one episode to this .gif instead")
     parser.add_argument("--video_steps", type=int, default=1000, help="with --video: at most this many steps")
     parser.add_argument(
-        "--video_every", type=int, default=3, help="with --video: keep every Nth step's frame (real time)"
+        "--video_every",
+        type=int,
+        default=3,
+        help="with --video: keep every Nth step's frame (shown for N steps' time)",
     )
     one_line_usage(parser, "watch.py")
     return parser
@@ -91,9 +94,11 @@ def main(argv: list[str] | None = None) -> int:
             raise BadInput(f"--video must name a .gif file, got {args.video!r}")
         if args.video and not os.path.isdir(os.path.dirname(os.path.abspath(args.video))):
             raise BadInput(f"--video: the folder of {args.video} does not exist")
-        for flag in ("eval_episodes", "video_steps", "video_every"):
+        for flag in ("eval_episodes", "video_steps"):
             if getattr(args, flag) < 1:
                 raise BadInput(f"--{flag} must be positive, got {getattr(args, flag)}")
+        if not 1 <= args.video_every <= 100:  # 100 steps: 1.65 s a frame
+            raise BadInput(f"--video_every must be 1 to 100, got {args.video_every}")
         obs_dim, act_dim, _, _ = td3_ant.env_dims(args.env)
         actor = (args.load_model.removesuffix("_actor.pth") or paths.model_prefix) + "_actor.pth"
         flat, shapes = load_actor(actor, obs_dim, act_dim)

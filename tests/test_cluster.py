@@ -297,13 +297,12 @@ def test_a_stop_while_the_runs_wait_for_a_busy_cluster_ends_the_sweep_without_th
     sweep then, not once a CPU is free (the queued run is cancelled: nothing of it is written)."""
     held, out = tmp_path / "held", tmp_path / "runs"
     command = [sys.executable, "-c", BLOCKER, str(held), "2", head.address]
-    blocker = subprocess.Popen(command, env=clean_env(head.tmp, RAY_AUTH_MODE="token"),
-                               stdout=subprocess.DEVNULL, stderr=open(tmp_path / "blocker.log", "w"))  # fmt: skip
+    with open(tmp_path / "blocker.log", "w") as log:
+        blocker = subprocess.Popen(command, env=clean_env(head.tmp, RAY_AUTH_MODE="token"),
+                                   stdout=subprocess.DEVNULL, stderr=log)  # fmt: skip
     driver = None
     try:
-        wait_for(
-            lambda: all(os.path.exists(f"{held}.{i}") for i in range(2)), (tmp_path / "blocker.log").read_text
-        )
+        wait_for(lambda: all(os.path.exists(f"{held}.{i}") for i in range(2)), "the blocker holds 2 CPUs")
         driver = subprocess.Popen(grid(out, "--address", head.address), cwd=ROOT, env=clean_env(head.tmp),
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
         assert driver.stdout.readline().endswith("starts\n")  # submitted ...

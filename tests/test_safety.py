@@ -229,6 +229,11 @@ def test_free_memory_is_the_least_of_the_machine_and_its_memory_cgroup(tmp_path)
     v2 = {"cgroup/job/memory.max": "2000000000\n", "cgroup/job/memory.current": "1500000000\n",
           "cgroup/job/memory.stat": "anon 1000000000\ninactive_file 500000000\n"}  # fmt: skip
     assert fake_machine(tmp_path / "v2", "0::/job", v2) == 1_000_000_000
+    leaf = {
+        **{k.replace("/job/", "/job/step_0/"): v for k, v in v2.items()},
+        "cgroup/job/step_0/memory.max": "max\n",
+    }
+    assert fake_machine(tmp_path / "parent", "0::/job/step_0", {**v2, **leaf}) == 1_000_000_000  # the job's
     unlimited = {**v2, "cgroup/job/memory.max": "max\n"}
     assert fake_machine(tmp_path / "none", "0::/job", unlimited) == 8_192_000_000  # MemAvailable
     v1 = {"cgroup/memory/memory.limit_in_bytes": "3000000000\n", "cgroup/memory/memory.usage_in_bytes":
@@ -244,9 +249,9 @@ def test_free_memory_is_the_least_of_the_machine_and_its_memory_cgroup(tmp_path)
     (["--threads", "1e30"], "--threads must be 1 to"),
     (["--seed", "1e30"], "--seed must be 0 to 2**31 - 1"),
     (["--seed", "2147483648"], "--seed must be 0 to 2**31 - 1"),
-    (["--buffer_size", "1e30"], "of replay memory; this machine has"),
-    (["--buffer_size", "3e9"], "--buffer_size 3000000000 needs 792 GB of replay memory; this machine has"),
-    (["--hidden", "100000", "100000"], "--hidden 100000 100000 needs 600 GB for the networks; this machine has"),
+    (["--buffer_size", "1e30"], "of replay memory; this run can have"),
+    (["--buffer_size", "3e9"], "--buffer_size 3000000000 needs 792 GB of replay memory; this run can have"),
+    (["--hidden", "100000", "100000"], "--hidden 100000 100000 needs 600 GB for the networks; this run can have"),
 ])  # fmt: skip
 def test_a_flag_that_sizes_a_resource_is_refused_before_anything_is_allocated(tmp_path, argv, message):
     """As a user runs it: a subprocess, so that a crash (a segfault, an allocation) would show."""

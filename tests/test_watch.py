@@ -56,7 +56,7 @@ def test_watch_renders_a_gif_of_one_episode(saved, tmp_path):
     r = watch("--out", saved, "--video", gif, "--video_steps", "12", "--video_every", "6")
     with Image.open(gif) as im:
         shown = (im.n_frames, im.info["duration"])
-    assert r.returncode == 0 and shown == (2, 100)  # every 6th of 12 steps, 6 steps of 16.5 ms apart
+    assert r.returncode == 0 and shown == (2, 100)  # every 6th of 12 steps: frames 99 ms apart, 100 ms each
 
 
 @pytest.mark.parametrize("case, message", [
@@ -67,7 +67,7 @@ def test_watch_renders_a_gif_of_one_episode(saved, tmp_path):
     ("junk", "cannot read"),
     ("layers that do not chain", "its layers do not fit together"),
     ("seed out of range", "--seed must be 0 to 2**31 - 1"),
-    ("no frames", "--video_every must be positive"),
+    ("no frames", "--video_every must be 1 to 100, got 0"),
 ])  # fmt: skip
 def test_watch_refuses_bad_input_with_one_line(saved, tmp_path, case, message):
     junk = tmp_path / "junk_actor.pth"
