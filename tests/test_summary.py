@@ -67,14 +67,14 @@ def test_statistics_and_reproducible_files(tmp_path):
     summary = open(os.path.join(out, "summary.md")).read()
     assert "| td3_seed0 | 20 | 2500.00 (10) | 2100.00 | 1533.67 | 10 | 2.0 min |" in summary
     assert "| td3_seed1 | 20 | 1900.00 (20) | 1900.00 | 1134.33 | - | 1.5 min |" in summary
-    assert "| ddpg_seed0 | 10 (running, of 20) | 800.00 (10) |" in summary
-    assert "| td3_seed2 | 0 (running, of 20) |" in summary
+    assert "| ddpg_seed0 | 10 (unfinished, of 20) | 800.00 (10) |" in summary
+    assert "| td3_seed2 | 0 (unfinished, of 20) |" in summary
     assert (
-        "| TD3 (the paper's setting) | 2 (+1 running, not counted) | 2200.00 +- 424.26 | 2000.00 +- 141.42 | 1334.00 +- 282.37 | 1/2 runs, mean step 10 |"
+        "| TD3 (the paper's setting) | 2 (+1 unfinished, not counted) | 2200.00 +- 424.26 | 2000.00 +- 141.42 | 1334.00 +- 282.37 | 1/2 runs, mean step 10 |"
         in summary
     )
     assert (
-        "| DDPG-style (`--policy DDPG`: one critic, no smoothing, no delay) | 0 (all still running) | 800.00 so far | 800.00 so far | 400.00 so far | 0/1 runs |"
+        "| DDPG-style (`--policy DDPG`: one critic, no smoothing, no delay) | 0 (all unfinished) | 800.00 so far | 800.00 so far | 400.00 so far | 0/1 runs |"
         in summary
     )
     assert (
@@ -164,13 +164,13 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
         "| seed 0 | 1,000,000 | CPU A | 500.00 | 500.00 (500,000) | 477.50 | 1000.00 | 1000.00 (1,000,000) | 977.50 |",
         "| seed 1 | 1,000,000 | CPU A from step 0, CPU B from step 400,000 | 1000.00 | 5000.00 (300,000) | 955.00 | "
         "2000.00 | 5000.00 (300,000) | 1955.00 |",
-        "| seed 2 | 600,000 of 1,000,000 steps, running | not recorded | 3000.00 | 3000.00 (0) | 3000.00 | - | - | - |",
+        "| seed 2 | 600,000 of 1,000,000 steps, unfinished | not recorded | 3000.00 | 3000.00 (0) | 3000.00 | - | - | - |",
         "| mean +- std | 5e5: mean of 3 seeds; 1e6: mean of 2 seeds | - | 1500.00 +- 1322.88 | 2833.33 +- 2254.62 | "
         "1477.50 +- 1339.97 | 1500.00 +- 707.11 | 3000.00 +- 2828.43 | 1466.25 +- 691.20 |",
         reference + " 2121 +- 309 | - | - | 2431 +- 249 | - | - |",
     ]  # the last 10 at 5e5 of seed 0: (455 + 460 + ... + 500) / 10; seed 2 is left out of the 1e6 mean
     assert table("Walker2DBulletEnv-v0")[2:] == [
-        "| seed 0 | 100,000 of 1,000,000 steps, running | not recorded | - | - | - | - | - | - |",
+        "| seed 0 | 100,000 of 1,000,000 steps, unfinished | not recorded | - | - | - | - | - | - |",
         "| mean +- std | 5e5: no seed yet; 1e6: no seed yet | - | - | - | - | - | - | - |",
         reference + " 1394 +- 459 | - | - | 1392 +- 643 | - | - |",
     ]
@@ -204,8 +204,8 @@ def test_the_readme_block_and_the_suite_figure_come_with_suite_runs_only(tmp_pat
         "rl-baselines3-zoo (1 agent) |",
         "|---|---|---|---|---|",
         "| HalfCheetahBulletEnv-v0 | 1000.50 (1 seed) | 2165 +- 528 | 2774 +- 35 | 2822 |",
-        "| HopperBulletEnv-v0 | 1500.00 +- 707.11 (2 seeds, 1 running) | 2431 +- 249 | 2429 +- 126 | 2682 |",
-        "| Walker2DBulletEnv-v0 | running (100,000 steps) | 1392 +- 643 | 2063 +- 185 | 2214 |",
+        "| HopperBulletEnv-v0 | 1500.00 +- 707.11 (2 seeds, 1 unfinished) | 2431 +- 249 | 2429 +- 126 | 2682 |",
+        "| Walker2DBulletEnv-v0 | unfinished (100,000 steps) | 1392 +- 643 | 2063 +- 185 | 2214 |",
         "| AntBulletEnv-v0 | 7.00 (1 seed) | 2712 +- 222 | 3305 +- 43 | 3300 |",
     ]
     assert lines[-3].startswith("![") and lines[-3].endswith("](results/suite.png)")
