@@ -1,7 +1,7 @@
 """What td3_ant.py, sweep.py, watch.py, plot_results.py and the benchmarks share that is not reinforcement
 learning: one-line errors, durations, numbers on the command line, atomic writes, run locks, weights-only
-loads, run records, file-descriptor redirection, and facts about this CPU. Imports nothing heavy (sweep.py
-and the tests import it without torch)."""
+loads, run records, file-descriptor redirection, facts about this CPU, and an env replayed to where a run
+stopped. Imports nothing heavy (sweep.py and the tests import it without torch)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import argparse
 import contextlib
 import csv
 import ctypes
+import dataclasses
 import fcntl
 import hashlib
 import json
@@ -34,6 +35,15 @@ def hms(seconds: float) -> str:
     return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
 
 
+def progress_line(step: int, total: int, wall: float, rate: float | None, means: tuple) -> str:
+    """td3_ant.py's line after each evaluation: steps, wall time, speed, ETA and the means given."""
+    eta = hms((total - step) / rate) if rate else "?"
+    line = f"Progress: {step}/{total} steps ({100 * step / total:.1f}%) | elapsed {hms(wall)}"
+    line += f" | {rate or 0:.0f} steps/s | ETA {eta}"
+    names = ("critic loss", "actor loss", "Q")
+    return line + "".join(f" | {k} {v:.2f}" for k, v in zip(names, means) if v is not None)
+
+
 def signal_name(number: int) -> str:
     try:
         return signal.Signals(number).name
@@ -44,6 +54,25 @@ def signal_name(number: int) -> str:
 def one_line_usage(parser: argparse.ArgumentParser, prog: str) -> argparse.ArgumentParser:
     """argparse's usage errors as one line on stderr and exit 2, without the usage text."""
     parser.error = lambda message: (sys.stderr.write(f"{prog}: error: {message}\n"), sys.exit(2))
+    return parser
+
+
+def dataclass_parser(cls, description: str, prog: str) -> argparse.ArgumentParser:
+    """A flag per field of the dataclass `cls`: its metadata's help, choices and metavar, its default shown;
+    bools as --x/--no-x, tuples as that many whole numbers, ints and floats read by `number`. A flag not given
+    is absent from the parsed namespace, so the caller knows which were given."""
+    parser = one_line_usage(argparse.ArgumentParser(description=description, allow_abbrev=False), prog)
+    whole, real = (lambda t: number(t, True)), (lambda t: number(t, False))
+    for f in dataclasses.fields(cls):
+        shown = " ".join(map(str, f.default)) if isinstance(f.default, tuple) else f.default
+        kw = {"help": f.metadata["help"] + ("" if f.default is None else f" (default: {shown})")}
+        if f.type == "bool":
+            kw["action"] = argparse.BooleanOptionalAction
+        elif isinstance(f.default, tuple):
+            kw.update(type=whole, nargs=len(f.default), metavar=f.metadata.get("metavar"))
+        else:
+            kw.update(type={"int": whole, "float": real}.get(f.type, str), choices=f.metadata.get("choices"))
+        parser.add_argument(f"--{f.name}", default=argparse.SUPPRESS, **kw)
     return parser
 
 
@@ -249,6 +278,29 @@ def read_record(results_prefix: str) -> dict | None:
         "steps": steps, "max_timesteps": config.get("max_timesteps"), "evaluations": len(rows),
         "last_evaluation": evaluated, "steps_per_s": float(speed) if speed else None,
     }  # fmt: skip
+
+
+def replay_env(make, starts: dict, actions, next_obs):
+    """An env brought back to where a run left it: `make(starts[0])` builds it as the run did, then the
+    recorded actions are stepped, with `env.reset(seed=starts[k])` before the k-th where the run began an
+    episode there (k = len(actions): after the last). Returns (env, obs, the episode's return so far,
+    whether its last step ended it); a ValueError, the env closed, if an observation is not the recorded one."""
+    import numpy as np  # only here: the module imports nothing heavy
+
+    env, obs = make(starts[0])
+    total, ended = 0.0, False
+    for k in range(len(actions) + 1):
+        if k in starts and k > 0:
+            (obs, _), total, ended = env.reset(seed=starts[k]), 0.0, False
+        if k == len(actions):
+            return env, obs, total, ended
+        obs, reward, terminated, truncated, _ = env.step(actions[k])
+        total, ended = total + float(reward), terminated or truncated
+        if not np.array_equal(np.asarray(obs, dtype=np.float32), next_obs[k]):
+            env.close()
+            raise ValueError(
+                f"its observation after replayed step {k + 1} of {len(actions)} is not the recorded one"
+            )
 
 
 # ---------------------------------------------------------------------------- an evaluation worker

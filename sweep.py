@@ -175,8 +175,8 @@ def wait_for_lock(lock: str, stop_file: str) -> bool:
 
 def killed_with_parent():
     """For Popen's preexec_fn: a run gets SIGKILL when its Ray worker dies (its node or driver lost), by
-    Linux's prctl, looked up here so that the forked child only calls it. SIGKILL, not SIGTERM: the retry
-    then resumes from the last checkpoint, at an episode end, bit for bit (a SIGTERM's is mid-episode)."""
+    Linux's prctl, looked up here so that the forked child only calls it. SIGKILL, not SIGTERM: the run ends
+    at once and frees its lock for the retry, which resumes from the last checkpoint, bit for bit."""
     if sys.platform != "linux":
         return None
     import ctypes

@@ -9,7 +9,6 @@ Start reading at `Config`; the algorithm reads top to bottom down to `train`, Al
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
 import difflib
@@ -30,7 +29,7 @@ import torch
 import torch.nn.functional as F
 
 import plumbing
-from plumbing import atomic_write, c_output_silenced, hms, load_file, one_line, one_line_usage, signal_name
+from plumbing import atomic_write, c_output_silenced, hms, load_file, one_line, signal_name
 
 warnings.filterwarnings("ignore", module="gymnasium")  # its env checker's noise drowns the log
 import gymnasium as gym  # noqa: E402
@@ -73,7 +72,7 @@ class Config:
     lr: float = _hp(1e-3, "Adam learning rate of actor and critics")
     eval_episodes: int = _hp(10, "episodes per evaluation")
     policy: str = _hp("TD3", "TD3, or DDPG (one critic, policy_noise 0, policy_freq 1)", choices=PRESETS)
-    hidden: tuple = _hp((400, 300), "hidden layer sizes of actor and critics")
+    hidden: tuple = _hp((400, 300), "hidden layer sizes of actor and critics", metavar=("H1", "H2"))
     precision: str = _hp("fp32", "fp32, or bf16 for the middle layers' products", choices=["fp32", "bf16"])
     # runtime options: they change where and how fast a run goes, never what it computes
     out: str = _hp(".", "folder of the run: results/, models/ and checkpoints/ go under it", runtime=True)
@@ -319,8 +318,8 @@ def train(run: Run) -> None:
     """Algorithm 1. `run` holds agent, buffer, env, counters and RNG; its methods log, evaluate, save."""
     cfg, agent, buffer, rng = run.cfg, run.agent, run.buffer, run.rng
     low, high = run.low, run.high
-    checkpoint_due = False
-    run.new_episode(rebuild_env=True)
+    if not run.continue_episode():  # a run stopped mid-episode goes on in that episode
+        run.new_episode(rebuild_env=True)
     while run.t < cfg.max_timesteps:
         run.stop_if_asked()
         # select an action: uniform at random for start_timesteps steps, then actor(s) + N(0, expl_noise)
@@ -344,15 +343,11 @@ def train(run: Run) -> None:
             run.log_episode()
         # evaluate the deterministic policy every eval_freq steps; checkpoint at the next episode end
         if run.t % cfg.eval_freq == 0:
+            run.checkpoint_due = True
             run.launch_eval()
-            checkpoint_due = True
         run.collect_evals()
         if terminated or truncated:
-            saving = checkpoint_due and run.t < cfg.max_timesteps
-            if saving:
-                run.checkpoint()
-                checkpoint_due = False
-            run.new_episode(rebuild_env=saving)
+            run.next_episode()
 
 
 # === machinery ==============================================================================
@@ -362,9 +357,9 @@ def train(run: Run) -> None:
 def save_models(agent: TD3, prefix: str) -> None:
     """The TD3 author's layout: <prefix>_actor.pth, _critic.pth (nn.Linear names) and both optimizers."""
     for name in ("actor", "critic"):
-        params = getattr(agent, name).p
-        atomic_torch_save({k: v.detach().cpu().clone() for k, v in params.items()}, f"{prefix}_{name}.pth")
-        atomic_torch_save(getattr(agent, name + "_opt").state_dict(), f"{prefix}_{name}_optimizer.pth")
+        weights = {k: v.detach().cpu().clone() for k, v in getattr(agent, name).p.items()}
+        for obj, suffix in ((weights, ""), (getattr(agent, name + "_opt").state_dict(), "_optimizer")):
+            atomic_write(f"{prefix}_{name}{suffix}.pth", functools.partial(torch.save, obj))
 
 
 def load_models(agent: TD3, prefix: str) -> None:
@@ -487,18 +482,6 @@ class TrainStats:
         )
 
 
-def progress_line(step: int, total: int, wall: float, rate: float | None, means: tuple) -> str:
-    eta = hms((total - step) / rate) if rate else "?"
-    line = f"Progress: {step}/{total} steps ({100 * step / total:.1f}%) | elapsed {hms(wall)}"
-    line += f" | {rate or 0:.0f} steps/s | ETA {eta}"
-    names = ("critic loss", "actor loss", "Q")
-    return line + "".join(f" | {k} {v:.2f}" for k, v in zip(names, means) if v is not None)
-
-
-def atomic_torch_save(obj, path: str) -> None:
-    atomic_write(path, lambda f: torch.save(obj, f))
-
-
 # ---------------------------------------------------------------------------- a run's folder and checkpoint
 CHECKPOINT_FORMAT, RECORD_FORMAT = "td3_ant-checkpoint-v3", "td3_ant-run-v1"
 RESULT_FILES = (".csv", "_train.csv", ".npy", ".log", ".json")
@@ -543,7 +526,7 @@ def read_checkpoint(path: str) -> dict:
     return saved
 
 
-def save_checkpoint(run: Run, status: str = "running", reason: str = "") -> float:
+def save_checkpoint(run: Run, status: str = "running", reason: str = "", mid_episode: bool = False) -> float:
     """Buffer rows added since the last save go to a new chunk file (a save costs what was added), then the
     state file is renamed into place, then chunks the ring has overwritten go; then the run record says
     `status`. Returns its seconds."""
@@ -568,8 +551,9 @@ def save_checkpoint(run: Run, status: str = "running", reason: str = "") -> floa
         # plain tuples: a weights-only load refuses any class
         "history": [tuple(e) for e in run.history], "train_rows": [tuple(row) for row in run.train_rows],
         "pending": {step: (p.snapshot, p.wall, tuple(p.means)) for step, p in run.pending.items()},
+        "replay": (run.episode_starts, run.checkpoint_due) if mid_episode else None,  # continue_episode's
     } | {key: getattr(run, name) for key, name in RUN_STATE.items()}  # fmt: skip
-    atomic_torch_save(state, paths.state)
+    atomic_write(paths.state, lambda f: torch.save(state, f))
     run.saved_count, run.saved_step = buffer.count, run.t
     for name in set(os.listdir(paths.chunks)) - {os.path.basename(paths.chunk(*c)) for c in run.chunks}:
         os.unlink(os.path.join(paths.chunks, name))
@@ -611,6 +595,7 @@ def restore(run: Run, saved: dict) -> None:
         run.pending = {step: Pending(x, wall, Means(*m)) for step, (x, wall, m) in saved["pending"].items()}
         run.tb_events = saved.get("tb_events", [])  # events not yet written (a checkpoint without: none)
         run.machines = saved.get("machines", [{"from_step": 0}])  # a checkpoint without: not recorded
+        run.replay = saved.get("replay")  # stopped mid-episode: train's continue_episode replays it
         run.stats.sums.copy_(saved["stats"][0])
         run.stats.checked_to = saved["stats"][1]
         run.agent.updates, run.elapsed_before = saved["updates"], saved["elapsed"]
@@ -670,7 +655,8 @@ class Run:
         self.facts = plumbing.machine_facts(__file__)  # cpu, torch, script_sha256
         self.machines = [dict(from_step=0) | self.facts]  # what ran each stretch of steps; a resume adds one
         self.elapsed_before, self._t0 = 0.0, time.perf_counter()
-        self.log = self.evaluator = self.stop_signal = self.resumed = self.tensorboard = None
+        self.log = self.evaluator = self.stop_signal = self.resumed = self.tensorboard = self.replay = None
+        self.episode_starts, self.checkpoint_due = [], False  # (buffer row, seed) since the env was built
         self.tb_events: list[tuple] = []  # (tag, value, step), written to TensorBoard at each checkpoint
 
     def elapsed(self) -> float:
@@ -684,8 +670,40 @@ class Run:
             self.env.close()
         if rebuild_env or self.env is None:
             self.env, self.obs = fresh_env(self.cfg.env, seed)
+            self.episode_starts = []
         else:
             self.obs, _ = self.env.reset(seed=seed)
+        self.episode_starts.append((self.buffer.count, seed))
+
+    def next_episode(self) -> None:
+        """At an episode end: the checkpoint an evaluation asked for, then a new episode (in a rebuilt env)."""
+        saving = self.checkpoint_due and self.t < self.cfg.max_timesteps
+        if saving:
+            self.checkpoint()
+            self.checkpoint_due = False
+        self.new_episode(rebuild_env=saving)
+
+    def continue_episode(self) -> bool:
+        """After a stop mid-episode: the env built as the run built it, the actions since (buffer rows) replayed
+        and checked step by step, so the run goes on as if never stopped. False: none, or not replayable."""
+        if not self.replay:
+            return False
+        (starts, self.checkpoint_due), self.replay = self.replay, None
+        first, count, buffer = starts[0][0], self.buffer.count, self.buffer
+        try:  # rows the ring has overwritten since fail the check
+            rows = buffer.split(buffer.rows[torch.arange(first, count) % buffer.capacity].cpu())
+            self.env, self.obs, self.episode_reward, ended = plumbing.replay_env(
+                functools.partial(fresh_env, self.cfg.env), {row - first: seed for row, seed in starts},
+                rows.a.numpy(), rows.s2.numpy())  # fmt: skip
+        except ValueError as e:
+            self.say(
+                f"# step {self.t}: the episode is not replayed ({e}); a new one starts: not bit-identical"
+            )
+            return False
+        self.episode_starts = [tuple(x) for x in starts]
+        if ended:  # stopped after an episode's last step, before what follows it
+            self.next_episode()
+        return True
 
     def stop_if_asked(self) -> None:  # tests/hooked_td3_ant.py signals a run from here, by step
         if self.stop_signal is not None:
@@ -733,7 +751,7 @@ class Run:
             self.history.append(Evaluation(step, avg, wall))
             self.train_rows.append(TrainRow(step, *means, rate))
             self.write_results()
-            progress = progress_line(step, self.cfg.max_timesteps, wall, rate, means)
+            progress = plumbing.progress_line(step, self.cfg.max_timesteps, wall, rate, means)
             for text in ("-" * 39, f"Average Reward over the Evaluation Step: {avg:.6f}", "-" * 39, progress):
                 self.say(text)
             ready = [h for h in self.held_lines if not self.pending or h[0] <= min(self.pending)]
@@ -820,7 +838,8 @@ def run_training(run: Run) -> int:
         stopped = f"stopped by {signal_name(e.args[0])} at step {run.t}"
         done = run.t >= cfg.max_timesteps and not run.pending  # the last evaluation came in before the stop
         try:
-            secs = save_checkpoint(run, "finished" if done else "stopped", "" if done else stopped)
+            mid = run.t < cfg.max_timesteps  # stopped in an episode: the resume replays it
+            secs = save_checkpoint(run, "finished" if done else "stopped", "" if done else stopped, mid)
         except (ExitError, OSError) as failure:  # diverged since the last evaluation, or the disk is full
             failed(run, str(failure))
             raise
@@ -875,27 +894,10 @@ class Interrupted(BaseException):  # a BaseException: an evaluation's `except Ex
 
 
 # ---------------------------------------------------------------------------- command line
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
-    one_line_usage(parser, "td3_ant.py")
-    count, real = (lambda t: plumbing.number(t, True)), (lambda t: plumbing.number(t, False))
-    for f in dataclasses.fields(Config):
-        shown = " ".join(map(str, f.default)) if f.name == "hidden" else f.default
-        kw = {"help": f.metadata["help"] + ("" if f.default is None else f" (default: {shown})")}
-        if f.type == "bool":
-            kw["action"] = argparse.BooleanOptionalAction
-        elif f.name == "hidden":
-            kw.update(type=count, nargs=2, metavar=("H1", "H2"))
-        else:
-            kw.update(type={"int": count, "float": real}.get(f.type, str), choices=f.metadata.get("choices"))
-        parser.add_argument(f"--{f.name}", default=argparse.SUPPRESS, **kw)
-    return parser
-
-
 def config_from_args(argv: list[str]) -> tuple[Config, dict]:
     """The config, and the options the user gave explicitly (name -> value). With --resume, the config
     names the run and holds the runtime options; the rest comes from the checkpoint (`config_for_resume`)."""
-    given = vars(build_parser().parse_args(argv))
+    given = vars(plumbing.dataclass_parser(Config, __doc__.split("\n\n")[0], "td3_ant.py").parse_args(argv))
     if "hidden" in given:
         given["hidden"] = tuple(given["hidden"])
     try:
@@ -907,8 +909,6 @@ def config_from_args(argv: list[str]) -> tuple[Config, dict]:
 
 
 RUN_NAME = ("policy", "env", "seed")  # with --out, they name the run (RunPaths)
-
-
 RUNTIME = tuple(f.name for f in dataclasses.fields(Config) if f.metadata.get("runtime"))
 
 

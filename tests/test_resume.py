@@ -22,7 +22,6 @@ from conftest import (
     TINY,
     csv_rows,
     hook_env,
-    log_lines,
     made_once,
     record,
     rewards,
@@ -224,29 +223,73 @@ def test_a_resume_with_another_threads_count_says_it_is_not_bit_identical(resume
     assert resumed[0].endswith("; to step 2000; saved with --threads 1, so not bit-identical")
 
 
-@pytest.mark.parametrize("sig, code", [("TERM", 143), ("INT", 130)])
-def test_a_signal_checkpoints_and_the_printed_command_continues(tmp_path, sig, code):
+@pytest.fixture(scope="session")
+def pendulum_baseline(tmp_path_factory):
+    """One uninterrupted tiny Pendulum run (200-step episodes), evaluated in-process."""
+
+    def make(folder):
+        out = os.path.join(folder, "run")
+        assert run_cli(*PENDULUM, "--out", out).returncode == 0
+        return out
+
+    return made_once(tmp_path_factory, "pendulum_baseline", make)
+
+
+@pytest.mark.parametrize("sig, code, step", [("TERM", 143, 900), ("INT", 130, 1000)])
+def test_a_signal_checkpoints_and_the_printed_command_continues_bit_for_bit(
+    pendulum_baseline, tmp_path, sig, code, step
+):
+    """TERM before step 901, mid-episode; INT inside the evaluation of step 1000, whose step also ended an
+    episode before the checkpoint due there. Both resumes replay the env to where it stopped."""
     out = str(tmp_path / "run")
-    r = run_cli(*PENDULUM, "--out", out, signal_at=f"{sig}@step:900")
+    r = run_cli(*PENDULUM, "--out", out, signal_at=f"{sig}@step:{step}")
     assert r.returncode == code, r.stderr
-    assert f"# stopped by SIG{sig} at step 900;" in r.stdout and checkpoint_step(out, PENDULUM_NAME) == 900
+    assert (
+        f"# stopped by SIG{sig} at step {step};" in r.stdout and checkpoint_step(out, PENDULUM_NAME) == step
+    )
+    if sig == "INT":  # inside that evaluation: its result not printed
+        assert "Average Reward" not in r.stdout.split(f"Total Timesteps: {step} ")[1]
     command = r.stdout.split("Continue with: ")[1].split()
     stopped = record(out, PENDULUM_NAME)
     assert (stopped["status"], stopped["reason"], stopped["checkpoint"]) == (
         "stopped",
-        f"stopped by SIG{sig} at step 900",
-        900,
+        f"stopped by SIG{sig} at step {step}",
+        step,
     )
     assert stopped["resume_command"] == " ".join(command)
     assert command[:2] == ["python", "td3_ant.py"] and command[-1] == "--resume"
-    if sig == "INT":
-        return  # what follows the stop does not depend on the signal: TERM's case runs the command
     r = subprocess.run(
         [sys.executable, *command[1:]], capture_output=True, text=True, cwd=ROOT, env=hook_env()
     )
     assert r.returncode == 0, r.stderr
+    assert "not bit-identical" not in r.stdout
     assert [s for s, _ in rewards(out, PENDULUM_NAME)] == [0, 500, 1000, 1500, 2000]  # none lost, none twice
-    assert log_lines(out, PENDULUM_NAME).count("-" * 39) == 10
+    assert same_run(out, pendulum_baseline, PENDULUM_NAME)
+
+
+def test_sigterm_mid_episode_then_resume_is_bit_identical_on_pybullet(baseline, tmp_path):
+    """A pybullet env replayed: stopped some steps after it was rebuilt at the checkpoint after step 1000."""
+    out = str(tmp_path / "run")
+    r = run_cli(*TINY, *ASYNC, "--out", out, signal_at="TERM@step:1500")
+    assert r.returncode == 143 and checkpoint_step(out) == 1500, r.stderr
+    rebuilt = [int(s) for s in re.findall(r"^# checkpoint at step (\d+) ", r.stdout, re.M)]
+    assert 1000 <= rebuilt[-1] < 1500  # so the resume replays the steps between
+    r = run_cli(*TINY, *ASYNC, "--out", out, "--resume")
+    assert r.returncode == 0, r.stderr
+    assert "# resumed at step 1500 from" in r.stdout and "not bit-identical" not in r.stdout
+    assert same_run(out, baseline)
+    assert same_record(record(out), record(baseline))
+
+
+def test_a_stop_whose_episode_the_buffer_no_longer_holds_says_so_and_goes_on(tmp_path):
+    """With a 100-row ring, the 300 steps since the env was built are partly overwritten: no replay."""
+    out, small = str(tmp_path / "run"), [*PENDULUM, "--buffer_size", "100"]
+    assert run_cli(*small, "--out", out, signal_at="TERM@step:900").returncode == 143
+    r = run_cli(*small, "--out", out, "--resume")
+    assert r.returncode == 0, r.stderr
+    assert "# step 900: the episode is not replayed (its observation after replayed step 1 of 300" in r.stdout
+    assert "a new one starts: not bit-identical" in r.stdout
+    assert [s for s, _ in rewards(out, PENDULUM_NAME)] == [0, 500, 1000, 1500, 2000]
 
 
 def test_resume_needs_only_the_run_name_and_out(baseline, tmp_path):
@@ -338,19 +381,19 @@ def test_a_disk_error_inside_a_checkpoint_save_keeps_the_previous_checkpoint(
     out = copy_of(baseline, tmp_path)
     folder = os.path.join(out, "checkpoints", NAME)
     before = open(os.path.join(folder, "state.pt"), "rb").read()
-    saving = td3_ant.atomic_torch_save
+    saving = td3_ant.atomic_write
 
-    def full_disk(obj, path):
+    def full_disk(path, write):
         if not path.endswith("state.pt"):
-            return saving(obj, path)
+            return saving(path, write)
 
         def half_then_fail(f):
             f.write(b"x" * 1000)
             raise OSError(28, "No space left on device")
 
-        td3_ant.atomic_write(path, half_then_fail)
+        saving(path, half_then_fail)
 
-    monkeypatch.setattr(td3_ant, "atomic_torch_save", full_disk)
+    monkeypatch.setattr(td3_ant, "atomic_write", full_disk)
     code = td3_ant.main([*TINY[2:], "--max_timesteps", "2500", "--out", out, "--resume"])
     err = capsys.readouterr().err
     assert code == 1 and "No space left on device" in err and "the last checkpoint there is kept" in err
