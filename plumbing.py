@@ -221,6 +221,16 @@ def load_file(path: str):
         raise ValueError(f"cannot read {path} ({one_line(e)[:160]})") from None
 
 
+def load_tensors(path: str, shapes: dict):
+    """`load_file` of a dict of tensors that must have exactly these names and shapes (ValueError if not)."""
+    tensors = load_file(path)
+    if not isinstance(tensors, dict) or set(tensors) != set(shapes):
+        raise ValueError(f"{path} does not hold this network's parameters")
+    for k, shape in ((k, tuple(v.shape)) for k, v in tensors.items() if tuple(v.shape) != tuple(shapes[k])):
+        raise ValueError(f"{path}: {k} has shape {shape}, this env needs {shapes[k]}")
+    return tensors
+
+
 _held_locks = []  # open lock files, held until release_locks(): for a command, until the process exits
 
 

@@ -369,11 +369,7 @@ def load_models(agent: TD3, prefix: str) -> None:
     for name in ("actor", "critic"):
         path, net = f"{prefix}_{name}.pth", getattr(agent, name)
         if os.path.isfile(path):
-            tensors = load_file(path)
-            if not isinstance(tensors, dict) or set(tensors) != set(net.shapes):
-                raise ValueError(f"{path} does not hold this network's parameters")
-            for k, shape in ((k, tuple(v.shape)) for k, v in tensors.items() if v.shape != net.shapes[k]):
-                raise ValueError(f"{path}: {k} has shape {shape}, this env needs {net.shapes[k]}")
+            tensors = plumbing.load_tensors(path, net.shapes)
             net.flat.detach().copy_(torch.cat([tensors[k].reshape(-1) for k in net.shapes]))
         if os.path.isfile(path := f"{prefix}_{name}_optimizer.pth"):
             try:
@@ -526,7 +522,7 @@ def read_checkpoint(path: str) -> dict:
     return saved
 
 
-def save_checkpoint(run: Run, status: str = "running", reason: str = "", mid_episode: bool = False) -> float:
+def save_checkpoint(run: Run, status: str = "running", reason: str = "") -> float:
     """Buffer rows added since the last save go to a new chunk file (a save costs what was added), then the
     state file is renamed into place, then chunks the ring has overwritten go; then the run record says
     `status`. Returns its seconds."""
@@ -551,7 +547,8 @@ def save_checkpoint(run: Run, status: str = "running", reason: str = "", mid_epi
         # plain tuples: a weights-only load refuses any class
         "history": [tuple(e) for e in run.history], "train_rows": [tuple(row) for row in run.train_rows],
         "pending": {step: (p.snapshot, p.wall, tuple(p.means)) for step, p in run.pending.items()},
-        "replay": (run.episode_starts, run.checkpoint_due) if mid_episode else None,  # continue_episode's
+        "replay": ((run.episode_starts, run.checkpoint_due) if run.episode_starts else run.replay)  # for a stop
+        if status == "stopped" and run.t < run.cfg.max_timesteps else None,  # mid-episode, or before its replay
     } | {key: getattr(run, name) for key, name in RUN_STATE.items()}  # fmt: skip
     atomic_write(paths.state, lambda f: torch.save(state, f))
     run.saved_count, run.saved_step = buffer.count, run.t
@@ -686,11 +683,13 @@ class Run:
     def continue_episode(self) -> bool:
         """After a stop mid-episode: the env built as the run built it, the actions since (buffer rows) replayed
         and checked step by step, so the run goes on as if never stopped. False: none, or not replayable."""
-        if not self.replay:
+        if not self.replay or not self.replay[0]:
             return False
         (starts, self.checkpoint_due), self.replay = self.replay, None
         first, count, buffer = starts[0][0], self.buffer.count, self.buffer
-        try:  # rows the ring has overwritten since fail the check
+        try:
+            if count - first > buffer.capacity:
+                raise ValueError(f"the replay buffer no longer holds the steps since step {first}")
             rows = buffer.split(buffer.rows[torch.arange(first, count) % buffer.capacity].cpu())
             self.env, self.obs, self.episode_reward, ended = plumbing.replay_env(
                 functools.partial(fresh_env, self.cfg.env), {row - first: seed for row, seed in starts},
@@ -701,7 +700,8 @@ class Run:
             )
             return False
         self.episode_starts = [tuple(x) for x in starts]
-        if ended:  # stopped after an episode's last step, before what follows it
+        if ended:  # stopped after an episode's last step, before what follows it in `train`
+            self.collect_evals()
             self.next_episode()
         return True
 
@@ -838,8 +838,7 @@ def run_training(run: Run) -> int:
         stopped = f"stopped by {signal_name(e.args[0])} at step {run.t}"
         done = run.t >= cfg.max_timesteps and not run.pending  # the last evaluation came in before the stop
         try:
-            mid = run.t < cfg.max_timesteps  # stopped in an episode: the resume replays it
-            secs = save_checkpoint(run, "finished" if done else "stopped", "" if done else stopped, mid)
+            secs = save_checkpoint(run, "finished" if done else "stopped", "" if done else stopped)
         except (ExitError, OSError) as failure:  # diverged since the last evaluation, or the disk is full
             failed(run, str(failure))
             raise

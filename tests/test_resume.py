@@ -267,6 +267,23 @@ def test_a_signal_checkpoints_and_the_printed_command_continues_bit_for_bit(
     assert same_run(out, pendulum_baseline, PENDULUM_NAME)
 
 
+def test_stops_before_any_episode_and_inside_a_resumed_evaluation_resume_bit_for_bit(
+    pendulum_baseline, tmp_path
+):
+    """TERM inside the untrained policy's evaluation (no episode yet); then INT inside the evaluation of step
+    1000 and again inside its re-run by the resume, before that resume's replay; then the run to its end."""
+    out = str(tmp_path / "run")
+    assert run_cli(*PENDULUM, "--out", out, signal_at="TERM@step:0").returncode == 143
+    assert checkpoint_step(out, PENDULUM_NAME) == 0
+    assert run_cli(*PENDULUM, "--out", out, "--resume", signal_at="INT@step:1000").returncode == 130
+    r = run_cli(*PENDULUM, "--out", out, "--resume", signal_at="INT@step:1000")
+    assert r.returncode == 130 and "# resumed at step 1000" in r.stdout and "Total Timesteps" not in r.stdout
+    r = run_cli(*PENDULUM, "--out", out, "--resume")
+    assert r.returncode == 0, r.stderr
+    assert "not bit-identical" not in r.stdout
+    assert same_run(out, pendulum_baseline, PENDULUM_NAME)
+
+
 def test_sigterm_mid_episode_then_resume_is_bit_identical_on_pybullet(baseline, tmp_path):
     """A pybullet env replayed: stopped some steps after it was rebuilt at the checkpoint after step 1000."""
     out = str(tmp_path / "run")
@@ -287,7 +304,10 @@ def test_a_stop_whose_episode_the_buffer_no_longer_holds_says_so_and_goes_on(tmp
     assert run_cli(*small, "--out", out, signal_at="TERM@step:900").returncode == 143
     r = run_cli(*small, "--out", out, "--resume")
     assert r.returncode == 0, r.stderr
-    assert "# step 900: the episode is not replayed (its observation after replayed step 1 of 300" in r.stdout
+    assert (
+        "# step 900: the episode is not replayed (the replay buffer no longer holds the steps since step 600)"
+        in r.stdout
+    )
     assert "a new one starts: not bit-identical" in r.stdout
     assert [s for s, _ in rewards(out, PENDULUM_NAME)] == [0, 500, 1000, 1500, 2000]
 
