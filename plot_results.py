@@ -9,8 +9,9 @@
 A run is a folder results/runs/<group>_seed<k>/ written by `td3_ant.py --out`; its group is the folder
 name without `_seed<k>` ("td3" is the paper's experiment, the others are ablations). A folder
 <env>_<variant>_seed<k>/ (`sweep.py --envs`) is a run of the Bullet locomotion suite: its TD3 runs make
-results/suite.png and the suite tables, at 5e5 and 1e6 steps, beside published results. Re-running this on
-the same files reproduces the same outputs byte for byte.
+results/suite.png, results/suite_training.png (each seed's evaluations, critic loss and Q) and the suite
+tables, at 5e5 and 1e6 steps, beside published results. Re-running this on the same files reproduces the
+same outputs byte for byte.
 """
 
 from __future__ import annotations
@@ -100,6 +101,20 @@ def read_run(folder: str) -> dict | None:
         "wall": walls[-1],
         "done": int(steps[-1]) >= target,
         "machines": record.get("machines", []),  # (from_step, cpu, ...) of each stretch; none: not recorded
+        "train": read_train(csvs[0][:-4] + "_train.csv"),
+    }
+
+
+def read_train(path: str) -> dict:
+    """A run's training statistics per evaluation interval with updates (its train CSV; none: empty)."""
+    rows = []
+    if os.path.exists(path):
+        with open(path) as f:
+            rows = [r for r in csv.DictReader(f) if r["critic_loss"]]
+    return {
+        "steps": np.array([int(r["timesteps"]) for r in rows]),
+        "critic_loss": np.array([float(r["critic_loss"]) for r in rows]),
+        "q_mean": np.array([float(r["q_mean"]) for r in rows]),
     }
 
 
@@ -476,6 +491,33 @@ def plot_suite(by_env: dict[str, list[dict]], path: str) -> None:
     save(plt, fig, path)
 
 
+def plot_suite_training(by_env: dict[str, list[dict]], path: str) -> None:
+    """Where the seeds of an environment differ: a row per environment, each seed in its own color, its
+    evaluations, critic loss and mean Q1(s, a) over steps (the train CSV's means per evaluation interval)."""
+    columns = (
+        ("average evaluation reward", None),
+        ("critic loss", "critic_loss"),
+        ("mean Q1(s, a)", "q_mean"),
+    )
+    rows = len(by_env)
+    plt, fig, axes = new_figure(nrows=rows, ncols=3, figsize=(13, 2.8 * rows), squeeze=False)
+    for axes_row, (env, runs) in zip(axes, by_env.items()):
+        for ax, (label, key) in zip(axes_row, columns):
+            for r in runs:
+                xs, ys = (r["steps"], r["rewards"]) if key is None else (r["train"]["steps"], r["train"][key])
+                ax.plot(xs, ys, color=f"C{r['seed'] % 10}", linewidth=0.9, label=f"seed {r['seed']}")
+            if key == "critic_loss" and any(len(r["train"]["steps"]) for r in runs):
+                ax.set_yscale("log")  # it spans decades as Q grows
+            ax.set_xlim(0, max(r["target"] for r in runs))
+            ax.set_title(f"{env}: {label}", fontsize=9)
+            ax.grid(alpha=0.3)
+        axes_row[0].legend(loc="lower right", fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("environment steps")
+    fig.suptitle("TD3 on the Bullet suite, seed by seed: evaluations and training statistics")
+    save(plt, fig, path)
+
+
 def replace_between_markers(path: str, text: str, start: str = MARK_START, end: str = MARK_END) -> None:
     with open(path) as f:
         doc = f.read()
@@ -569,9 +611,11 @@ def write_ant(runs: list[dict], args) -> None:
 
 
 def write_suite(by_env: dict[str, list[dict]], args) -> None:
-    """suite.png, the suite section of --readme and the suite-readme section of --readme_main."""
+    """suite.png, suite_training.png, the suite section of --readme and the suite-readme section of
+    --readme_main."""
     text = suite_markdown(by_env)
     plot_suite(by_env, os.path.join(args.out, "suite.png"))
+    plot_suite_training(by_env, os.path.join(args.out, "suite_training.png"))
     if os.path.exists(args.readme):
         replace_between_markers(args.readme, text, SUITE_START, SUITE_END)
     if os.path.exists(args.readme_main):

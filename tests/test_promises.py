@@ -85,7 +85,8 @@ def test_plot_results_regenerates_the_committed_tables(tmp_path):
         return r.stdout
 
     generated = {"docs/results.md": "docs/results.md", "README.md": "README.md",
-                 "results/summary.md": "out/summary.md", "results/suite.png": "out/suite.png"}  # fmt: skip
+                 "results/summary.md": "out/summary.md", "results/suite.png": "out/suite.png",
+                 "results/suite_training.png": "out/suite_training.png"}  # fmt: skip
     listed = git("ls-tree", "-r", "-z", "--name-only", "HEAD", "--", "results/runs", *generated)
     paths = [p for p in listed.decode().split("\0") if p]
     assert any(p.startswith("results/runs/") for p in paths)

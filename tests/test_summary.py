@@ -37,6 +37,23 @@ def suite_grid(runs):
     again = [{"from_step": 200_000, "cpu": "CPU A; avx2", "script_sha256": "edited"}]  # the same CPU: one
     write_record(runs, hopper, 0, one + again)  # seed 2 has no record: its CPU is not recorded
     write_record(runs, hopper, 1, one + two)  # continued on another CPU model at step 400,000
+    write_train(
+        runs,
+        hopper,
+        0,
+        [(5000, "", "", "", ""), *((s, 0.5, -s / 1e4, s / 1e4, 50.0) for s in (10_000, 15_000))],
+    )
+
+
+def write_train(runs, env, seed, rows):
+    """Its train CSV: (timesteps, critic_loss, actor_loss, q_mean, steps_per_s); "" where no update ran."""
+    with open(
+        os.path.join(runs, f"{env}_td3_seed{seed}", "results", f"TD3_{env}_{seed}_train.csv"), "w"
+    ) as f:
+        f.write(
+            "timesteps,critic_loss,actor_loss,q_mean,steps_per_s\n"
+            + "".join(",".join(map(str, r)) + "\n" for r in rows)
+        )
 
 
 def write_record(runs, env, seed, machines):
@@ -213,6 +230,7 @@ def test_the_readme_block_and_the_suite_figure_come_with_suite_runs_only(tmp_pat
     from PIL import Image
 
     assert Image.open(out / "suite.png").size == (2 * 520, 2 * 380)  # four environments, two panels a row
+    assert Image.open(out / "suite_training.png").size == (1300, 4 * 280)  # a row of three per environment
     assert suite_main(runs, out, readme=plain) == 0 and plain.read_text() == "no markers\n"
     readme.write_text(before)
     monkeypatch.chdir(tmp_path)  # README.md here: --readme none (sweep.py's runs outside results/) spares it
@@ -235,7 +253,7 @@ def test_suite_runs_leave_the_ant_outputs_alone_and_every_output_is_reproducible
     assert suite_main(runs, out, docs, readme) == 0
     for name in ("summary.md", "ant_td3.png", "ablations.png"):  # the suite's AntBulletEnv-v0_td3_seed0 too
         assert (out / name).read_bytes() == (tmp_path / "ant" / name).read_bytes(), name
-    files = [docs, readme, out / "suite.png", out / "summary.md"]
+    files = [docs, readme, out / "suite.png", out / "suite_training.png", out / "summary.md"]
     first = {p: p.read_bytes() for p in files}
     assert b"### HopperBulletEnv-v0" in first[docs] and b"| HopperBulletEnv-v0 | 1500.00" in first[readme]
     assert suite_main(runs, out, docs, readme) == 0
