@@ -86,7 +86,7 @@ def free_port():
 
 
 def generate_token(env):
-    """As the README's recipe starts a head: its token in ~/.ray/auth_token first (ray start then uses it)."""
+    """As docs/sweep.md's recipe starts a head: its token in ~/.ray/auth_token first (ray start then uses it)."""
     r = subprocess.run(
         [RAY, "get-auth-token", "--generate"], env=env, capture_output=True, text=True, timeout=120
     )
@@ -101,7 +101,7 @@ def short_tmpdir():
 
 @contextlib.contextmanager
 def ray_node(log, env, *args):
-    """`ray start <args> --block`, as the README's cluster recipe runs it; ready once it says so. Stopped at
+    """`ray start <args> --block`, as docs/sweep.md's cluster recipe runs it; ready once it says so. Stopped at
     the end by SIGTERM to its pid (SIGKILL to its process group if that does not end it in a minute)."""
     with open(log, "w") as f:
         dashboard = ["--include-dashboard=false"] if "--head" in args else []
@@ -235,7 +235,7 @@ def test_a_driver_killed_mid_grid_on_a_cluster_continues_with_the_same_command(h
 
 
 def test_a_node_lost_mid_grid_loses_nothing_and_the_sweep_names_the_retry(direct, tmp_path):
-    """A head and a second node of one CPU each, the second given the head's token as the README says; the
+    """A head and a second node of one CPU each, the second given the head's token as docs/sweep.md says; the
     run on the second node stops itself at step 600 and the node is killed: its run is retried on the
     head, continues from its checkpoint and ends as the direct run."""
     tmp, port, out = short_tmpdir(), free_port(), str(tmp_path / "runs")
