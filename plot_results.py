@@ -2,6 +2,7 @@
 """Summarize the committed runs: tables and plots made from their CSVs and logs alone.
 
     python plot_results.py --run DIR       # one run's evaluations, critic loss and Q: DIR/results/<run>.png
+    python plot_results.py --references DIR   # the georgesung/TD3 numbers, from its learning_curves/ DIR
     python plot_results.py                 # reads results/runs/*, writes results/summary.md, the PNGs,
                                            # the tables between the summary and suite markers of
                                            # docs/results.md and the suite-readme block of README.md
@@ -450,7 +451,9 @@ def readme_markdown(by_env: dict[str, list[dict]]) -> str:
         "",
         f"td3_ant.py's column is the final evaluation at step {top:,}; the per-seed tables, at "
         + " and ".join(BUDGETS.values())
-        + ", are in [docs/results.md](docs/results.md#the-bullet-locomotion-suite-at-1e6-steps).",
+        + ", are in [docs/results.md](docs/results.md#the-bullet-locomotion-suite-at-1e6-steps). The other columns"
+        " are other people's published results, made with other code and protocols: "
+        "[how each was made](docs/results.md#the-published-numbers-beside-ours-and-how-each-was-made).",
         "",
         "![TD3 on the Bullet locomotion suite: evaluation average over steps, per environment](results/suite.png)",
     ]
@@ -529,6 +532,28 @@ def replace_between_markers(path: str, text: str, start: str = MARK_START, end: 
         f.write(head + start + "\n" + text + end + tail)
 
 
+def print_references(folder: str) -> int:
+    """The georgesung/TD3 column from its curves (TD3_<env>_<seed>.npy, seeds 0-9: an evaluation at step 0,
+    one at the first episode end after every 5e3 steps, one at the end): mean +- sample std over seeds of the
+    final evaluation and of the one near 5e5, each beside the value REFERENCES quotes."""
+    print("env | seeds | final: mean +- std (quoted) | near 5e5: mean +- std (quoted) | lowest final (seed)")
+    for env in SUITE_ORDER:
+        paths = [os.path.join(folder, f"TD3_{env}_{seed}.npy") for seed in range(10)]
+        if not all(os.path.exists(p) for p in paths):
+            sys.stderr.write(f"plot_results.py: error: {folder} lacks TD3_{env}_<0-9>.npy\n")
+            return 2
+        curves = [np.load(p) for p in paths]
+        quoted = REFERENCES[env]["fujimoto"]
+        cells = []
+        for budget, index in ((1_000_000, -1), (500_000, 500_000 // 5000)):
+            v = np.array([c[index] for c in curves])
+            cells.append(f"{v.mean():.0f} +- {v.std(ddof=1):.0f} ({fmt_ref(quoted[budget])})")
+        finals = [c[-1] for c in curves]
+        low = int(np.argmin(finals))
+        print(f"{env} | {len(curves)} | {cells[0]} | {cells[1]} | {finals[low]:.1f} ({low})")
+    return 0
+
+
 def plot_run(folder: str) -> int:
     """One run, finished or still going: its evaluation curve, critic loss and mean Q over steps, into
     <folder>/results/<run>.png."""
@@ -564,6 +589,11 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--run", default="", help="plot this one run folder (evaluations, critic loss, Q) instead"
     )
+    parser.add_argument(
+        "--references",
+        default="",
+        help="recompute the georgesung/TD3 reference from its learning_curves/ folder",
+    )
     parser.add_argument("--runs", default="results/runs", help="folder of run folders")
     parser.add_argument("--out", default="results", help="where summary.md and the PNGs go")
     parser.add_argument(
@@ -577,6 +607,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.run:
         return plot_run(args.run)
+    if args.references:
+        return print_references(args.references)
     if (
         args.readme_main is None
     ):  # runs outside results/ (sweep.py passes --readme none) leave README.md alone

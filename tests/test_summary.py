@@ -258,3 +258,22 @@ def test_suite_runs_leave_the_ant_outputs_alone_and_every_output_is_reproducible
     assert b"### HopperBulletEnv-v0" in first[docs] and b"| HopperBulletEnv-v0 | 1500.00" in first[readme]
     assert suite_main(runs, out, docs, readme) == 0
     assert {p: p.read_bytes() for p in files} == first
+
+
+def test_the_georgesung_reference_is_recomputed_from_its_curves(tmp_path, capsys):
+    """Ten curves per env of 201 evaluations; seed k ends at 100 * k and reads 10 * k near 5e5."""
+    for env in plot_results.SUITE_ORDER:
+        for seed in range(10):
+            curve = np.zeros(201)
+            curve[100], curve[-1] = 10.0 * seed, 100.0 * seed
+            np.save(tmp_path / f"TD3_{env}_{seed}.npy", curve)
+    assert plot_results.main(["--references", str(tmp_path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert (
+        lines[1]
+        == "HalfCheetahBulletEnv-v0 | 10 | 450 +- 303 (2165 +- 528) | 45 +- 30 (1755 +- 592) | 0.0 (0)"
+    )
+    assert len(lines) == 5 and lines[4].startswith("AntBulletEnv-v0 | 10 | 450 +- 303 (2712 +- 222)")
+    os.unlink(tmp_path / "TD3_AntBulletEnv-v0_9.npy")
+    assert plot_results.main(["--references", str(tmp_path)]) == 2
+    assert "lacks TD3_AntBulletEnv-v0_<0-9>.npy" in capsys.readouterr().err
