@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from conftest import HOOKED, ROOT, TINY, hook_env, process_state, rewards, run_cli, wait_for
+from conftest import HOOKED, ROOT, TINY, hook_env, process_state, run_cli, same_run, wait_for
 
 pytestmark = [pytest.mark.xdist_group("ray"), pytest.mark.slow]  # one local Ray at a time, started first
 SWEEP = os.path.join(ROOT, "sweep.py")
@@ -46,7 +46,7 @@ def test_the_grid_equals_the_same_runs_made_directly(grid, tmp_path):
         )
         assert made.returncode == 0, made.stderr
         name = f"TD3_{env}_0"
-        assert rewards(os.path.join(out, f"{env}_nodelay_seed0"), name) == rewards(direct, name)
+        assert same_run(os.path.join(out, f"{env}_nodelay_seed0"), direct, name)  # rewards, log, train CSV
     assert "grid done in" in stdout and "tables:" in stdout
 
 
