@@ -397,6 +397,25 @@ def env_table(env: str, runs: list[dict]) -> list[str]:
     return out
 
 
+def against_reference(env: str, runs: list[dict]) -> list[str]:
+    """Per budget: our mean final beside the same-hyperparameter reference's mean +- std, and which seeds
+    end below the reference's mean, so that an env below it says so where the table is read."""
+    refs, parts = REFERENCES.get(env, {}).get("fujimoto", {}), []
+    for b, label in BUDGETS.items():
+        reached = [(r["seed"], s["final"]) for r, s in ((r, at_budget(r, b)) for r in runs) if s is not None]
+        if b not in refs or not reached:
+            continue
+        (mean, std), ours = refs[b], float(np.mean([f for _, f in reached]))
+        below = [f"seed {k}" for k, f in reached if f < mean]
+        parts.append(
+            f"at {label}, our final ({fmt_seeds(len(reached))}: {ours:.2f}) is {abs(ours - mean):.2f} "
+            f"{'above' if ours >= mean else 'below'} the reference's mean ({mean}), "
+            f"{'inside' if abs(ours - mean) <= std else 'outside'} its +- {std}; below its mean: "
+            + (", ".join(below) or "none")
+        )
+    return ["", "Against the reference: " + "; ".join(parts) + "."] if parts else []
+
+
 def suite_markdown(by_env: dict[str, list[dict]]) -> str:
     """docs/results.md's suite tables: per environment, each seed and the mean at 5e5 and at 1e6 steps."""
     (low, low_label), (high, high_label) = list(BUDGETS.items())[:2]
@@ -411,9 +430,11 @@ def suite_markdown(by_env: dict[str, list[dict]]) -> str:
         'reproduces such a run bit for bit); "not recorded": a run whose record does not name its CPU. The',
         "reference row is not ours: the TD3 author's code run on pybullet by the georgesung/TD3 fork",
         "(10 seeds, mean +- sample std; how its protocol differs from ours is said below the tables).",
+        '"Against the reference", below a table: at each budget, our seeds\' mean final beside the',
+        "reference's mean and whether it lies inside its +- std, and the seeds that end below its mean.",
     ]
     for env, runs in by_env.items():
-        lines += ["", f"### {env}", "", *env_table(env, runs)]
+        lines += ["", f"### {env}", "", *env_table(env, runs), *against_reference(env, runs)]
     return "\n".join(lines) + "\n"
 
 

@@ -168,7 +168,7 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
     assert text.startswith(
         'intro\n<!-- suite:start -->\nThe "5e5:" columns use each run\'s evaluations up to step 500,000'
     )
-    assert text.endswith("|\n<!-- suite:end -->\nrest\n") and "old" not in text and "99999" not in text
+    assert text.endswith(".\n<!-- suite:end -->\nrest\n") and "old" not in text and "99999" not in text
     assert [line for line in text.splitlines() if line.startswith("### ")] == [
         "### HalfCheetahBulletEnv-v0", "### HopperBulletEnv-v0", "### Walker2DBulletEnv-v0", "### AntBulletEnv-v0"
     ]  # fmt: skip
@@ -194,6 +194,26 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
     assert table("HalfCheetahBulletEnv-v0")[3] == (
         "| mean +- std | 5e5: 1 seed; 1e6: 1 seed | - | 500.50 | 500.50 | 478.00 | 1000.50 | 1000.50 | 978.00 |"
     )  # one seed: its value alone
+    hopper = text.split("### HopperBulletEnv-v0\n\n")[1].split("\n\n")[1].splitlines()[0]
+    assert hopper == (
+        "Against the reference: at 5e5, our final (mean of 3 seeds: 1500.00) is 621.00 below the reference's "
+        "mean (2121), outside its +- 309; below its mean: seed 0, seed 1; at 1e6, our final (mean of 2 seeds: "
+        "1500.00) is 931.00 below the reference's mean (2431), outside its +- 249; below its mean: seed 0, seed 1."
+    )
+    assert "Against" not in text.split("### Walker2DBulletEnv-v0")[1].split("###")[0]  # no seed at 5e5 yet
+
+
+def test_the_reading_against_the_reference_says_above_inside_and_which_seeds_are_below():
+    steps = np.arange(0, 1_000_001, 5000)
+    run = lambda seed, final: {"seed": seed, "final_step": 1_000_000, "steps": steps, "rewards": np.where(steps == 1_000_000, final, 0.0)}  # fmt: skip
+    env = "HalfCheetahBulletEnv-v0"  # reference: 1755 +- 592 at 5e5, 2165 +- 528 at 1e6
+    assert plot_results.against_reference(env, [run(0, 2600.0), run(1, 2000.0)]) == [
+        "",
+        "Against the reference: at 5e5, our final (mean of 2 seeds: 0.00) is 1755.00 below the reference's mean "
+        "(1755), outside its +- 592; below its mean: seed 0, seed 1; at 1e6, our final (mean of 2 seeds: "
+        "2300.00) is 135.00 above the reference's mean (2165), inside its +- 528; below its mean: seed 1.",
+    ]
+    assert plot_results.against_reference("Pendulum-v1", [run(0, 1.0)]) == []  # no reference: no line
 
 
 def test_the_readme_block_and_the_suite_figure_come_with_suite_runs_only(tmp_path, monkeypatch):
