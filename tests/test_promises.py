@@ -103,6 +103,26 @@ def test_plot_results_regenerates_the_committed_tables(tmp_path):
         assert (tmp_path / generated[path]).read_bytes() == data, path
 
 
+def test_each_committed_agent_evaluation_is_its_runs_last_evaluation_and_each_gif_is_linked():
+    """watch.py's outputs under results/: <name>_eval.txt is the run's final evaluation (its CSV's last row),
+    <name>_video.txt names a GIF that exists and that docs/results.md shows."""
+    runs = {"ant_td3": ("td3_seed0", "TD3_AntBulletEnv-v0_0")}
+    for name in os.listdir(os.path.join(ROOT, "results")):
+        if m := re.fullmatch(r"suite_(.+)_eval\.txt", name):
+            runs[f"suite_{m[1]}"] = (f"{m[1]}_td3_seed0", f"TD3_{m[1]}_0")
+    docs = open(os.path.join(ROOT, "docs", "results.md")).read()
+    for name, (folder, run) in runs.items():
+        last = csv_rows(os.path.join(ROOT, "results", "runs", folder), run)[-1]
+        with open(os.path.join(ROOT, "results", f"{name}_eval.txt")) as f:
+            assert (
+                f.read()
+                == f"Average Reward over the Evaluation Step: {float(last['avg_reward']):.6f} (10 episodes)\n"
+            )
+        with open(os.path.join(ROOT, "results", f"{name}_video.txt")) as f:
+            gif = re.search(r"video (results/\S+\.gif)\)", f.read())[1]
+        assert os.path.exists(os.path.join(ROOT, gif)) and f"](../{gif})" in docs, gif
+
+
 def test_the_evaluation_worker_ignores_ctrl_c_from_its_start_and_reports_a_failure_with_its_traceback():
     import signal
 
