@@ -398,22 +398,23 @@ def env_table(env: str, runs: list[dict]) -> list[str]:
 
 
 def against_reference(env: str, runs: list[dict]) -> list[str]:
-    """Per budget: our mean final beside the same-hyperparameter reference's mean +- std, and which seeds
-    end below the reference's mean, so that an env below it says so where the table is read."""
+    """Per budget: our mean final beside the same-hyperparameter reference's mean and std (the spread of its
+    seeds), and which of our seeds end below that mean, so that an env below it says so under its table."""
     refs, parts = REFERENCES.get(env, {}).get("fujimoto", {}), []
     for b, label in BUDGETS.items():
         reached = [(r["seed"], s["final"]) for r, s in ((r, at_budget(r, b)) for r in runs) if s is not None]
         if b not in refs or not reached:
             continue
         (mean, std), ours = refs[b], float(np.mean([f for _, f in reached]))
-        below = [f"seed {k}" for k, f in reached if f < mean]
+        gap = round(abs(ours - mean), 2)
+        near = f"within its std ({std})" if gap <= std else f"more than its std ({std}) away"
+        below = ", ".join(f"seed {k}" for k, f in reached if f < mean) or "none"
+        seeds = f"{len(reached)} seed" + ("s" if len(reached) > 1 else "")
         parts.append(
-            f"at {label}, our final ({fmt_seeds(len(reached))}: {ours:.2f}) is {abs(ours - mean):.2f} "
-            f"{'above' if ours >= mean else 'below'} the reference's mean ({mean}), "
-            f"{'inside' if abs(ours - mean) <= std else 'outside'} its +- {std}; below its mean: "
-            + (", ".join(below) or "none")
+            f"At {label}, our final {ours:.2f} ({seeds}) is {gap:.2f} {'above' if ours >= mean else 'below'} the "
+            f"reference's mean {mean}, {near}; our seeds with a final below {mean}: {below}."
         )
-    return ["", "Against the reference: " + "; ".join(parts) + "."] if parts else []
+    return ["", "**Against the reference.** " + " ".join(parts)] if parts else []
 
 
 def suite_markdown(by_env: dict[str, list[dict]]) -> str:
@@ -430,8 +431,10 @@ def suite_markdown(by_env: dict[str, list[dict]]) -> str:
         'reproduces such a run bit for bit); "not recorded": a run whose record does not name its CPU. The',
         "reference row is not ours: the TD3 author's code run on pybullet by the georgesung/TD3 fork",
         "(10 seeds, mean +- sample std; how its protocol differs from ours is said below the tables).",
-        '"Against the reference", below a table: at each budget, our seeds\' mean final beside the',
-        "reference's mean and whether it lies inside its +- std, and the seeds that end below its mean.",
+        '"Against the reference", under a table: at each budget some seed has reached, the mean final of',
+        "our seeds that reached it (the mean row), how far above or below the reference's mean it is, whether",
+        "that gap is within the reference's std (the spread of its 10 seeds, not an error bar on its mean),",
+        "and which of our seeds end that budget below the reference's mean.",
     ]
     for env, runs in by_env.items():
         lines += ["", f"### {env}", "", *env_table(env, runs), *against_reference(env, runs)]

@@ -105,22 +105,23 @@ def test_plot_results_regenerates_the_committed_tables(tmp_path):
 
 def test_each_committed_agent_evaluation_is_its_runs_last_evaluation_and_each_gif_is_linked():
     """watch.py's outputs under results/: <name>_eval.txt is the run's final evaluation (its CSV's last row),
-    <name>_video.txt names a GIF that exists and that docs/results.md shows."""
+    <name>_video.txt names a GIF that exists; docs/results.md shows the GIF and quotes both numbers."""
     runs = {"ant_td3": ("td3_seed0", "TD3_AntBulletEnv-v0_0")}
     for name in os.listdir(os.path.join(ROOT, "results")):
-        if m := re.fullmatch(r"suite_(.+)_eval\.txt", name):
+        if m := re.fullmatch(r"suite_(.+)_(eval|video)\.txt", name):
             runs[f"suite_{m[1]}"] = (f"{m[1]}_td3_seed0", f"TD3_{m[1]}_0")
     docs = open(os.path.join(ROOT, "docs", "results.md")).read()
     for name, (folder, run) in runs.items():
-        last = csv_rows(os.path.join(ROOT, "results", "runs", folder), run)[-1]
+        last = float(csv_rows(os.path.join(ROOT, "results", "runs", folder), run)[-1]["avg_reward"])
         with open(os.path.join(ROOT, "results", f"{name}_eval.txt")) as f:
-            assert (
-                f.read()
-                == f"Average Reward over the Evaluation Step: {float(last['avg_reward']):.6f} (10 episodes)\n"
-            )
+            assert f.read() == f"Average Reward over the Evaluation Step: {last:.6f} (10 episodes)\n", name
         with open(os.path.join(ROOT, "results", f"{name}_video.txt")) as f:
-            gif = re.search(r"video (results/\S+\.gif)\)", f.read())[1]
-        assert os.path.exists(os.path.join(ROOT, gif)) and f"](../{gif})" in docs, gif
+            video = re.fullmatch(
+                r"Return of the rendered episode: (\S+) \(.*video (results/\S+\.gif)\)\n", f.read()
+            )
+        assert video, name
+        assert os.path.exists(os.path.join(ROOT, video[2])) and f"](../{video[2]})" in docs, video[2]
+        assert f"{last:.2f}" in docs and f"{float(video[1]):.2f}" in docs, name
 
 
 def test_the_evaluation_worker_ignores_ctrl_c_from_its_start_and_reports_a_failure_with_its_traceback():

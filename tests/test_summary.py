@@ -196,23 +196,45 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
     )  # one seed: its value alone
     hopper = text.split("### HopperBulletEnv-v0\n\n")[1].split("\n\n")[1].splitlines()[0]
     assert hopper == (
-        "Against the reference: at 5e5, our final (mean of 3 seeds: 1500.00) is 621.00 below the reference's "
-        "mean (2121), outside its +- 309; below its mean: seed 0, seed 1; at 1e6, our final (mean of 2 seeds: "
-        "1500.00) is 931.00 below the reference's mean (2431), outside its +- 249; below its mean: seed 0, seed 1."
+        "**Against the reference.** At 5e5, our final 1500.00 (3 seeds) is 621.00 below the reference's mean 2121, "
+        "more than its std (309) away; our seeds with a final below 2121: seed 0, seed 1. At 1e6, our final "
+        "1500.00 (2 seeds) is 931.00 below the reference's mean 2431, more than its std (249) away; our seeds "
+        "with a final below 2431: seed 0, seed 1."
     )
-    assert "Against" not in text.split("### Walker2DBulletEnv-v0")[1].split("###")[0]  # no seed at 5e5 yet
+    assert (
+        "Against" not in text.split("### Walker2DBulletEnv-v0")[1].split("###")[0]
+    )  # no seed at either budget
 
 
-def test_the_reading_against_the_reference_says_above_inside_and_which_seeds_are_below():
-    steps = np.arange(0, 1_000_001, 5000)
-    run = lambda seed, final: {"seed": seed, "final_step": 1_000_000, "steps": steps, "rewards": np.where(steps == 1_000_000, final, 0.0)}  # fmt: skip
+def test_the_reading_against_the_reference_says_above_within_and_which_seeds_are_below():
+    def run(seed, final, last=1_000_000):  # 0 everywhere but the last evaluation
+        steps = np.arange(0, last + 1, 5000)
+        return {
+            "seed": seed,
+            "final_step": last,
+            "steps": steps,
+            "rewards": np.where(steps == last, final, 0.0),
+        }
+
     env = "HalfCheetahBulletEnv-v0"  # reference: 1755 +- 592 at 5e5, 2165 +- 528 at 1e6
     assert plot_results.against_reference(env, [run(0, 2600.0), run(1, 2000.0)]) == [
         "",
-        "Against the reference: at 5e5, our final (mean of 2 seeds: 0.00) is 1755.00 below the reference's mean "
-        "(1755), outside its +- 592; below its mean: seed 0, seed 1; at 1e6, our final (mean of 2 seeds: "
-        "2300.00) is 135.00 above the reference's mean (2165), inside its +- 528; below its mean: seed 1.",
+        "**Against the reference.** At 5e5, our final 0.00 (2 seeds) is 1755.00 below the reference's mean 1755, "
+        "more than its std (592) away; our seeds with a final below 1755: seed 0, seed 1. At 1e6, our final "
+        "2300.00 (2 seeds) is 135.00 above the reference's mean 2165, within its std (528); our seeds with a "
+        "final below 2165: seed 1.",
     ]
+    steady = {
+        "seed": 3,
+        "final_step": 600_000,
+        "steps": np.arange(0, 600_001, 5000),
+        "rewards": np.full(121, 2347.0),
+    }
+    assert plot_results.against_reference(env, [steady]) == [
+        "",
+        "**Against the reference.** At 5e5, our final 2347.00 (1 seed) is 592.00 above the reference's mean 1755, "
+        "within its std (592); our seeds with a final below 1755: none.",
+    ]  # a gap of exactly one std is within it; no seed at 1e6: no sentence for it
     assert plot_results.against_reference("Pendulum-v1", [run(0, 1.0)]) == []  # no reference: no line
 
 
