@@ -6,7 +6,8 @@
 
 It reads `<out>/models/<policy>_<env>_<seed>_actor.pth` (or --load_model's file) and evaluates it exactly
 as td3_ant.py's evaluations do (td3_ant.evaluate: deterministic actor, a fresh env seeded seed + 100), so
-the average equals the run's evaluation of those weights. Bad input: one line on stderr, exit 2.
+on the run's CPU model the average equals the run's evaluation of those weights. Bad input: one line on
+stderr, exit 2.
 """
 
 import argparse
@@ -111,12 +112,13 @@ def main(argv: list[str] | None = None) -> int:
         avg = td3_ant.evaluate(flat, shapes, args.env, args.seed, args.eval_episodes, precision)
         print(f"Average Reward over the Evaluation Step: {avg:.6f} ({args.eval_episodes} episodes)")
         return 0
-    frames = []
+    frames, taken = [], []
 
     def draw(env, steps: int) -> bool:  # before each step: keep every Nth frame, stop at the limit
         if steps < args.video_steps and steps % args.video_every == 0:
             frames.append(env.render())
-        return steps >= args.video_steps
+        taken.append(steps < args.video_steps)  # True: the step is taken
+        return not taken[-1]
 
     ret = td3_ant.evaluate(flat, shapes, args.env, args.seed, 1, precision, on_step=draw)
     from PIL import Image
@@ -129,7 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:
         sys.stderr.write(f"watch.py: error: cannot write {args.video} ({e})\n")
         return 1
-    print(f"Return of the rendered episode: {ret:.6f} (at most {args.video_steps} steps, video {args.video})")
+    print(
+        f"Return of the rendered episode: {ret:.6f} over {sum(taken)} steps (at most {args.video_steps}, video {args.video})"
+    )
     return 0
 
 

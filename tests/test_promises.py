@@ -117,11 +117,13 @@ def test_each_committed_agent_evaluation_is_its_runs_last_evaluation_and_each_gi
             assert f.read() == f"Average Reward over the Evaluation Step: {last:.6f} (10 episodes)\n", name
         with open(os.path.join(ROOT, "results", f"{name}_video.txt")) as f:
             video = re.fullmatch(
-                r"Return of the rendered episode: (\S+) \(.*video (results/\S+\.gif)\)\n", f.read()
+                r"Return of the rendered episode: (\S+)( over \d+ steps)? \(.*video (results/\S+\.gif)\)\n",
+                f.read(),
             )
         assert video, name
-        assert os.path.exists(os.path.join(ROOT, video[2])) and f"](../{video[2]})" in docs, video[2]
+        assert os.path.exists(os.path.join(ROOT, video[3])) and f"](../{video[3]})" in docs, video[3]
         assert f"{last:.2f}" in docs and f"{float(video[1]):.2f}" in docs, name
+        assert video[2] is None or video[2].removeprefix(" over") in docs, name  # the steps it rendered
 
 
 def test_the_evaluation_worker_ignores_ctrl_c_from_its_start_and_reports_a_failure_with_its_traceback():

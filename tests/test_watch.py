@@ -2,6 +2,7 @@
 td3_ant.py --load_model starting a run from saved weights."""
 
 import os
+import re
 import subprocess
 import sys
 
@@ -45,7 +46,10 @@ def test_watch_renders_a_gif_of_one_episode(saved, tmp_path):
     gif = str(tmp_path / "ant.gif")
     r = watch("--out", saved, "--video", gif, "--video_steps", "12")
     assert r.returncode == 0, r.stderr
-    assert r.stdout.startswith("Return of the rendered episode:")
+    assert re.fullmatch(
+        rf"Return of the rendered episode: -?\d+\.\d{{6}} over 12 steps \(at most 12, video {re.escape(gif)}\)\n",
+        r.stdout,
+    ), r.stdout
     with Image.open(gif) as im:
         frames = [np.asarray(f.convert("RGB"), dtype=np.float32) for f in ImageSequence.Iterator(im)]
     for frame in frames:  # a rendered scene (floor, sky, ant), not a blank picture: many colours, contrast
