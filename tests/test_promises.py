@@ -126,6 +126,27 @@ def test_each_committed_agent_evaluation_is_its_runs_last_evaluation_and_each_gi
         assert video[2] is None or video[2].removeprefix(" over") in docs, name  # the steps it rendered
 
 
+def test_each_committed_suite_run_logs_table_1_at_1e6_steps():
+    """The suite's runs (<env>_td3_seed<k>): every config line of their logs is Table 1's TD3, fp32, at 1e6."""
+    import dataclasses
+
+    folders = [
+        f for f in os.listdir(os.path.join(ROOT, "results", "runs")) if re.fullmatch(r".+_td3_seed\d+", f)
+    ]
+    assert folders
+    for folder in folders:
+        env, seed = re.fullmatch(r"(.+)_td3_seed(\d+)", folder).groups()
+        assert env in plot_results.SUITE_ORDER, folder
+        with open(os.path.join(ROOT, "results", "runs", folder, "results", f"TD3_{env}_{seed}.log")) as f:
+            lines = [line for line in f if line.startswith("# env=")]
+        cfg = td3_ant.Config(env=env, seed=int(seed), max_timesteps=1_000_000, threads=1)
+        want = {k: str(v) for k, v in dataclasses.asdict(cfg).items() if k not in ("resume", "out")}
+        assert lines, folder
+        for line in lines:
+            got = dict(re.findall(r"(\w+)=(.*?)(?= \w+=|$)", line[2:].rstrip("\n")))
+            assert {k: got.get(k) for k in want} == want, folder
+
+
 def test_the_evaluation_worker_ignores_ctrl_c_from_its_start_and_reports_a_failure_with_its_traceback():
     import signal
 
