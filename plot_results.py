@@ -473,9 +473,11 @@ def readme_markdown(by_env: dict[str, list[dict]]) -> str:
         lines.append(f"| {env} | {ours_at(by_env.get(env, []), top)} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        f"td3_ant.py's column is the final evaluation at step {top:,}; the per-seed tables, at "
+        f"td3_ant.py's column is each seed's final evaluation at step {top:,}, averaged over the seeds that"
+        " reached it (one seed: its value, no +- std); the per-seed tables at "
         + " and ".join(BUDGETS.values())
-        + ", are in [docs/results.md](docs/results.md#the-bullet-locomotion-suite-at-1e6-steps). The other columns"
+        + f", with each run's best evaluation and the mean of its last {LAST} (less noisy than the final one), and"
+        " their reading are in [docs/results.md](docs/results.md#the-bullet-locomotion-suite-at-1e6-steps). The other columns"
         " are other people's published results, made with other code and protocols: "
         "[how each was made](docs/results.md#the-published-numbers-beside-ours-and-how-each-was-made).",
         "",

@@ -103,6 +103,12 @@ def test_plot_results_regenerates_the_committed_tables(tmp_path):
         assert (tmp_path / generated[path]).read_bytes() == data, path
 
 
+def said(path: str) -> str:
+    """A watch.py output file without its "# " lines (the command and the CPU it ran on)."""
+    with open(path) as f:
+        return "".join(line for line in f if not line.startswith("# "))
+
+
 def test_each_committed_agent_evaluation_is_its_runs_last_evaluation_and_each_gif_is_linked():
     """watch.py's outputs under results/: <name>_eval.txt is the run's final evaluation (its CSV's last row),
     <name>_video.txt names a GIF that exists; docs/results.md shows the GIF and quotes both numbers."""
@@ -113,13 +119,12 @@ def test_each_committed_agent_evaluation_is_its_runs_last_evaluation_and_each_gi
     docs = open(os.path.join(ROOT, "docs", "results.md")).read()
     for name, (folder, run) in runs.items():
         last = float(csv_rows(os.path.join(ROOT, "results", "runs", folder), run)[-1]["avg_reward"])
-        with open(os.path.join(ROOT, "results", f"{name}_eval.txt")) as f:
-            assert f.read() == f"Average Reward over the Evaluation Step: {last:.6f} (10 episodes)\n", name
-        with open(os.path.join(ROOT, "results", f"{name}_video.txt")) as f:
-            video = re.fullmatch(
-                r"Return of the rendered episode: (\S+)( over \d+ steps)? \(.*video (results/\S+\.gif)\)\n",
-                f.read(),
-            )
+        evaluation = said(os.path.join(ROOT, "results", f"{name}_eval.txt"))
+        assert evaluation == f"Average Reward over the Evaluation Step: {last:.6f} (10 episodes)\n", name
+        video = re.fullmatch(
+            r"Return of the rendered episode: (\S+)( over \d+ steps)? \(.*video (results/\S+\.gif)\)\n",
+            said(os.path.join(ROOT, "results", f"{name}_video.txt")),
+        )
         assert video, name
         assert os.path.exists(os.path.join(ROOT, video[3])) and f"](../{video[3]})" in docs, video[3]
         assert f"{last:.2f}" in docs and f"{float(video[1]):.2f}" in docs, name
