@@ -26,7 +26,7 @@ import sys
 
 import numpy as np
 
-from plumbing import read_record
+from plumbing import hms, read_record
 from sweep import VARIANTS
 
 PAPER = {"max": 2364.48, "max_step": 450323, "final": 2271.71, "after_random": 139.58}
@@ -378,21 +378,28 @@ def budget_cells(stats: dict | None) -> list[str]:
 def env_table(env: str, runs: list[dict]) -> list[str]:
     """One row per seed, their mean +- std at each budget (over the seeds that reached it), the reference."""
     columns = [f"{label}: {c}" for label in BUDGETS.values() for c in ("final", "max (step)", f"last {LAST}")]
-    out = ["| run | steps | CPU | " + " | ".join(columns) + " |", "|---" * (3 + len(columns)) + "|"]
+    out = [
+        "| run | steps | CPU | wall time | " + " | ".join(columns) + " |",
+        "|---" * (4 + len(columns)) + "|",
+    ]
     for r in runs:
         cells = [c for b in BUDGETS for c in budget_cells(at_budget(r, b))]
-        out.append(f"| seed {r['seed']} | {run_state(r)} | {fmt_machines(r)} | " + " | ".join(cells) + " |")
+        out.append(
+            f"| seed {r['seed']} | {run_state(r)} | {fmt_machines(r)} | {hms(r['wall'])} | "
+            + " | ".join(cells)
+            + " |"
+        )
     counts, cells = [], []
     for b, label in BUDGETS.items():
         reached = [s for s in (at_budget(r, b) for r in runs) if s is not None]
         counts.append(f"{label}: {fmt_seeds(len(reached))}")
         cells += [mean_std([s[k] for s in reached]) for k in ("final", "max", "last_mean")]
-    out.append(f"| mean +- std | {'; '.join(counts)} | - | " + " | ".join(cells) + " |")
+    out.append(f"| mean +- std | {'; '.join(counts)} | - | - | " + " | ".join(cells) + " |")
     fujimoto = REFERENCES.get(env, {}).get("fujimoto")
     if fujimoto:
         cells = [c for b in BUDGETS for c in (fmt_ref(fujimoto.get(b)), "-", "-")]
         out.append(
-            f"| reference, not ours: {REFERENCE_TITLES['fujimoto']} | - | - | " + " | ".join(cells) + " |"
+            f"| reference, not ours: {REFERENCE_TITLES['fujimoto']} | - | - | - | " + " | ".join(cells) + " |"
         )
     return out
 
@@ -428,8 +435,10 @@ def suite_markdown(by_env: dict[str, list[dict]]) -> str:
         'shows its steps so far and "-" at a budget it has not reached. CPU: the model the run ran on and',
         "the instructions torch used, from its run record's machines; a run continued on another CPU lists",
         "each with the step it ran from (float results can differ across CPUs, so no single machine",
-        'reproduces such a run bit for bit); "not recorded": a run whose record does not name its CPU. The',
-        "reference row is not ours: the TD3 author's code run on pybullet by the georgesung/TD3 fork",
+        'reproduces such a run bit for bit); "not recorded": a run whose record does not name its CPU. wall',
+        "time: the CSV's last wall_seconds, the run's own time summed over its stretches (h:mm:ss; what else",
+        "ran on the machine beside it is not recorded).",
+        "The reference row is not ours: the TD3 author's code run on pybullet by the georgesung/TD3 fork",
         "(10 seeds, mean +- sample std; how its protocol differs from ours is said below the tables).",
         '"Against the reference", under a table: at each budget some seed has reached, the mean final of',
         "our seeds that reached it (the mean row), how far above or below the reference's mean it is, whether",

@@ -173,26 +173,28 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
         "### HalfCheetahBulletEnv-v0", "### HopperBulletEnv-v0", "### Walker2DBulletEnv-v0", "### AntBulletEnv-v0"
     ]  # fmt: skip
     table = lambda env: text.split(f"### {env}\n\n")[1].split("\n\n")[0].split("<!--")[0].splitlines()
-    header = "| run | steps | CPU | 5e5: final | 5e5: max (step) | 5e5: last 10 | 1e6: final | 1e6: max (step) | 1e6: last 10 |"
-    reference = "| reference, not ours: TD3 author's code on pybullet (georgesung/TD3, 10 seeds) | - | - |"
+    header = "| run | steps | CPU | wall time | 5e5: final | 5e5: max (step) | 5e5: last 10 | 1e6: final | 1e6: max (step) | 1e6: last 10 |"
+    reference = (
+        "| reference, not ours: TD3 author's code on pybullet (georgesung/TD3, 10 seeds) | - | - | - |"
+    )
     assert table("HopperBulletEnv-v0") == [
         header,
-        "|---|---|---|---|---|---|---|---|---|",
-        "| seed 0 | 1,000,000 | CPU A | 500.00 | 500.00 (500,000) | 477.50 | 1000.00 | 1000.00 (1,000,000) | 977.50 |",
-        "| seed 1 | 1,000,000 | CPU A from step 0, CPU B from step 400,000 | 1000.00 | 5000.00 (300,000) | 955.00 | "
+        "|---|---|---|---|---|---|---|---|---|---|",
+        "| seed 0 | 1,000,000 | CPU A | 0:16:40 | 500.00 | 500.00 (500,000) | 477.50 | 1000.00 | 1000.00 (1,000,000) | 977.50 |",
+        "| seed 1 | 1,000,000 | CPU A from step 0, CPU B from step 400,000 | 0:16:40 | 1000.00 | 5000.00 (300,000) | 955.00 | "
         "2000.00 | 5000.00 (300,000) | 1955.00 |",
-        "| seed 2 | 600,000 of 1,000,000 steps, unfinished | not recorded | 3000.00 | 3000.00 (0) | 3000.00 | - | - | - |",
-        "| mean +- std | 5e5: mean of 3 seeds; 1e6: mean of 2 seeds | - | 1500.00 +- 1322.88 | 2833.33 +- 2254.62 | "
+        "| seed 2 | 600,000 of 1,000,000 steps, unfinished | not recorded | 0:10:00 | 3000.00 | 3000.00 (0) | 3000.00 | - | - | - |",
+        "| mean +- std | 5e5: mean of 3 seeds; 1e6: mean of 2 seeds | - | - | 1500.00 +- 1322.88 | 2833.33 +- 2254.62 | "
         "1477.50 +- 1339.97 | 1500.00 +- 707.11 | 3000.00 +- 2828.43 | 1466.25 +- 691.20 |",
         reference + " 2121 +- 309 | - | - | 2431 +- 249 | - | - |",
     ]  # the last 10 at 5e5 of seed 0: (455 + 460 + ... + 500) / 10; seed 2 is left out of the 1e6 mean
     assert table("Walker2DBulletEnv-v0")[2:] == [
-        "| seed 0 | 100,000 of 1,000,000 steps, unfinished | not recorded | - | - | - | - | - | - |",
-        "| mean +- std | 5e5: no seed yet; 1e6: no seed yet | - | - | - | - | - | - | - |",
+        "| seed 0 | 100,000 of 1,000,000 steps, unfinished | not recorded | 0:01:40 | - | - | - | - | - | - |",
+        "| mean +- std | 5e5: no seed yet; 1e6: no seed yet | - | - | - | - | - | - | - | - |",
         reference + " 1394 +- 459 | - | - | 1392 +- 643 | - | - |",
     ]
     assert table("HalfCheetahBulletEnv-v0")[3] == (
-        "| mean +- std | 5e5: 1 seed; 1e6: 1 seed | - | 500.50 | 500.50 | 478.00 | 1000.50 | 1000.50 | 978.00 |"
+        "| mean +- std | 5e5: 1 seed; 1e6: 1 seed | - | - | 500.50 | 500.50 | 478.00 | 1000.50 | 1000.50 | 978.00 |"
     )  # one seed: its value alone
     hopper = text.split("### HopperBulletEnv-v0\n\n")[1].split("\n\n")[1].splitlines()[0]
     assert hopper == (
