@@ -411,14 +411,7 @@ def watch_grid(todo: list[Job], args, argv: list[str], show) -> int:
                     next_print += 60
             show.flush()
         if stop:
-            open(stop_file, "w").close()
-            for ref in pending:  # one still queued (a busy cluster) would wait for a CPU: it is cancelled
-                if not read_attempts(refs[ref].out, sweep_id):  # (one starting now sees the stop file)
-                    ray.cancel(ref)
-            for ref in pending:
-                with contextlib.suppress(Exception):
-                    ray.get(ref)
-            os.unlink(stop_file)
+            stop_grid(pending, refs, stop_file, sweep_id)
             print(
                 f"stopped: every run checkpointed. Continue with: python sweep.py {' '.join(argv)}", file=show
             )
@@ -442,6 +435,28 @@ def watch_grid(todo: list[Job], args, argv: list[str], show) -> int:
         for s, handler in previous.items():
             signal.signal(s, handler)
         ray.shutdown()
+
+
+def stop_grid(pending: list, refs: dict, stop_file: str, sweep_id: str) -> None:
+    """The stop file tells each running run to checkpoint and stop; wait for them. A task waiting in Ray's
+    queue for a CPU (on a cluster that other work fills) would wait for one: it is cancelled, whether it
+    never ran or is the retry of an attempt that ended (its td3_ant.py died, or its node was lost). Safe: a
+    task checks the stop file after noting its attempt (wait_for_lock), and the attempts are read after the
+    stop file exists, so a task cancelled here never starts td3_ant.py."""
+    import ray
+
+    open(stop_file, "w").close()
+    cancelled = set()
+    while pending:
+        alive = {n["NodeID"] for n in ray.nodes() if n["Alive"]}
+        for ref in pending:
+            attempts = read_attempts(refs[ref].out, sweep_id)  # read after the stop file was written
+            ended = attempts and (attempts[-1].get("exit") is not None or attempts[-1]["node"] not in alive)
+            if ref not in cancelled and (not attempts or ended):
+                ray.cancel(ref)
+                cancelled.add(ref)
+        _, pending = ray.wait(pending, timeout=1.0, num_returns=len(pending))
+    os.unlink(stop_file)
 
 
 class Retries:

@@ -316,3 +316,53 @@ def test_a_stop_while_the_runs_wait_for_a_busy_cluster_ends_the_sweep_without_th
                 proc.wait()
     assert driver.returncode == 128 + signal.SIGTERM and "stopped: every run checkpointed" in stdout, stderr
     assert not os.path.exists(out / f"{ENV}_td3_seed0" / "results")  # it never started
+
+
+def test_a_stop_while_a_lost_nodes_retry_waits_for_a_busy_cluster_ends_the_sweep(direct, tmp_path):
+    """Another driver holds the head's one CPU; the grid's run goes to a second node, stops itself at step
+    600, and the node is lost: its retry waits in Ray's queue. SIGTERM then ends the sweep (the retry is
+    cancelled: it never starts), not once a CPU is free; the same command later continues the run."""
+    tmp, port, out, held = short_tmpdir(), free_port(), str(tmp_path / "runs"), tmp_path / "held"
+    home = tmp_path / "home"
+    home.mkdir()
+    blocker = driver = None
+    try:
+        generate_token(clean_env(tmp))
+        with ray_node(
+            tmp_path / "head.log", clean_env(tmp), "--head", "--port", str(port), "--num-cpus", "1"
+        ):
+            address = f"127.0.0.1:{port}"
+            with open(tmp_path / "blocker.log", "w") as log:
+                blocker = subprocess.Popen([sys.executable, "-c", BLOCKER, str(held), "1", address],
+                                           env=clean_env(tmp, RAY_AUTH_MODE="token"),
+                                           stdout=subprocess.DEVNULL, stderr=log)  # fmt: skip
+            wait_for(lambda: os.path.exists(f"{held}.0"), "the blocker holds the head's CPU")
+            token = open(os.path.join(tmp, "home", ".ray", "auth_token")).read().strip()
+            node_env = clean_env(tmp, HOME=str(home), RAY_AUTH_MODE="token", RAY_AUTH_TOKEN=token)
+            node_env["TD3_ANT_TEST_SIGNAL"] = "STOP@step:600"
+            with ray_node(tmp_path / "node.log", node_env, "--address", address, "--num-cpus", "1") as node:
+                command = grid(out, "--address", address, script=HOOKED)
+                driver = subprocess.Popen(command, cwd=ROOT, env=clean_env(tmp), stdout=subprocess.PIPE,
+                                          stderr=subprocess.PIPE, text=True)  # fmt: skip
+                pid, name = stopped_run(out, [f"{ENV}_td3_seed0"], driver)
+                lose_node(node, pid)
+                let_go(pid)
+                driver.send_signal(signal.SIGTERM)
+                stdout, stderr = driver.communicate(
+                    timeout=120
+                )  # a bound: without the cancel it waits an hour
+            blocker.kill()
+            blocker.wait()
+            again = sweep(command, clean_env(tmp))  # the head's CPU is free now
+    finally:
+        for proc in (driver, blocker):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        shutil.rmtree(tmp, ignore_errors=True)
+    assert driver.returncode == 128 + signal.SIGTERM and "stopped: every run checkpointed" in stdout, stderr
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert f"{name}: continues from its checkpoint" in again.stdout
+    log = open(os.path.join(out, name, "results", f"TD3_{ENV}_0.log")).read()
+    assert log.count("# resumed at step ") == 1 and resumed_at(log) == 400  # the cancelled retry never ran
+    assert grid_rewards(out, "td3") == direct("td3")
