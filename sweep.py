@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import fcntl
+import functools
 import json
 import os
 import signal
@@ -26,6 +27,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import uuid
 
 from plumbing import c_output_silenced, fds_to, hms, one_line, one_line_usage, read_record, signal_name
 
@@ -128,11 +130,10 @@ def run_task(flags: list[str], lock: str, stop_file: str, script: str, sweep_id:
 
     if os.path.exists(stop_file):  # the sweep was stopped before this task started
         return 0
-    out = flags[flags.index("--out") + 1]
+    out, attempt = flags[flags.index("--out") + 1], uuid.uuid4().hex[:12]
     os.makedirs(out, exist_ok=True)
-    note_attempt(
-        out, sweep_id, node=ray.get_runtime_context().get_node_id(), ip=ray.util.get_node_ip_address()
-    )
+    node = ray.get_runtime_context().get_node_id()
+    note_attempt(out, sweep_id, attempt=attempt, node=node, ip=ray.util.get_node_ip_address())
     if not wait_for_lock(lock, stop_file):
         return 0
     import td3_ant
@@ -143,18 +144,23 @@ def run_task(flags: list[str], lock: str, stop_file: str, script: str, sweep_id:
         proc = subprocess.Popen([sys.executable, script, *flags, *resume], stdout=subprocess.DEVNULL,
                                 stderr=err, preexec_fn=killed_with_parent())  # fmt: skip
         code, stopped = None, False
-        while code is None:
-            try:
-                code = proc.wait(timeout=1.0)
-            except subprocess.TimeoutExpired:
-                if os.path.exists(stop_file):
-                    proc.send_signal(signal.SIGTERM)
-                    code, stopped = proc.wait(), True
+        try:
+            while code is None:
+                try:
+                    code = proc.wait(timeout=1.0)
+                except subprocess.TimeoutExpired:
+                    if os.path.exists(stop_file):
+                        proc.send_signal(signal.SIGTERM)
+                        code, stopped = proc.wait(), True
+        except KeyboardInterrupt:  # ray.cancel of this task: the run stops as the stop file stops it
+            proc.send_signal(signal.SIGTERM)
+            proc.wait()
+            raise
         err.seek(0)
         said = (err.read().decode(errors="replace").strip().splitlines() or [""])[-1][:300]
     if code == 0 or (stopped and code in (130, 143)):
         return code
-    note_attempt(out, sweep_id, exit=code)
+    note_attempt(out, sweep_id, attempt=attempt, exit=code)
     raise (RunRefused if code in (2, 3) else RunDied)(f"td3_ant.py exited {code} in {out}: {said}")
 
 
@@ -204,8 +210,11 @@ def read_attempts(out: str, sweep_id: str) -> list[dict]:
                     continue
                 if "node" in record:
                     attempts.append(record)
-                elif attempts:
-                    attempts[-1]["exit"] = record.get("exit")
+                else:  # an exit: of the attempt it names (another may have started meanwhile)
+                    for a in reversed(attempts):
+                        if a.get("attempt") == record.get("attempt"):
+                            a["exit"] = record.get("exit")
+                            break
     return attempts
 
 
@@ -440,23 +449,31 @@ def watch_grid(todo: list[Job], args, argv: list[str], show) -> int:
 def stop_grid(pending: list, refs: dict, stop_file: str, sweep_id: str) -> None:
     """The stop file tells each running run to checkpoint and stop; wait for them. A task waiting in Ray's
     queue for a CPU (on a cluster that other work fills) would wait for one: it is cancelled, whether it
-    never ran or is the retry of an attempt that ended (its td3_ant.py died, or its node was lost). Safe: a
-    task checks the stop file after noting its attempt (wait_for_lock), and the attempts are read after the
-    stop file exists, so a task cancelled here never starts td3_ant.py."""
+    never ran or is the retry of an attempt that ended (its td3_ant.py died, or its node was lost). A task
+    checks the stop file after noting its attempt (wait_for_lock) and the attempts are read after the stop
+    file exists, so a task cancelled here has not started td3_ant.py (were it running, run_task would
+    SIGTERM it on the cancel). A retry after a Ray worker died on a live node looks like a running attempt:
+    it is waited for."""
     import ray
 
     open(stop_file, "w").close()
     cancelled = set()
     while pending:
-        alive = {n["NodeID"] for n in ray.nodes() if n["Alive"]}
+        alive = functools.cache(lambda: {n["NodeID"] for n in ray.nodes() if n["Alive"]})  # asked if needed
         for ref in pending:
-            attempts = read_attempts(refs[ref].out, sweep_id)  # read after the stop file was written
-            ended = attempts and (attempts[-1].get("exit") is not None or attempts[-1]["node"] not in alive)
-            if ref not in cancelled and (not attempts or ended):
+            if ref not in cancelled and waits_in_queue(read_attempts(refs[ref].out, sweep_id), alive):
                 ray.cancel(ref)
                 cancelled.add(ref)
         _, pending = ray.wait(pending, timeout=1.0, num_returns=len(pending))
     os.unlink(stop_file)
+
+
+def waits_in_queue(attempts: list[dict], alive) -> bool:
+    """Whether a pending task runs no td3_ant.py: it never started, or its last attempt ended (its
+    td3_ant.py died, or its node is not in alive(), the set of live nodes): a retry, queued or starting."""
+    if not attempts:
+        return True
+    return attempts[-1].get("exit") is not None or attempts[-1]["node"] not in alive()
 
 
 class Retries:

@@ -120,3 +120,30 @@ def test_sigterm_stops_every_run_with_a_checkpoint_and_prints_the_command_to_con
     assert f"Continue with: python sweep.py {' '.join(map(str, args))}" in stdout
     log = (out / "td3_seed0" / "results" / "TD3_AntBulletEnv-v0_0.log").read_text()
     assert "# stopped by SIGTERM at step 600;" in log
+
+
+def test_a_stop_cancels_only_the_tasks_that_run_no_td3_ant_py(tmp_path):
+    """sweep.waits_in_queue on the attempts file: a task that never started, or whose last attempt ended (its
+    td3_ant.py died, or its node is gone), runs nothing and may be cancelled; an exit belongs to the attempt
+    it names, not to a retry that started meanwhile."""
+    import sweep
+
+    out, no_nodes = str(tmp_path), lambda: set()
+    assert sweep.waits_in_queue(sweep.read_attempts(out, "s"), no_nodes)  # no attempt yet
+    sweep.note_attempt(out, "s", attempt="a1", node="n1", ip="10.0.0.1")
+    sweep.note_attempt(out, "other", attempt="b1", node="n1", ip="10.0.0.1")  # another sweep's: ignored
+    attempts = sweep.read_attempts(out, "s")
+    assert [a["attempt"] for a in attempts] == ["a1"]
+    assert not sweep.waits_in_queue(attempts, lambda: {"n1"})  # running on a live node
+    assert sweep.waits_in_queue(attempts, lambda: {"n2"})  # its node is gone: a retry
+    sweep.note_attempt(out, "s", attempt="a2", node="n2", ip="10.0.0.2")  # a retry, started before ...
+    sweep.note_attempt(out, "s", attempt="a1", exit=-9)  # ... the first attempt's exit was written
+    attempts = sweep.read_attempts(out, "s")
+    assert [a.get("exit") for a in attempts] == [-9, None]
+    assert not sweep.waits_in_queue(attempts, lambda: {"n1", "n2"})  # the retry runs
+    sweep.note_attempt(out, "s", attempt="a2", exit=1)
+
+    def never():
+        raise AssertionError("the live nodes were asked for, though the last attempt had ended")
+
+    assert sweep.waits_in_queue(sweep.read_attempts(out, "s"), never)
