@@ -40,14 +40,15 @@ BUDGETS = {500_000: "5e5", 1_000_000: "1e6"}  # the suite's tables at each: the 
 # Published TD3 results on the suite, the final evaluation at 1e6 steps, (mean, std) or (value, None):
 # - fujimoto: the TD3 author's code (sfujim/TD3) with its defaults, run on pybullet by the fork
 #   github.com/georgesung/TD3 (learning_curves/*.npy, 10 seeds: mean +- sample std), also at 5e5 steps;
+#   fujimoto_last10: the same seeds' mean of their last 10 evaluations (up to 1e6, and up to 5e5);
 # - sb3: the stable-baselines3 documentation's TD3 results (stable-baselines3.readthedocs.io, TD3 page:
 #   3 seeds, tuned hyperparameters; its +- is the standard error over the seeds);
 # - zoo: rl-baselines3-zoo's benchmark (github.com/DLR-RM/rl-baselines3-zoo, benchmark.md: 1 trained agent).
 REFERENCES = {
-    "AntBulletEnv-v0": {"fujimoto": {500_000: (1975, 597), 1_000_000: (2712, 222)}, "sb3": (3305, 43), "zoo": (3300, None)},
-    "HalfCheetahBulletEnv-v0": {"fujimoto": {500_000: (1755, 592), 1_000_000: (2165, 528)}, "sb3": (2774, 35), "zoo": (2822, None)},
-    "HopperBulletEnv-v0": {"fujimoto": {500_000: (2121, 309), 1_000_000: (2431, 249)}, "sb3": (2429, 126), "zoo": (2682, None)},
-    "Walker2DBulletEnv-v0": {"fujimoto": {500_000: (1394, 459), 1_000_000: (1392, 643)}, "sb3": (2063, 185), "zoo": (2214, None)},
+    "AntBulletEnv-v0": {"fujimoto": {500_000: (1975, 597), 1_000_000: (2712, 222)}, "fujimoto_last10": {500_000: (1838, 640), 1_000_000: (2704, 237)}, "sb3": (3305, 43), "zoo": (3300, None)},
+    "HalfCheetahBulletEnv-v0": {"fujimoto": {500_000: (1755, 592), 1_000_000: (2165, 528)}, "fujimoto_last10": {500_000: (1733, 581), 1_000_000: (2143, 543)}, "sb3": (2774, 35), "zoo": (2822, None)},
+    "HopperBulletEnv-v0": {"fujimoto": {500_000: (2121, 309), 1_000_000: (2431, 249)}, "fujimoto_last10": {500_000: (2126, 307), 1_000_000: (2348, 244)}, "sb3": (2429, 126), "zoo": (2682, None)},
+    "Walker2DBulletEnv-v0": {"fujimoto": {500_000: (1394, 459), 1_000_000: (1392, 643)}, "fujimoto_last10": {500_000: (1419, 363), 1_000_000: (1556, 409)}, "sb3": (2063, 185), "zoo": (2214, None)},
 }  # fmt: skip
 REFERENCE_TITLES = {
     "fujimoto": "TD3 author's code on pybullet (georgesung/TD3, 10 seeds)",
@@ -395,32 +396,44 @@ def env_table(env: str, runs: list[dict]) -> list[str]:
         counts.append(f"{label}: {fmt_seeds(len(reached))}")
         cells += [mean_std([s[k] for s in reached]) for k in ("final", "max", "last_mean")]
     out.append(f"| mean +- std | {'; '.join(counts)} | - | - | " + " | ".join(cells) + " |")
-    fujimoto = REFERENCES.get(env, {}).get("fujimoto")
+    fujimoto, last10 = (
+        REFERENCES.get(env, {}).get("fujimoto"),
+        REFERENCES.get(env, {}).get("fujimoto_last10", {}),
+    )
     if fujimoto:
-        cells = [c for b in BUDGETS for c in (fmt_ref(fujimoto.get(b)), "-", "-")]
+        cells = [c for b in BUDGETS for c in (fmt_ref(fujimoto.get(b)), "-", fmt_ref(last10.get(b)))]
         out.append(
             f"| reference, not ours: {REFERENCE_TITLES['fujimoto']} | - | - | - | " + " | ".join(cells) + " |"
         )
     return out
 
 
+def gap_to(ours: float, ref: tuple) -> str:
+    """How far `ours` lies from a reference's (mean, std): above or below, within its std or not."""
+    mean, std = ref
+    gap = round(abs(ours - mean), 2)
+    near = f"within its std ({std})" if gap <= std else f"more than its std ({std}) away"
+    return f"{gap:.2f} {'above' if ours >= mean else 'below'} the reference's mean {mean}, {near}"
+
+
 def against_reference(env: str, runs: list[dict]) -> list[str]:
-    """Per budget: our mean final beside the same-hyperparameter reference's mean and std (the spread of its
-    seeds), and which of our seeds end below that mean, so that an env below it says so under its table."""
-    refs, parts = REFERENCES.get(env, {}).get("fujimoto", {}), []
+    """Per budget: our mean final (and mean last 10) beside the same-hyperparameter reference's mean and std
+    (the spread of its seeds), and which of our seeds end below that mean, so that an env below it says so
+    under its table."""
+    refs = REFERENCES.get(env, {})
+    finals, lasts, parts = refs.get("fujimoto", {}), refs.get("fujimoto_last10", {}), []
     for b, label in BUDGETS.items():
-        reached = [(r["seed"], s["final"]) for r, s in ((r, at_budget(r, b)) for r in runs) if s is not None]
-        if b not in refs or not reached:
+        reached = [(r["seed"], s) for r, s in ((r, at_budget(r, b)) for r in runs) if s is not None]
+        if b not in finals or not reached:
             continue
-        (mean, std), ours = refs[b], float(np.mean([f for _, f in reached]))
-        gap = round(abs(ours - mean), 2)
-        near = f"within its std ({std})" if gap <= std else f"more than its std ({std}) away"
-        below = ", ".join(f"seed {k}" for k, f in reached if f < mean) or "none"
+        ours = float(np.mean([s["final"] for _, s in reached]))
+        below = ", ".join(f"seed {k}" for k, s in reached if s["final"] < finals[b][0]) or "none"
         seeds = f"{len(reached)} seed" + ("s" if len(reached) > 1 else "")
-        parts.append(
-            f"At {label}, our final {ours:.2f} ({seeds}) is {gap:.2f} {'above' if ours >= mean else 'below'} the "
-            f"reference's mean {mean}, {near}; our seeds with a final below {mean}: {below}."
-        )
+        text = f"At {label}, our final {ours:.2f} ({seeds}) is {gap_to(ours, finals[b])}"
+        if b in lasts:
+            last = float(np.mean([s["last_mean"] for _, s in reached]))
+            text += f"; our last {LAST} {last:.2f} is {gap_to(last, lasts[b])}"
+        parts.append(f"{text}; our seeds with a final below {finals[b][0]}: {below}.")
     return ["", "**Against the reference.** " + " ".join(parts)] if parts else []
 
 
@@ -439,11 +452,13 @@ def suite_markdown(by_env: dict[str, list[dict]]) -> str:
         "time: the CSV's last wall_seconds, the run's own time summed over its stretches (h:mm:ss; what else",
         "ran on the machine beside it is not recorded).",
         "The reference row is not ours: the TD3 author's code run on pybullet by the georgesung/TD3 fork",
-        "(10 seeds, mean +- sample std; how its protocol differs from ours is said below the tables).",
-        '"Against the reference", under a table: at each budget some seed has reached, the mean final of',
-        "our seeds that reached it (the mean row), how far above or below the reference's mean it is, whether",
-        "that gap is within the reference's std (the spread of its 10 seeds, not an error bar on its mean),",
-        "and which of our seeds end that budget below the reference's mean.",
+        "(10 seeds, mean +- sample std of the final evaluation and of the last 10, from its curves; how its",
+        "protocol differs from ours is said below the tables).",
+        '"Against the reference", under a table: at each budget some seed has reached, the mean final and',
+        "the mean last 10 of our seeds that reached it (the mean row), how far above or below the reference's",
+        "mean of the same statistic each is, whether that gap is within the reference's std (the spread of its",
+        "10 seeds, not an error bar on its mean), and which of our seeds end that budget below the reference's",
+        "mean final.",
     ]
     for env, runs in by_env.items():
         lines += ["", f"### {env}", "", *env_table(env, runs), *against_reference(env, runs)]
@@ -570,22 +585,29 @@ def replace_between_markers(path: str, text: str, start: str = MARK_START, end: 
 def print_references(folder: str) -> int:
     """The georgesung/TD3 column from its curves (TD3_<env>_<seed>.npy, seeds 0-9: an evaluation at step 0,
     one at the first episode end after every 5e3 steps, one at the end): mean +- sample std over seeds of the
-    final evaluation and of the one near 5e5, each beside the value REFERENCES quotes."""
-    print("env | seeds | final: mean +- std (quoted) | near 5e5: mean +- std (quoted) | lowest final (seed)")
+    final evaluation, of the one near 5e5, and of the mean of the last 10 up to each, beside REFERENCES'."""
+    print(
+        f"env | seeds | final: mean +- std (quoted) | last {LAST}: mean +- std (quoted) | near 5e5: mean +- std"
+        f" (quoted) | last {LAST} to 5e5: mean +- std (quoted) | lowest final (seed)"
+    )
     for env in SUITE_ORDER:
         paths = [os.path.join(folder, f"TD3_{env}_{seed}.npy") for seed in range(10)]
         if not all(os.path.exists(p) for p in paths):
             sys.stderr.write(f"plot_results.py: error: {folder} lacks TD3_{env}_<0-9>.npy\n")
             return 2
         curves = [np.load(p) for p in paths]
-        quoted = REFERENCES[env]["fujimoto"]
         cells = []
-        for budget, index in ((1_000_000, -1), (500_000, 500_000 // 5000)):
-            v = np.array([c[index] for c in curves])
-            cells.append(f"{v.mean():.0f} +- {v.std(ddof=1):.0f} ({fmt_ref(quoted[budget])})")
+        for budget, index in ((1_000_000, len(curves[0]) - 1), (500_000, 500_000 // 5000)):
+            at = [c[index] for c in curves]
+            last = [c[index + 1 - LAST : index + 1].mean() for c in curves]  # the last 10 up to that one
+            for key, values in (("fujimoto", at), ("fujimoto_last10", last)):
+                v = np.array(values)
+                cells.append(
+                    f"{v.mean():.0f} +- {v.std(ddof=1):.0f} ({fmt_ref(REFERENCES[env][key][budget])})"
+                )
         finals = [c[-1] for c in curves]
         low = int(np.argmin(finals))
-        print(f"{env} | {len(curves)} | {cells[0]} | {cells[1]} | {finals[low]:.1f} ({low})")
+        print(f"{env} | {len(curves)} | {' | '.join(cells)} | {finals[low]:.1f} ({low})")
     return 0
 
 

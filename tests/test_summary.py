@@ -186,12 +186,12 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
         "| seed 2 | 600,000 of 1,000,000 steps, unfinished | not recorded | 0:10:00 | 3000.00 | 3000.00 (0) | 3000.00 | - | - | - |",
         "| mean +- std | 5e5: mean of 3 seeds; 1e6: mean of 2 seeds | - | - | 1500.00 +- 1322.88 | 2833.33 +- 2254.62 | "
         "1477.50 +- 1339.97 | 1500.00 +- 707.11 | 3000.00 +- 2828.43 | 1466.25 +- 691.20 |",
-        reference + " 2121 +- 309 | - | - | 2431 +- 249 | - | - |",
+        reference + " 2121 +- 309 | - | 2126 +- 307 | 2431 +- 249 | - | 2348 +- 244 |",
     ]  # the last 10 at 5e5 of seed 0: (455 + 460 + ... + 500) / 10; seed 2 is left out of the 1e6 mean
     assert table("Walker2DBulletEnv-v0")[2:] == [
         "| seed 0 | 100,000 of 1,000,000 steps, unfinished | not recorded | 0:01:40 | - | - | - | - | - | - |",
         "| mean +- std | 5e5: no seed yet; 1e6: no seed yet | - | - | - | - | - | - | - | - |",
-        reference + " 1394 +- 459 | - | - | 1392 +- 643 | - | - |",
+        reference + " 1394 +- 459 | - | 1419 +- 363 | 1392 +- 643 | - | 1556 +- 409 |",
     ]
     assert table("HalfCheetahBulletEnv-v0")[3] == (
         "| mean +- std | 5e5: 1 seed; 1e6: 1 seed | - | - | 500.50 | 500.50 | 478.00 | 1000.50 | 1000.50 | 978.00 |"
@@ -199,9 +199,11 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
     hopper = text.split("### HopperBulletEnv-v0\n\n")[1].split("\n\n")[1].splitlines()[0]
     assert hopper == (
         "**Against the reference.** At 5e5, our final 1500.00 (3 seeds) is 621.00 below the reference's mean 2121, "
-        "more than its std (309) away; our seeds with a final below 2121: seed 0, seed 1. At 1e6, our final "
-        "1500.00 (2 seeds) is 931.00 below the reference's mean 2431, more than its std (249) away; our seeds "
-        "with a final below 2431: seed 0, seed 1."
+        "more than its std (309) away; our last 10 1477.50 is 648.50 below the reference's mean 2126, more than "
+        "its std (307) away; our seeds with a final below 2121: seed 0, seed 1. At 1e6, our final 1500.00 (2 "
+        "seeds) is 931.00 below the reference's mean 2431, more than its std (249) away; our last 10 1466.25 is "
+        "881.75 below the reference's mean 2348, more than its std (244) away; our seeds with a final below "
+        "2431: seed 0, seed 1."
     )
     assert (
         "Against" not in text.split("### Walker2DBulletEnv-v0")[1].split("###")[0]
@@ -222,9 +224,10 @@ def test_the_reading_against_the_reference_says_above_within_and_which_seeds_are
     assert plot_results.against_reference(env, [run(0, 2600.0), run(1, 2000.0)]) == [
         "",
         "**Against the reference.** At 5e5, our final 0.00 (2 seeds) is 1755.00 below the reference's mean 1755, "
-        "more than its std (592) away; our seeds with a final below 1755: seed 0, seed 1. At 1e6, our final "
-        "2300.00 (2 seeds) is 135.00 above the reference's mean 2165, within its std (528); our seeds with a "
-        "final below 2165: seed 1.",
+        "more than its std (592) away; our last 10 0.00 is 1733.00 below the reference's mean 1733, more than its "
+        "std (581) away; our seeds with a final below 1755: seed 0, seed 1. At 1e6, our final 2300.00 (2 seeds) "
+        "is 135.00 above the reference's mean 2165, within its std (528); our last 10 230.00 is 1913.00 below the "
+        "reference's mean 2143, more than its std (543) away; our seeds with a final below 2165: seed 1.",
     ]
     steady = {
         "seed": 3,
@@ -235,7 +238,8 @@ def test_the_reading_against_the_reference_says_above_within_and_which_seeds_are
     assert plot_results.against_reference(env, [steady]) == [
         "",
         "**Against the reference.** At 5e5, our final 2347.00 (1 seed) is 592.00 above the reference's mean 1755, "
-        "within its std (592); our seeds with a final below 1755: none.",
+        "within its std (592); our last 10 2347.00 is 614.00 above the reference's mean 1733, more than its std "
+        "(581) away; our seeds with a final below 1755: none.",
     ]  # a gap of exactly one std is within it; no seed at 1e6: no sentence for it
     assert plot_results.against_reference("Pendulum-v1", [run(0, 1.0)]) == []  # no reference: no line
 
@@ -305,7 +309,8 @@ def test_suite_runs_leave_the_ant_outputs_alone_and_every_output_is_reproducible
 
 
 def test_the_georgesung_reference_is_recomputed_from_its_curves(tmp_path, capsys):
-    """Ten curves per env of 201 evaluations; seed k ends at 100 * k and reads 10 * k near 5e5."""
+    """Ten curves per env of 201 evaluations, 0 but two: seed k ends at 100 * k and reads 10 * k near 5e5 (so
+    its last 10 average 10 * k and k)."""
     for env in plot_results.SUITE_ORDER:
         for seed in range(10):
             curve = np.zeros(201)
@@ -315,7 +320,8 @@ def test_the_georgesung_reference_is_recomputed_from_its_curves(tmp_path, capsys
     lines = capsys.readouterr().out.splitlines()
     assert (
         lines[1]
-        == "HalfCheetahBulletEnv-v0 | 10 | 450 +- 303 (2165 +- 528) | 45 +- 30 (1755 +- 592) | 0.0 (0)"
+        == "HalfCheetahBulletEnv-v0 | 10 | 450 +- 303 (2165 +- 528) | 45 +- 30 (2143 +- 543) | 45 +- 30 (1755 +- 592)"
+        " | 4 +- 3 (1733 +- 581) | 0.0 (0)"
     )
     assert len(lines) == 5 and lines[4].startswith("AntBulletEnv-v0 | 10 | 450 +- 303 (2712 +- 222)")
     os.unlink(tmp_path / "TD3_AntBulletEnv-v0_9.npy")
