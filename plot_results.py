@@ -321,6 +321,15 @@ def at_budget(run: dict, budget: int) -> dict | None:
     }
 
 
+def reached(runs: list[dict], budget: int) -> list[tuple[dict, dict]]:
+    """(run, its statistics at `budget`) of each run that has reached the budget."""
+    return [(r, s) for r, s in ((r, at_budget(r, budget)) for r in runs) if s is not None]
+
+
+def n_seeds(n: int) -> str:
+    return f"{n} seed" + ("s" if n > 1 else "")
+
+
 def mean_std(values: list[float]) -> str:
     """Mean +- sample std; one value alone; none: "-"."""
     if not values:
@@ -392,14 +401,12 @@ def env_table(env: str, runs: list[dict]) -> list[str]:
         )
     counts, cells = [], []
     for b, label in BUDGETS.items():
-        reached = [s for s in (at_budget(r, b) for r in runs) if s is not None]
-        counts.append(f"{label}: {fmt_seeds(len(reached))}")
-        cells += [mean_std([s[k] for s in reached]) for k in ("final", "max", "last_mean")]
+        stats = [s for _, s in reached(runs, b)]
+        counts.append(f"{label}: {fmt_seeds(len(stats))}")
+        cells += [mean_std([s[k] for s in stats]) for k in ("final", "max", "last_mean")]
     out.append(f"| mean +- std | {'; '.join(counts)} | - | - | " + " | ".join(cells) + " |")
-    fujimoto, last10 = (
-        REFERENCES.get(env, {}).get("fujimoto"),
-        REFERENCES.get(env, {}).get("fujimoto_last10", {}),
-    )
+    refs = REFERENCES.get(env, {})
+    fujimoto, last10 = refs.get("fujimoto"), refs.get("fujimoto_last10", {})
     if fujimoto:
         cells = [c for b in BUDGETS for c in (fmt_ref(fujimoto.get(b)), "-", fmt_ref(last10.get(b)))]
         out.append(
@@ -423,15 +430,14 @@ def against_reference(env: str, runs: list[dict]) -> list[str]:
     refs = REFERENCES.get(env, {})
     finals, lasts, parts = refs.get("fujimoto", {}), refs.get("fujimoto_last10", {}), []
     for b, label in BUDGETS.items():
-        reached = [(r["seed"], s) for r, s in ((r, at_budget(r, b)) for r in runs) if s is not None]
-        if b not in finals or not reached:
+        these = reached(runs, b)
+        if b not in finals or not these:
             continue
-        ours = float(np.mean([s["final"] for _, s in reached]))
-        below = ", ".join(f"seed {k}" for k, s in reached if s["final"] < finals[b][0]) or "none"
-        seeds = f"{len(reached)} seed" + ("s" if len(reached) > 1 else "")
-        text = f"At {label}, our final {ours:.2f} ({seeds}) is {gap_to(ours, finals[b])}"
+        ours = float(np.mean([s["final"] for _, s in these]))
+        below = ", ".join(f"seed {r['seed']}" for r, s in these if s["final"] < finals[b][0]) or "none"
+        text = f"At {label}, our final {ours:.2f} ({n_seeds(len(these))}) is {gap_to(ours, finals[b])}"
         if b in lasts:
-            last = float(np.mean([s["last_mean"] for _, s in reached]))
+            last = float(np.mean([s["last_mean"] for _, s in these]))
             text += f"; our last {LAST} {last:.2f} is {gap_to(last, lasts[b])}"
         parts.append(f"{text}; our seeds with a final below {finals[b][0]}: {below}.")
     return ["", "**Against the reference.** " + " ".join(parts)] if parts else []
@@ -467,15 +473,16 @@ def suite_markdown(by_env: dict[str, list[dict]]) -> str:
 
 def ours_at(runs: list[dict], budget: int) -> str:
     """The README's cell: the final evaluation at `budget`, mean +- std over the seeds that reached it."""
-    finals = [s["final"] for s in (at_budget(r, budget) for r in runs) if s is not None]
+    finals = [s["final"] for _, s in reached(runs, budget)]
     running = sum(not r["done"] for r in runs)
     if not finals:
         steps = max((r["final_step"] for r in runs), default=None)
         if steps is None:
             return "not run yet"
         return f"unfinished ({steps:,} steps)" if running else f"finished at {steps:,} steps"
-    seeds = f"{len(finals)} seed" + ("s" if len(finals) > 1 else "")
-    return f"{mean_std(finals)} ({seeds}" + (f", {running} unfinished" if running else "") + ")"
+    return (
+        f"{mean_std(finals)} ({n_seeds(len(finals))}" + (f", {running} unfinished" if running else "") + ")"
+    )
 
 
 def readme_markdown(by_env: dict[str, list[dict]]) -> str:

@@ -112,13 +112,16 @@ def main(argv: list[str] | None = None) -> int:
         avg = td3_ant.evaluate(flat, shapes, args.env, args.seed, args.eval_episodes, precision)
         print(f"Average Reward over the Evaluation Step: {avg:.6f} ({args.eval_episodes} episodes)")
         return 0
-    frames, taken = [], []
+    frames, taken = [], 0
 
     def draw(env, steps: int) -> bool:  # before each step: keep every Nth frame, stop at the limit
-        if steps < args.video_steps and steps % args.video_every == 0:
+        nonlocal taken
+        if steps >= args.video_steps:
+            return True
+        if steps % args.video_every == 0:
             frames.append(env.render())
-        taken.append(steps < args.video_steps)  # True: the step is taken
-        return not taken[-1]
+        taken += 1  # the step is taken
+        return False
 
     ret = td3_ant.evaluate(flat, shapes, args.env, args.seed, 1, precision, on_step=draw)
     from PIL import Image
@@ -132,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"watch.py: error: cannot write {args.video} ({e})\n")
         return 1
     print(
-        f"Return of the rendered episode: {ret:.6f} over {sum(taken)} steps (at most {args.video_steps}, video {args.video})"
+        f"Return of the rendered episode: {ret:.6f} over {taken} steps (at most {args.video_steps}, video {args.video})"
     )
     return 0
 

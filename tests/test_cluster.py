@@ -348,9 +348,8 @@ def test_a_stop_while_a_lost_nodes_retry_waits_for_a_busy_cluster_ends_the_sweep
                 lose_node(node, pid)
                 let_go(pid)
                 driver.send_signal(signal.SIGTERM)
-                stdout, stderr = driver.communicate(
-                    timeout=120
-                )  # a bound: without the cancel it waits an hour
+                # a bound: without the cancel it waits an hour
+                stdout, stderr = driver.communicate(timeout=120)
             blocker.kill()
             blocker.wait()
             again = sweep(command, clean_env(tmp))  # the head's CPU is free now
