@@ -518,18 +518,20 @@ def readme_markdown(by_env: dict[str, list[dict]]) -> str:
 
 
 def draw_env(ax, env: str, runs: list[dict]) -> None:
-    """One environment's panel: each seed faint, their mean and +-std band, the reference's final value."""
+    """One environment's panel: each seed faint, the mean and +-std band of the finished ones (as in the
+    tables; a run still going would cut the mean at its last step), the reference's final value."""
     faint = {"color": "C0", "linewidth": 0.6, "alpha": 0.3}
     for i, r in enumerate(runs):  # one legend entry for them all ("_" is left out of it)
         ax.plot(r["steps"], r["rewards"], **faint, label="each seed" if i == 0 else "_")
-    draw_group(ax, runs, "C0", "TD3")
+    draw_group(ax, counted(runs), "C0", "TD3")
     top = max(BUDGETS)
     ref = REFERENCES.get(env, {}).get("fujimoto", {}).get(top)
     if ref:
         label = f"TD3 author's code (georgesung/TD3): {ref[0]} at {BUDGETS[top]}"
         ax.axhline(ref[0], color="gray", linestyle="--", linewidth=1, label=label)
     ax.set_xlim(0, max(r["target"] for r in runs))
-    ax.set_title(f"{env} ({len(runs)} seed{'s' if len(runs) > 1 else ''})", fontsize=10)
+    going = sum(not r["done"] for r in runs)
+    ax.set_title(f"{env} ({n_seeds(len(runs))}" + (f", {going} unfinished)" if going else ")"), fontsize=10)
     ax.set_xlabel("environment steps")
     ax.set_ylabel("average evaluation reward")
     ax.legend(loc="lower right", fontsize=7)  # the curves rise: that corner stays empty

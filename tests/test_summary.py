@@ -327,3 +327,26 @@ def test_the_georgesung_reference_is_recomputed_from_its_curves(tmp_path, capsys
     os.unlink(tmp_path / "TD3_AntBulletEnv-v0_9.npy")
     assert plot_results.main(["--references", str(tmp_path)]) == 2
     assert "lacks TD3_AntBulletEnv-v0_<0-9>.npy" in capsys.readouterr().err
+
+
+def test_the_suite_panel_averages_the_finished_seeds_and_draws_every_seed():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def run(seed, last, reward):
+        steps = np.arange(0, last + 1, 5000)
+        return {"seed": seed, "steps": steps, "rewards": np.full(len(steps), reward), "target": 1_000_000,
+                "done": last == 1_000_000}  # fmt: skip
+
+    fig, ax = plt.subplots()
+    runs = [run(0, 1_000_000, 10.0), run(1, 1_000_000, 30.0), run(2, 50_000, 500.0)]
+    plot_results.draw_env(ax, "HopperBulletEnv-v0", runs)
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    mean = lines["TD3: mean of 2 seeds"]
+    assert len(mean.get_xdata()) == 201  # not cut at the unfinished seed's last step
+    assert set(mean.get_ydata()) == {20.0}  # seed 2 is left out of the mean
+    assert len(ax.get_lines()) == 3 + 1 + 1  # every seed faint, the mean, the reference
+    assert ax.get_title() == "HopperBulletEnv-v0 (3 seeds, 1 unfinished)"
+    plt.close(fig)
