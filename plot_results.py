@@ -549,7 +549,9 @@ def plot_suite(by_env: dict[str, list[dict]], path: str) -> None:
             draw_env(ax, env, by_env[env])
         else:
             ax.axis("off")
-    fig.suptitle("TD3 (td3_ant.py) on the Bullet locomotion suite: each seed, mean and +-std band over seeds")
+    fig.suptitle(
+        "TD3 (td3_ant.py) on the Bullet locomotion suite: each seed, mean and +-std band over the finished ones"
+    )
     save(plt, fig, path)
 
 
