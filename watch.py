@@ -19,8 +19,6 @@ import torch
 import td3_ant
 from plumbing import one_line, one_line_usage, read_record
 
-STEP_MS = 16.5  # a step of pybullet's locomotion envs: every 3rd frame at 50 ms plays in real time
-
 
 class BadInput(Exception):
     pass
@@ -98,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         for flag in ("eval_episodes", "video_steps"):
             if getattr(args, flag) < 1:
                 raise BadInput(f"--{flag} must be positive, got {getattr(args, flag)}")
-        if not 1 <= args.video_every <= 100:  # 100 steps: 1.65 s a frame
+        if not 1 <= args.video_every <= 100:
             raise BadInput(f"--video_every must be 1 to 100, got {args.video_every}")
         obs_dim, act_dim, _, _ = td3_ant.env_dims(args.env)
         actor = (args.load_model.removesuffix("_actor.pth") or paths.model_prefix) + "_actor.pth"
@@ -112,10 +110,11 @@ def main(argv: list[str] | None = None) -> int:
         avg = td3_ant.evaluate(flat, shapes, args.env, args.seed, args.eval_episodes, precision)
         print(f"Average Reward over the Evaluation Step: {avg:.6f} ({args.eval_episodes} episodes)")
         return 0
-    frames, taken = [], 0
+    frames, taken, step_ms = [], 0, 0.0
 
     def draw(env, steps: int) -> bool:  # before each step: keep every Nth frame, stop at the limit
-        nonlocal taken
+        nonlocal taken, step_ms
+        step_ms = 1000 / env.metadata.get("render_fps", 60)  # the env's pace: the GIF plays in real time
         if steps >= args.video_steps:
             return True
         if steps % args.video_every == 0:
@@ -127,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     from PIL import Image
 
     first, *rest = (Image.fromarray(f) for f in frames)
-    shown = round(args.video_every * STEP_MS, -1)  # ms per frame: GIFs count in hundredths of a second
+    shown = round(args.video_every * step_ms, -1)  # ms per frame: GIFs count in hundredths of a second
     gif = dict(format="GIF", save_all=True, append_images=rest, duration=shown, loop=0)
     try:
         td3_ant.atomic_write(args.video, lambda f: first.save(f, **gif))
