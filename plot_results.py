@@ -489,7 +489,7 @@ def readme_markdown(by_env: dict[str, list[dict]]) -> str:
     """README.md's suite table: ours at 1e6 beside the published references, and the figure."""
     top = max(BUDGETS)
     lines = [
-        f"| env | td3_ant.py, final at {BUDGETS[top]} (mean +- std over N seeds) | "
+        f"| env | td3_ant.py, final at {BUDGETS[top]} (mean +- sample std over N seeds) | "
         + " | ".join(REFERENCE_TITLES.values())
         + " |",
         "|---" * (2 + len(REFERENCE_TITLES)) + "|",
@@ -514,7 +514,25 @@ def readme_markdown(by_env: dict[str, list[dict]]) -> str:
         "",
         "![TD3 on the Bullet locomotion suite: evaluation average over steps, per environment](results/suite.png)",
     ]
+    lasts = last10_beside_reference(by_env, top)
+    if lasts:
+        lines[-2:-2] = [
+            "",
+            f"The mean of each seed's last {LAST} evaluations up to step {top:,}, less exposed than the final one"
+            f" to a single evaluation's fall, beside the same statistic of georgesung/TD3's seeds: {lasts}.",
+        ]
     return "\n".join(lines) + "\n"
+
+
+def last10_beside_reference(by_env: dict[str, list[dict]], budget: int) -> str:
+    """Per env with a finished seed: our mean +- std of the last 10 at `budget`, georgesung/TD3's."""
+    parts = []
+    for env in ordered(set(by_env), SUITE_ORDER):
+        lasts = [s["last_mean"] for _, s in reached(by_env[env], budget)]
+        ref = REFERENCES.get(env, {}).get("fujimoto_last10", {}).get(budget)
+        if lasts and ref:
+            parts.append(f"{env} {mean_std(lasts)} ({n_seeds(len(lasts))}; georgesung/TD3 {fmt_ref(ref)})")
+    return "; ".join(parts)
 
 
 def draw_env(ax, env: str, runs: list[dict]) -> None:

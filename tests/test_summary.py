@@ -264,7 +264,7 @@ def test_the_readme_block_and_the_suite_figure_come_with_suite_runs_only(tmp_pat
         "rest",
     ]
     assert lines[2:8] == [
-        "| env | td3_ant.py, final at 1e6 (mean +- std over N seeds) | TD3 author's code on pybullet "
+        "| env | td3_ant.py, final at 1e6 (mean +- sample std over N seeds) | TD3 author's code on pybullet "
         "(georgesung/TD3, 10 seeds) | stable-baselines3 docs (3 seeds, tuned; +- is the standard error) | "
         "rl-baselines3-zoo (1 agent) |",
         "|---|---|---|---|---|",
@@ -274,6 +274,12 @@ def test_the_readme_block_and_the_suite_figure_come_with_suite_runs_only(tmp_pat
         "| AntBulletEnv-v0 | 7.00 (1 seed) | 2712 +- 222 | 3305 +- 43 | 3300 |",
     ]
     assert lines[-3].startswith("![") and lines[-3].endswith("](results/suite.png)")
+    assert lines[-5] == (  # the last 10 up to 1e6: (955,000 + ... + 1,000,000) / 10 / 1000 = 977.5 on Hopper
+        "The mean of each seed's last 10 evaluations up to step 1,000,000, less exposed than the final one to a "
+        "single evaluation's fall, beside the same statistic of georgesung/TD3's seeds: HalfCheetahBulletEnv-v0 "
+        "978.00 (1 seed; georgesung/TD3 2143 +- 543); HopperBulletEnv-v0 1466.25 +- 691.20 (2 seeds; "
+        "georgesung/TD3 2348 +- 244); AntBulletEnv-v0 7.00 (1 seed; georgesung/TD3 2704 +- 237)."
+    )  # Walker2D has no seed at 1e6: not named
     assert "| AntBulletEnv-v0 | not run yet | 2712 +- 222 |" in plot_results.readme_markdown({})
     from PIL import Image
 
