@@ -385,8 +385,18 @@ def budget_cells(stats: dict | None) -> list[str]:
     ]
 
 
-def env_table(env: str, runs: list[dict]) -> list[str]:
-    """One row per seed, their mean +- std at each budget (over the seeds that reached it), the reference."""
+def suite_seeds(by_env: dict[str, list[dict]]) -> list[int]:
+    """The seeds any environment of the suite has run: one without a folder is one not started yet."""
+    return sorted({r["seed"] for runs in by_env.values() for r in runs})
+
+
+def not_started(runs: list[dict], seeds: list[int]) -> list[int]:
+    return sorted(set(seeds) - {r["seed"] for r in runs})
+
+
+def env_table(env: str, runs: list[dict], seeds: list[int] = ()) -> list[str]:
+    """One row per seed (one of `seeds` without a run: not started), their mean +- std at each budget (over
+    the seeds that reached it), the reference."""
     columns = [f"{label}: {c}" for label in BUDGETS.values() for c in ("final", "max (step)", f"last {LAST}")]
     out = [
         "| run | steps | CPU | wall time | " + " | ".join(columns) + " |",
@@ -399,6 +409,10 @@ def env_table(env: str, runs: list[dict]) -> list[str]:
             + " | ".join(cells)
             + " |"
         )
+    out += [
+        f"| seed {k} | not started | - | - | " + " | ".join(["-"] * len(columns)) + " |"
+        for k in not_started(runs, seeds)
+    ]
     counts, cells = [], []
     for b, label in BUDGETS.items():
         stats = [s for _, s in reached(runs, b)]
@@ -446,12 +460,14 @@ def against_reference(env: str, runs: list[dict]) -> list[str]:
 def suite_markdown(by_env: dict[str, list[dict]]) -> str:
     """docs/results.md's suite tables: per environment, each seed and the mean at 5e5 and at 1e6 steps."""
     (low, low_label), (high, high_label) = list(BUDGETS.items())[:2]
+    seeds = suite_seeds(by_env)
     lines = [
         f'The "{low_label}:" columns use each run\'s evaluations up to step {low:,} (its CSV cut there),',
         f'the "{high_label}:" columns its evaluations up to step {high:,}. final: the last evaluation;',
         f"max: the best one (at its step); last {LAST}: the mean of the last {LAST} evaluations. mean +- std",
         "is over the seeds that reached that budget (sample std; one seed: its value). An unfinished run",
-        'shows its steps so far and "-" at a budget it has not reached. CPU: the model the run ran on and',
+        'shows its steps so far and "-" at a budget it has not reached; "not started": a seed that another',
+        "environment has run and this one has not begun. CPU: the model the run ran on and",
         "the instructions torch used, from its run record's machines; a run continued on another CPU lists",
         "each with the step it ran from (float results can differ across CPUs, so no single machine",
         'reproduces such a run bit for bit); "not recorded": a run whose record does not name its CPU. wall',
@@ -467,27 +483,32 @@ def suite_markdown(by_env: dict[str, list[dict]]) -> str:
         "mean final.",
     ]
     for env, runs in by_env.items():
-        lines += ["", f"### {env}", "", *env_table(env, runs), *against_reference(env, runs)]
+        lines += ["", f"### {env}", "", *env_table(env, runs, seeds), *against_reference(env, runs)]
     return "\n".join(lines) + "\n"
 
 
-def ours_at(runs: list[dict], budget: int) -> str:
+def ours_at(runs: list[dict], budget: int, seeds: list[int] = ()) -> str:
     """The README's cell: the final evaluation at `budget`, mean +- std over the seeds that reached it."""
     finals = [s["final"] for _, s in reached(runs, budget)]
     running = sum(not r["done"] for r in runs)
+    waiting = len(not_started(runs, seeds))
     if not finals:
         steps = max((r["final_step"] for r in runs), default=None)
         if steps is None:
             return "not run yet"
-        return f"unfinished ({steps:,} steps)" if running else f"finished at {steps:,} steps"
+        more = f"; {waiting} not started" if waiting else ""
+        return f"unfinished ({steps:,} steps{more})" if running else f"finished at {steps:,} steps{more}"
     return (
-        f"{mean_std(finals)} ({n_seeds(len(finals))}" + (f", {running} unfinished" if running else "") + ")"
+        f"{mean_std(finals)} ({n_seeds(len(finals))}"
+        + (f", {running} unfinished" if running else "")
+        + (f", {waiting} not started" if waiting else "")
+        + ")"
     )
 
 
 def readme_markdown(by_env: dict[str, list[dict]]) -> str:
     """README.md's suite table: ours at 1e6 beside the published references, and the figure."""
-    top = max(BUDGETS)
+    top, seeds = max(BUDGETS), suite_seeds(by_env)
     lines = [
         f"| env | td3_ant.py, final at {BUDGETS[top]} (mean +- sample std over N seeds) | "
         + " | ".join(REFERENCE_TITLES.values())
@@ -501,7 +522,7 @@ def readme_markdown(by_env: dict[str, list[dict]]) -> str:
             fmt_ref(refs.get("sb3")),
             fmt_ref(refs.get("zoo")),
         ]
-        lines.append(f"| {env} | {ours_at(by_env.get(env, []), top)} | " + " | ".join(cells) + " |")
+        lines.append(f"| {env} | {ours_at(by_env.get(env, []), top, seeds)} | " + " | ".join(cells) + " |")
     lines += [
         "",
         f"td3_ant.py's column is each seed's final evaluation at step {top:,}, averaged over the seeds that"

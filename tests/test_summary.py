@@ -190,10 +190,12 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
     ]  # the last 10 at 5e5 of seed 0: (455 + 460 + ... + 500) / 10; seed 2 is left out of the 1e6 mean
     assert table("Walker2DBulletEnv-v0")[2:] == [
         "| seed 0 | 100,000 of 1,000,000 steps, unfinished | not recorded | 0:01:40 | - | - | - | - | - | - |",
+        "| seed 1 | not started | - | - | - | - | - | - | - | - |",  # Hopper has run seeds 1 and 2
+        "| seed 2 | not started | - | - | - | - | - | - | - | - |",
         "| mean +- std | 5e5: no seed yet; 1e6: no seed yet | - | - | - | - | - | - | - | - |",
         reference + " 1394 +- 459 | - | 1419 +- 363 | 1392 +- 643 | - | 1556 +- 409 |",
     ]
-    assert table("HalfCheetahBulletEnv-v0")[3] == (
+    assert table("HalfCheetahBulletEnv-v0")[5] == (
         "| mean +- std | 5e5: 1 seed; 1e6: 1 seed | - | - | 500.50 | 500.50 | 478.00 | 1000.50 | 1000.50 | 978.00 |"
     )  # one seed: its value alone
     hopper = text.split("### HopperBulletEnv-v0\n\n")[1].split("\n\n")[1].splitlines()[0]
@@ -268,10 +270,10 @@ def test_the_readme_block_and_the_suite_figure_come_with_suite_runs_only(tmp_pat
         "(georgesung/TD3, 10 seeds) | stable-baselines3 docs (3 seeds, tuned; +- is the standard error) | "
         "rl-baselines3-zoo (1 agent) |",
         "|---|---|---|---|---|",
-        "| HalfCheetahBulletEnv-v0 | 1000.50 (1 seed) | 2165 +- 528 | 2774 +- 35 | 2822 |",
+        "| HalfCheetahBulletEnv-v0 | 1000.50 (1 seed, 2 not started) | 2165 +- 528 | 2774 +- 35 | 2822 |",
         "| HopperBulletEnv-v0 | 1500.00 +- 707.11 (2 seeds, 1 unfinished) | 2431 +- 249 | 2429 +- 126 | 2682 |",
-        "| Walker2DBulletEnv-v0 | unfinished (100,000 steps) | 1392 +- 643 | 2063 +- 185 | 2214 |",
-        "| AntBulletEnv-v0 | 7.00 (1 seed) | 2712 +- 222 | 3305 +- 43 | 3300 |",
+        "| Walker2DBulletEnv-v0 | unfinished (100,000 steps; 2 not started) | 1392 +- 643 | 2063 +- 185 | 2214 |",
+        "| AntBulletEnv-v0 | 7.00 (1 seed, 2 not started) | 2712 +- 222 | 3305 +- 43 | 3300 |",
     ]
     assert lines[-3].startswith("![") and lines[-3].endswith("](results/suite.png)")
     assert lines[-5] == (  # the last 10 up to 1e6: (955,000 + ... + 1,000,000) / 10 / 1000 = 977.5 on Hopper
