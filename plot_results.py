@@ -167,11 +167,16 @@ def group_line(title: str, runs: list[dict]) -> str:
         return (f"{v.mean():.2f} +- {v.std(ddof=1):.2f}" if len(v) > 1 else f"{v[0]:.2f}") + so_far
 
     reached = [r["reach2000"] for r in runs if r["reach2000"] is not None]
+    when = (
+        f", step {reached[0]:,}"
+        if len(reached) == 1
+        else f", mean step {np.mean(reached):,.0f}"
+        if reached
+        else ""
+    )
     return (
         f"| {title} | {seeds} | {ms('max')} | {ms('final')} | {ms('last_mean')} | "
-        f"{len(reached)}/{len(runs)} runs"
-        + (f", mean step {np.mean(reached):,.0f}" if reached else "")
-        + " |"
+        f"{len(reached)}/{len(runs)} runs{when} |"
     )
 
 

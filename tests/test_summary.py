@@ -87,7 +87,7 @@ def test_statistics_and_reproducible_files(tmp_path):
     assert "| ddpg_seed0 | 10 (unfinished, of 20) | 800.00 (10) |" in summary
     assert "| td3_seed2 | 0 (unfinished, of 20) |" in summary
     assert (
-        "| TD3 (the paper's setting) | 2 (+1 unfinished, not counted) | 2200.00 +- 424.26 | 2000.00 +- 141.42 | 1334.00 +- 282.37 | 1/2 runs, mean step 10 |"
+        "| TD3 (the paper's setting) | 2 (+1 unfinished, not counted) | 2200.00 +- 424.26 | 2000.00 +- 141.42 | 1334.00 +- 282.37 | 1/2 runs, step 10 |"
         in summary
     )
     assert (
