@@ -37,6 +37,7 @@ SUITE_START, SUITE_END = "<!-- suite:start -->", "<!-- suite:end -->"  # docs/re
 README_START, README_END = "<!-- suite-readme:start -->", "<!-- suite-readme:end -->"  # README.md's
 SUITE_ORDER = ("HalfCheetahBulletEnv-v0", "HopperBulletEnv-v0", "Walker2DBulletEnv-v0", "AntBulletEnv-v0")
 BUDGETS = {500_000: "5e5", 1_000_000: "1e6"}  # the suite's tables at each: the run's CSV cut there
+QUARTER = 250_000  # the suite's quarter tables: each run's evaluations averaged over (k, k + 1] quarters
 # Published TD3 results on the suite, the final evaluation at 1e6 steps, (mean, std) or (value, None):
 # - fujimoto: the TD3 author's code (sfujim/TD3) with its defaults, run on pybullet by the fork
 #   github.com/georgesung/TD3 (learning_curves/*.npy, 10 seeds: mean +- sample std), also at 5e5 steps;
@@ -462,6 +463,32 @@ def against_reference(env: str, runs: list[dict]) -> list[str]:
     return ["", "**Against the reference.** " + " ".join(parts)] if parts else []
 
 
+def quarter_mean(steps: np.ndarray, values: np.ndarray, start: int, reached: int) -> str:
+    """The mean of the values at steps (start, start + QUARTER]; "-" before the run has reached its end."""
+    keep = (steps > start) & (steps <= start + QUARTER)
+    return "-" if reached < start + QUARTER or not keep.any() else f"{values[keep].mean():.2f}"
+
+
+def quarter_table(runs: list[dict]) -> list[str]:
+    """Per seed, how its run went: the mean evaluation of each quarter of the largest budget, the lowest
+    evaluation in its second half, and the training statistics of its last quarter."""
+    top = max(BUDGETS)
+    starts = range(0, top, QUARTER)
+    last, half = starts[-1], top // 2
+    heads = [f"steps {a:,} to {a + QUARTER:,}" for a in starts]
+    heads += [f"lowest after step {half:,} (step)", "critic loss, last quarter", "mean Q1, last quarter"]
+    out = ["| run | " + " | ".join(heads) + " |", "|---" * (1 + len(heads)) + "|"]
+    for r in runs:
+        cells = [quarter_mean(r["steps"], r["rewards"], a, r["final_step"]) for a in starts]
+        late = r["steps"] > half
+        low = int(np.argmin(np.where(late, r["rewards"], np.inf)))
+        cells.append(f"{r['rewards'][low]:.2f} ({r['steps'][low]:,})" if r["final_step"] >= top else "-")
+        t = r["train"]
+        cells += [quarter_mean(t["steps"], t[k], last, r["final_step"]) for k in ("critic_loss", "q_mean")]
+        out.append(f"| seed {r['seed']} | " + " | ".join(cells) + " |")
+    return ["", "**Quarter by quarter.**", "", *out]
+
+
 def suite_markdown(by_env: dict[str, list[dict]]) -> str:
     """docs/results.md's suite tables: per environment, each seed and the mean at 5e5 and at 1e6 steps."""
     (low, low_label), (high, high_label) = list(BUDGETS.items())[:2]
@@ -486,9 +513,15 @@ def suite_markdown(by_env: dict[str, list[dict]]) -> str:
         "mean of the same statistic each is, whether that gap is within the reference's std (the spread of its",
         "10 seeds, not an error bar on its mean), and which of our seeds end that budget below the reference's",
         "mean final.",
+        f'"Quarter by quarter", last: each seed\'s mean evaluation over each quarter of {high:,} steps',
+        f'("steps 0 to {QUARTER:,}": the evaluations of steps 5,000 to {QUARTER:,}, {QUARTER // 5000} for a run',
+        'evaluated every 5,000 steps; "-" until the run has reached the quarter\'s end), its lowest',
+        f"evaluation after step {low:,} (once it has finished), and the train CSV's critic loss and mean",
+        "Q1(s, a) averaged over the evaluation intervals of its last quarter.",
     ]
     for env, runs in by_env.items():
         lines += ["", f"### {env}", "", *env_table(env, runs, seeds), *against_reference(env, runs)]
+        lines += quarter_table(runs)
     return "\n".join(lines) + "\n"
 
 

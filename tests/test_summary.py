@@ -168,7 +168,7 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
     assert text.startswith(
         'intro\n<!-- suite:start -->\nThe "5e5:" columns use each run\'s evaluations up to step 500,000'
     )
-    assert text.endswith(".\n<!-- suite:end -->\nrest\n") and "old" not in text and "99999" not in text
+    assert text.endswith(" |\n<!-- suite:end -->\nrest\n") and "old" not in text and "99999" not in text
     assert [line for line in text.splitlines() if line.startswith("### ")] == [
         "### HalfCheetahBulletEnv-v0", "### HopperBulletEnv-v0", "### Walker2DBulletEnv-v0", "### AntBulletEnv-v0"
     ]  # fmt: skip
@@ -210,6 +210,27 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
     assert (
         "Against" not in text.split("### Walker2DBulletEnv-v0")[1].split("###")[0]
     )  # no seed at either budget
+
+
+def test_the_quarter_tables_average_each_quarter_of_a_run_and_its_last_quarters_training(tmp_path):
+    runs = str(tmp_path / "runs")
+    suite_grid(runs)
+    hopper = "HopperBulletEnv-v0"
+    rows = [(750_000, 100.0, 0, 100.0, 50), (755_000, 2.0, 0, 10.0, 50), (1_000_000, 4.0, 0, 20.0, 50)]
+    write_train(runs, hopper, 1, rows)  # step 750,000 ends the third quarter: not in the last one
+    docs = tmp_path / "results.md"
+    docs.write_text(f"{plot_results.SUITE_START}\n{plot_results.SUITE_END}\n")
+    assert suite_main(runs, tmp_path / "out", docs) == 0
+    section = docs.read_text().split("### HopperBulletEnv-v0\n")[1].split("###")[0]
+    table = section.split("**Quarter by quarter.**\n\n")[1].split("\n\n")[0].splitlines()
+    assert table == [
+        "| run | steps 0 to 250,000 | steps 250,000 to 500,000 | steps 500,000 to 750,000 | steps 750,000 to 1,000,000 | "
+        "lowest after step 500,000 (step) | critic loss, last quarter | mean Q1, last quarter |",
+        "|---|---|---|---|---|---|---|---|",
+        "| seed 0 | 127.50 | 377.50 | 627.50 | 877.50 | 505.00 (505,000) | - | - |",  # no updates logged there
+        "| seed 1 | 255.00 | 843.00 | 1255.00 | 1755.00 | 1010.00 (505,000) | 3.00 | 15.00 |",  # 5000 at 300k
+        "| seed 2 | 3000.00 | 3000.00 | - | - | - | - | - |",  # at 600,000: two quarters, no second half yet
+    ]
 
 
 def test_the_reading_against_the_reference_says_above_within_and_which_seeds_are_below():
