@@ -455,12 +455,12 @@ def against_reference(env: str, runs: list[dict]) -> list[str]:
             continue
         ours = float(np.mean([s["final"] for _, s in these]))
         below = ", ".join(f"seed {r['seed']}" for r, s in these if s["final"] < finals[b][0]) or "none"
-        text = f"At {label}, our final {ours:.2f} ({n_seeds(len(these))}) is {gap_to(ours, finals[b])}"
+        text = f"- At {label} ({n_seeds(len(these))}): our final {ours:.2f} is {gap_to(ours, finals[b])}"
         if b in lasts:
             last = float(np.mean([s["last_mean"] for _, s in these]))
             text += f"; our last {LAST} {last:.2f} is {gap_to(last, lasts[b])}"
         parts.append(f"{text}; our seeds with a final below {finals[b][0]}: {below}.")
-    return ["", "**Against the reference.** " + " ".join(parts)] if parts else []
+    return ["", "**Against the reference.**", "", *parts] if parts else []
 
 
 def quarter_mean(steps: np.ndarray, values: np.ndarray, start: int, reached: int) -> str:

@@ -198,15 +198,15 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
     assert table("HalfCheetahBulletEnv-v0")[5] == (
         "| mean +- std | 5e5: 1 seed; 1e6: 1 seed | - | - | 500.50 | 500.50 | 478.00 | 1000.50 | 1000.50 | 978.00 |"
     )  # one seed: its value alone
-    hopper = text.split("### HopperBulletEnv-v0\n\n")[1].split("\n\n")[1].splitlines()[0]
-    assert hopper == (
-        "**Against the reference.** At 5e5, our final 1500.00 (3 seeds) is 621.00 below the reference's mean 2121, "
-        "more than its std (309) away; our last 10 1477.50 is 648.50 below the reference's mean 2126, more than "
-        "its std (307) away; our seeds with a final below 2121: seed 0, seed 1. At 1e6, our final 1500.00 (2 "
-        "seeds) is 931.00 below the reference's mean 2431, more than its std (249) away; our last 10 1466.25 is "
-        "881.75 below the reference's mean 2348, more than its std (244) away; our seeds with a final below "
-        "2431: seed 0, seed 1."
-    )
+    hopper = text.split("### HopperBulletEnv-v0\n\n")[1].split("**Against the reference.**\n\n")[1]
+    assert hopper.split("\n\n")[0].splitlines() == [
+        "- At 5e5 (3 seeds): our final 1500.00 is 621.00 below the reference's mean 2121, more than its std (309) "
+        "away; our last 10 1477.50 is 648.50 below the reference's mean 2126, more than its std (307) away; our "
+        "seeds with a final below 2121: seed 0, seed 1.",
+        "- At 1e6 (2 seeds): our final 1500.00 is 931.00 below the reference's mean 2431, more than its std (249) "
+        "away; our last 10 1466.25 is 881.75 below the reference's mean 2348, more than its std (244) away; our "
+        "seeds with a final below 2431: seed 0, seed 1.",
+    ]
     assert (
         "Against" not in text.split("### Walker2DBulletEnv-v0")[1].split("###")[0]
     )  # no seed at either budget
@@ -246,11 +246,14 @@ def test_the_reading_against_the_reference_says_above_within_and_which_seeds_are
     env = "HalfCheetahBulletEnv-v0"  # reference: 1755 +- 592 at 5e5, 2165 +- 528 at 1e6
     assert plot_results.against_reference(env, [run(0, 2600.0), run(1, 2000.0)]) == [
         "",
-        "**Against the reference.** At 5e5, our final 0.00 (2 seeds) is 1755.00 below the reference's mean 1755, "
-        "more than its std (592) away; our last 10 0.00 is 1733.00 below the reference's mean 1733, more than its "
-        "std (581) away; our seeds with a final below 1755: seed 0, seed 1. At 1e6, our final 2300.00 (2 seeds) "
-        "is 135.00 above the reference's mean 2165, within its std (528); our last 10 230.00 is 1913.00 below the "
-        "reference's mean 2143, more than its std (543) away; our seeds with a final below 2165: seed 1.",
+        "**Against the reference.**",
+        "",
+        "- At 5e5 (2 seeds): our final 0.00 is 1755.00 below the reference's mean 1755, more than its std (592) "
+        "away; our last 10 0.00 is 1733.00 below the reference's mean 1733, more than its std (581) away; our "
+        "seeds with a final below 1755: seed 0, seed 1.",
+        "- At 1e6 (2 seeds): our final 2300.00 is 135.00 above the reference's mean 2165, within its std (528); "
+        "our last 10 230.00 is 1913.00 below the reference's mean 2143, more than its std (543) away; our seeds "
+        "with a final below 2165: seed 1.",
     ]
     steady = {
         "seed": 3,
@@ -260,9 +263,11 @@ def test_the_reading_against_the_reference_says_above_within_and_which_seeds_are
     }
     assert plot_results.against_reference(env, [steady]) == [
         "",
-        "**Against the reference.** At 5e5, our final 2347.00 (1 seed) is 592.00 above the reference's mean 1755, "
-        "within its std (592); our last 10 2347.00 is 614.00 above the reference's mean 1733, more than its std "
-        "(581) away; our seeds with a final below 1755: none.",
+        "**Against the reference.**",
+        "",
+        "- At 5e5 (1 seed): our final 2347.00 is 592.00 above the reference's mean 1755, within its std (592); "
+        "our last 10 2347.00 is 614.00 above the reference's mean 1733, more than its std (581) away; our seeds "
+        "with a final below 1755: none.",
     ]  # a gap of exactly one std is within it; no seed at 1e6: no sentence for it
     assert plot_results.against_reference("Pendulum-v1", [run(0, 1.0)]) == []  # no reference: no line
 
