@@ -51,6 +51,7 @@ REFERENCES = {
     "HopperBulletEnv-v0": {"fujimoto": {500_000: (2121, 309), 1_000_000: (2431, 249)}, "fujimoto_last10": {500_000: (2126, 307), 1_000_000: (2348, 244)}, "sb3": (2429, 126), "zoo": (2682, None)},
     "Walker2DBulletEnv-v0": {"fujimoto": {500_000: (1394, 459), 1_000_000: (1392, 643)}, "fujimoto_last10": {500_000: (1419, 363), 1_000_000: (1556, 409)}, "sb3": (2063, 185), "zoo": (2214, None)},
 }  # fmt: skip
+REFERENCE_SEEDS = 10  # georgesung/TD3's seeds, of which REFERENCES' fujimoto entries are mean and std
 REFERENCE_TITLES = {
     "fujimoto": "TD3 author's code on pybullet (georgesung/TD3, 10 seeds)",
     "sb3": "stable-baselines3 docs (3 seeds, tuned; +- is the standard error)",
@@ -435,17 +436,30 @@ def env_table(env: str, runs: list[dict], seeds: list[int] = ()) -> list[str]:
     return out
 
 
-def gap_to(ours: float, ref: tuple) -> str:
-    """How far `ours` lies from a reference's (mean, std): above or below, within its std or not."""
-    mean, std = ref
-    gap = round(abs(ours - mean), 2)
-    near = f"within its std ({std})" if gap <= std else f"more than its std ({std}) away"
-    return f"{gap:.2f} {'above' if ours >= mean else 'below'} the reference's mean {mean}, {near}"
+def welch(values: list[float], ref: tuple, n_ref: int = REFERENCE_SEEDS) -> tuple[float, float] | None:
+    """Welch's t of our mean minus a reference's (mean, std over `n_ref` seeds), and its degrees of freedom
+    (Welch-Satterthwaite); None for one seed of ours: no spread to estimate."""
+    if len(values) < 2:
+        return None
+    ours, theirs = np.var(values, ddof=1) / len(values), ref[1] ** 2 / n_ref
+    t = (np.mean(values) - ref[0]) / np.sqrt(ours + theirs)
+    df = (ours + theirs) ** 2 / (ours**2 / (len(values) - 1) + theirs**2 / (n_ref - 1))
+    return float(t), float(df)
+
+
+def gap_to(values: list[float], ref: tuple) -> str:
+    """How far our mean of `values` lies from a reference's (mean, std): above or below, and Welch's t."""
+    ours, mean = float(np.mean(values)), ref[0]
+    t = welch(values, ref)
+    test = f"Welch's t {t[0]:.2f}, {t[1]:.1f} df" if t else "one seed: no t"
+    return (
+        f"{abs(ours - mean):.2f} {'above' if ours >= mean else 'below'} the reference's mean {mean} ({test})"
+    )
 
 
 def against_reference(env: str, runs: list[dict]) -> list[str]:
-    """Per budget: our mean final (and mean last 10) beside the same-hyperparameter reference's mean and std
-    (the spread of its seeds), and which of our seeds end below that mean, so that an env below it says so
+    """Per budget: our mean final (and mean last 10) beside the same-hyperparameter reference's mean, with
+    Welch's t from both spreads, and which of our seeds end below that mean, so that an env below it says so
     under its table."""
     refs = REFERENCES.get(env, {})
     finals, lasts, parts = refs.get("fujimoto", {}), refs.get("fujimoto_last10", {}), []
@@ -453,12 +467,12 @@ def against_reference(env: str, runs: list[dict]) -> list[str]:
         these = reached(runs, b)
         if b not in finals or not these:
             continue
-        ours = float(np.mean([s["final"] for _, s in these]))
+        ours = [s["final"] for _, s in these]
         below = ", ".join(f"seed {r['seed']}" for r, s in these if s["final"] < finals[b][0]) or "none"
-        text = f"- At {label} ({n_seeds(len(these))}): our final {ours:.2f} is {gap_to(ours, finals[b])}"
+        text = f"- At {label} ({n_seeds(len(these))}): our final {np.mean(ours):.2f} is {gap_to(ours, finals[b])}"
         if b in lasts:
-            last = float(np.mean([s["last_mean"] for _, s in these]))
-            text += f"; our last {LAST} {last:.2f} is {gap_to(last, lasts[b])}"
+            last = [s["last_mean"] for _, s in these]
+            text += f"; our last {LAST} {np.mean(last):.2f} is {gap_to(last, lasts[b])}"
         parts.append(f"{text}; our seeds with a final below {finals[b][0]}: {below}.")
     return ["", "**Against the reference.**", "", *parts] if parts else []
 
@@ -510,9 +524,10 @@ def suite_markdown(by_env: dict[str, list[dict]]) -> str:
         "protocol differs from ours is said below the tables).",
         '"Against the reference", under a table: at each budget some seed has reached, the mean final and',
         "the mean last 10 of our seeds that reached it (the mean row), how far above or below the reference's",
-        "mean of the same statistic each is, whether that gap is within the reference's std (the spread of its",
-        "10 seeds, not an error bar on its mean), and which of our seeds end that budget below the reference's",
-        "mean final.",
+        "mean of the same statistic each is, with Welch's t (that gap over sqrt(s^2/n + S^2/10), from the",
+        "sample std s of our n seeds and S of the reference's 10) and its Welch-Satterthwaite degrees of",
+        "freedom (two-sided at 5%, |t| must exceed 2.26 at 9 df and 4.30 at 2), and which of our seeds end",
+        "that budget below the reference's mean final.",
         f'"Quarter by quarter", last: each seed\'s mean evaluation over each quarter of {high:,} steps',
         f'("steps 0 to {QUARTER:,}": the evaluations of steps 5,000 to {QUARTER:,}, {QUARTER // 5000} for a run',
         'evaluated every 5,000 steps; "-" until the run has reached the quarter\'s end), its lowest',
@@ -545,53 +560,43 @@ def ours_at(runs: list[dict], budget: int, seeds: list[int] = ()) -> str:
 
 
 def readme_markdown(by_env: dict[str, list[dict]]) -> str:
-    """README.md's suite table: ours at 1e6 beside the published references, and the figure."""
+    """README.md's suite table: ours at 1e6, final and last 10, beside the published references; the figure."""
     top, seeds = max(BUDGETS), suite_seeds(by_env)
-    lines = [
-        f"| env | td3_ant.py, final at {BUDGETS[top]} (mean +- sample std over N seeds) | "
-        + " | ".join(REFERENCE_TITLES.values())
-        + " |",
-        "|---" * (2 + len(REFERENCE_TITLES)) + "|",
+    heads = [
+        f"td3_ant.py, final at {BUDGETS[top]} (mean +- sample std over N seeds)",
+        f"td3_ant.py, last {LAST} at {BUDGETS[top]}",
+        f"{REFERENCE_TITLES['fujimoto']}: final",
+        f"georgesung/TD3: last {LAST}",
+        REFERENCE_TITLES["sb3"],
+        REFERENCE_TITLES["zoo"],
     ]
+    lines = ["| env | " + " | ".join(heads) + " |", "|---" * (1 + len(heads)) + "|"]
     for env in ordered(set(by_env) | set(REFERENCES), SUITE_ORDER):
-        refs = REFERENCES.get(env, {})
+        refs, runs = REFERENCES.get(env, {}), by_env.get(env, [])
         cells = [
+            ours_at(runs, top, seeds),
+            mean_std([s["last_mean"] for _, s in reached(runs, top)]),
             fmt_ref(refs.get("fujimoto", {}).get(top)),
+            fmt_ref(refs.get("fujimoto_last10", {}).get(top)),
             fmt_ref(refs.get("sb3")),
             fmt_ref(refs.get("zoo")),
         ]
-        lines.append(f"| {env} | {ours_at(by_env.get(env, []), top, seeds)} | " + " | ".join(cells) + " |")
+        lines.append(f"| {env} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        f"td3_ant.py's column is each seed's final evaluation at step {top:,}, averaged over the seeds that"
-        " reached it (one seed: its value, no +- std); the per-seed tables at "
+        f"td3_ant.py's columns are each seed's final evaluation at step {top:,} and the mean of its last {LAST}"
+        " evaluations up to it (less exposed than the final one to a single evaluation's fall), averaged over"
+        " the seeds that reached it (one seed: its value, no +- std); georgesung/TD3's are the same two"
+        " statistics over its 10 seeds. The per-seed tables at "
         + " and ".join(BUDGETS.values())
-        + f", with each run's best evaluation and the mean of its last {LAST} (less noisy than the final one), and"
-        " their reading are in [docs/results.md](docs/results.md#the-bullet-locomotion-suite-at-1e6-steps). The other columns"
+        + ", with each run's best evaluation, and their reading are in"
+        " [docs/results.md](docs/results.md#the-bullet-locomotion-suite-at-1e6-steps). The other columns"
         " are other people's published results, made with other code and protocols: "
         "[how each was made](docs/results.md#the-published-numbers-beside-ours-and-how-each-was-made).",
         "",
         "![TD3 on the Bullet locomotion suite: evaluation average over steps, per environment](results/suite.png)",
     ]
-    lasts = last10_beside_reference(by_env, top)
-    if lasts:
-        lines[-2:-2] = [
-            "",
-            f"The mean of each seed's last {LAST} evaluations up to step {top:,}, less exposed than the final one"
-            f" to a single evaluation's fall, beside the same statistic of georgesung/TD3's seeds: {lasts}.",
-        ]
     return "\n".join(lines) + "\n"
-
-
-def last10_beside_reference(by_env: dict[str, list[dict]], budget: int) -> str:
-    """Per env with a finished seed: our mean +- std of the last 10 at `budget`, georgesung/TD3's."""
-    parts = []
-    for env in ordered(set(by_env), SUITE_ORDER):
-        lasts = [s["last_mean"] for _, s in reached(by_env[env], budget)]
-        ref = REFERENCES.get(env, {}).get("fujimoto_last10", {}).get(budget)
-        if lasts and ref:
-            parts.append(f"{env} {mean_std(lasts)} ({n_seeds(len(lasts))}; georgesung/TD3 {fmt_ref(ref)})")
-    return "; ".join(parts)
 
 
 def draw_env(ax, env: str, runs: list[dict]) -> None:

@@ -200,12 +200,12 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
     )  # one seed: its value alone
     hopper = text.split("### HopperBulletEnv-v0\n\n")[1].split("**Against the reference.**\n\n")[1]
     assert hopper.split("\n\n")[0].splitlines() == [
-        "- At 5e5 (3 seeds): our final 1500.00 is 621.00 below the reference's mean 2121, more than its std (309) "
-        "away; our last 10 1477.50 is 648.50 below the reference's mean 2126, more than its std (307) away; our "
-        "seeds with a final below 2121: seed 0, seed 1.",
-        "- At 1e6 (2 seeds): our final 1500.00 is 931.00 below the reference's mean 2431, more than its std (249) "
-        "away; our last 10 1466.25 is 881.75 below the reference's mean 2348, more than its std (244) away; our "
-        "seeds with a final below 2431: seed 0, seed 1.",
+        "- At 5e5 (3 seeds): our final 1500.00 is 621.00 below the reference's mean 2121 (Welch's t -0.81, 2.1 "
+        "df); our last 10 1477.50 is 648.50 below the reference's mean 2126 (Welch's t -0.83, 2.1 df); our seeds "
+        "with a final below 2121: seed 0, seed 1.",
+        "- At 1e6 (2 seeds): our final 1500.00 is 931.00 below the reference's mean 2431 (Welch's t -1.84, 1.1 "
+        "df); our last 10 1466.25 is 881.75 below the reference's mean 2348 (Welch's t -1.78, 1.1 df); our seeds "
+        "with a final below 2431: seed 0, seed 1.",  # t = -931 / sqrt(500000 / 2 + 249^2 / 10)
     ]
     assert (
         "Against" not in text.split("### Walker2DBulletEnv-v0")[1].split("###")[0]
@@ -244,17 +244,20 @@ def test_the_reading_against_the_reference_says_above_within_and_which_seeds_are
         }
 
     env = "HalfCheetahBulletEnv-v0"  # reference: 1755 +- 592 at 5e5, 2165 +- 528 at 1e6
-    assert plot_results.against_reference(env, [run(0, 2600.0), run(1, 2000.0)]) == [
-        "",
-        "**Against the reference.**",
-        "",
-        "- At 5e5 (2 seeds): our final 0.00 is 1755.00 below the reference's mean 1755, more than its std (592) "
-        "away; our last 10 0.00 is 1733.00 below the reference's mean 1733, more than its std (581) away; our "
-        "seeds with a final below 1755: seed 0, seed 1.",
-        "- At 1e6 (2 seeds): our final 2300.00 is 135.00 above the reference's mean 2165, within its std (528); "
-        "our last 10 230.00 is 1913.00 below the reference's mean 2143, more than its std (543) away; our seeds "
-        "with a final below 2165: seed 1.",
-    ]
+    assert (
+        plot_results.against_reference(env, [run(0, 2600.0), run(1, 2000.0)])
+        == [
+            "",
+            "**Against the reference.**",
+            "",
+            "- At 5e5 (2 seeds): our final 0.00 is 1755.00 below the reference's mean 1755 (Welch's t -9.37, 9.0 df); "
+            "our last 10 0.00 is 1733.00 below the reference's mean 1733 (Welch's t -9.43, 9.0 df); our seeds with a "
+            "final below 1755: seed 0, seed 1.",  # no spread of ours: t = -1755 / (592 / sqrt(10)), the 9 df its own
+            "- At 1e6 (2 seeds): our final 2300.00 is 135.00 above the reference's mean 2165 (Welch's t 0.39, 1.7 "
+            "df); our last 10 230.00 is 1913.00 below the reference's mean 2143 (Welch's t -10.97, 9.5 df); our seeds "
+            "with a final below 2165: seed 1.",  # t = 135 / sqrt(180000 / 2 + 528^2 / 10)
+        ]
+    )
     steady = {
         "seed": 3,
         "final_step": 600_000,
@@ -265,10 +268,10 @@ def test_the_reading_against_the_reference_says_above_within_and_which_seeds_are
         "",
         "**Against the reference.**",
         "",
-        "- At 5e5 (1 seed): our final 2347.00 is 592.00 above the reference's mean 1755, within its std (592); "
-        "our last 10 2347.00 is 614.00 above the reference's mean 1733, more than its std (581) away; our seeds "
-        "with a final below 1755: none.",
-    ]  # a gap of exactly one std is within it; no seed at 1e6: no sentence for it
+        "- At 5e5 (1 seed): our final 2347.00 is 592.00 above the reference's mean 1755 (one seed: no t); our "
+        "last 10 2347.00 is 614.00 above the reference's mean 1733 (one seed: no t); our seeds with a final below "
+        "1755: none.",
+    ]  # one seed has no spread to estimate; no seed at 1e6: no sentence for it
     assert plot_results.against_reference("Pendulum-v1", [run(0, 1.0)]) == []  # no reference: no line
 
 
@@ -292,23 +295,24 @@ def test_the_readme_block_and_the_suite_figure_come_with_suite_runs_only(tmp_pat
         "rest",
     ]
     assert lines[2:8] == [
-        "| env | td3_ant.py, final at 1e6 (mean +- sample std over N seeds) | TD3 author's code on pybullet "
-        "(georgesung/TD3, 10 seeds) | stable-baselines3 docs (3 seeds, tuned; +- is the standard error) | "
-        "rl-baselines3-zoo (1 agent) |",
-        "|---|---|---|---|---|",
-        "| HalfCheetahBulletEnv-v0 | 1000.50 (1 seed, 2 not started) | 2165 +- 528 | 2774 +- 35 | 2822 |",
-        "| HopperBulletEnv-v0 | 1500.00 +- 707.11 (2 seeds, 1 unfinished) | 2431 +- 249 | 2429 +- 126 | 2682 |",
-        "| Walker2DBulletEnv-v0 | unfinished (100,000 steps; 2 not started) | 1392 +- 643 | 2063 +- 185 | 2214 |",
-        "| AntBulletEnv-v0 | 7.00 (1 seed, 2 not started) | 2712 +- 222 | 3305 +- 43 | 3300 |",
+        "| env | td3_ant.py, final at 1e6 (mean +- sample std over N seeds) | td3_ant.py, last 10 at 1e6 | TD3 "
+        "author's code on pybullet (georgesung/TD3, 10 seeds): final | georgesung/TD3: last 10 | stable-baselines3 "
+        "docs (3 seeds, tuned; +- is the standard error) | rl-baselines3-zoo (1 agent) |",
+        "|---|---|---|---|---|---|---|",
+        "| HalfCheetahBulletEnv-v0 | 1000.50 (1 seed, 2 not started) | 978.00 | 2165 +- 528 | 2143 +- 543 | "
+        "2774 +- 35 | 2822 |",
+        "| HopperBulletEnv-v0 | 1500.00 +- 707.11 (2 seeds, 1 unfinished) | 1466.25 +- 691.20 | 2431 +- 249 | "
+        "2348 +- 244 | 2429 +- 126 | 2682 |",  # the last 10 of seed 0: (955,000 + ... + 1,000,000) / 10 / 1000
+        "| Walker2DBulletEnv-v0 | unfinished (100,000 steps; 2 not started) | - | 1392 +- 643 | 1556 +- 409 | "
+        "2063 +- 185 | 2214 |",
+        "| AntBulletEnv-v0 | 7.00 (1 seed, 2 not started) | 7.00 | 2712 +- 222 | 2704 +- 237 | 3305 +- 43 | 3300 |",
     ]
     assert lines[-3].startswith("![") and lines[-3].endswith("](results/suite.png)")
-    assert lines[-5] == (  # the last 10 up to 1e6: (955,000 + ... + 1,000,000) / 10 / 1000 = 977.5 on Hopper
-        "The mean of each seed's last 10 evaluations up to step 1,000,000, less exposed than the final one to a "
-        "single evaluation's fall, beside the same statistic of georgesung/TD3's seeds: HalfCheetahBulletEnv-v0 "
-        "978.00 (1 seed; georgesung/TD3 2143 +- 543); HopperBulletEnv-v0 1466.25 +- 691.20 (2 seeds; "
-        "georgesung/TD3 2348 +- 244); AntBulletEnv-v0 7.00 (1 seed; georgesung/TD3 2704 +- 237)."
-    )  # Walker2D has no seed at 1e6: not named
-    assert "| AntBulletEnv-v0 | not run yet | 2712 +- 222 |" in plot_results.readme_markdown({})
+    assert lines[-5].startswith("td3_ant.py's columns are each seed's final evaluation at step 1,000,000 and")
+    assert (
+        "| AntBulletEnv-v0 | not run yet | - | 2712 +- 222 | 2704 +- 237 |"
+        in plot_results.readme_markdown({})
+    )
     from PIL import Image
 
     assert Image.open(out / "suite.png").size == (2 * 520, 2 * 380)  # four environments, two panels a row
