@@ -508,31 +508,34 @@ def suite_markdown(by_env: dict[str, list[dict]]) -> str:
     (low, low_label), (high, high_label) = list(BUDGETS.items())[:2]
     seeds = suite_seeds(by_env)
     lines = [
-        f'The "{low_label}:" columns use each run\'s evaluations up to step {low:,} (its CSV cut there),',
-        f'the "{high_label}:" columns its evaluations up to step {high:,}. final: the last evaluation;',
-        f"max: the best one (at its step); last {LAST}: the mean of the last {LAST} evaluations. mean +- std",
-        "is over the seeds that reached that budget (sample std; one seed: its value). An unfinished run",
-        'shows its steps so far and "-" at a budget it has not reached; "not started": a seed that another',
-        "environment has run and this one has not begun. CPU: the model the run ran on and",
-        "the instructions torch used, from its run record's machines; a run continued on another CPU lists",
-        "each with the step it ran from (float results can differ across CPUs, so no single machine",
-        'reproduces such a run bit for bit); "not recorded": a run whose record does not name its CPU. wall',
-        "time: the CSV's last wall_seconds, the run's own time summed over its stretches (h:mm:ss; what else",
-        "ran on the machine beside it is not recorded).",
-        "The reference row is not ours: the TD3 author's code run on pybullet by the georgesung/TD3 fork",
-        "(10 seeds, mean +- sample std of the final evaluation and of the last 10, from its curves; how its",
-        "protocol differs from ours is said below the tables).",
-        '"Against the reference", under a table: at each budget some seed has reached, the mean final and',
-        "the mean last 10 of our seeds that reached it (the mean row), how far above or below the reference's",
-        "mean of the same statistic each is, with Welch's t (that gap over sqrt(s^2/n + S^2/10), from the",
-        "sample std s of our n seeds and S of the reference's 10) and its Welch-Satterthwaite degrees of",
-        "freedom (two-sided at 5%, |t| must exceed 2.26 at 9 df and 4.30 at 2), and which of our seeds end",
-        "that budget below the reference's mean final.",
-        f'"Quarter by quarter", last: each seed\'s mean evaluation over each quarter of {high:,} steps',
-        f'("steps 0 to {QUARTER:,}": the evaluations of steps 5,000 to {QUARTER:,}, {QUARTER // 5000} for a run',
-        'evaluated every 5,000 steps; "-" until the run has reached the quarter\'s end), its lowest',
-        f"evaluation after step {low:,} (once it has finished), and the train CSV's critic loss and mean",
-        "Q1(s, a) averaged over the evaluation intervals of its last quarter.",
+        "How each table is made:",
+        "",
+        f'- "{low_label}:" and "{high_label}:" columns: each run\'s evaluations up to step {low:,} (its CSV cut'
+        f" there) and up to step {high:,}. final: the last evaluation; max: the best one (at its step); last"
+        f" {LAST}: the mean of the last {LAST} evaluations.",
+        "- mean +- std: over the seeds that reached that budget (sample std; one seed: its value).",
+        '- steps: an unfinished run shows its steps so far and "-" at a budget it has not reached; "not'
+        ' started": a seed that another environment has run and this one has not begun.',
+        "- CPU: the model the run ran on and the instructions torch used, from its run record's machines; a"
+        " run continued on another CPU lists each with the step it ran from (float results can differ across"
+        ' CPUs, so no single machine reproduces such a run bit for bit); "not recorded": a run whose record'
+        " does not name its CPU.",
+        "- wall time: the CSV's last wall_seconds, the run's own time summed over its stretches (h:mm:ss;"
+        " what else ran on the machine beside it is not recorded).",
+        "- reference, not ours: the TD3 author's code run on pybullet by the georgesung/TD3 fork (10 seeds,"
+        f" mean +- sample std of the final evaluation and of the last {LAST}, from its curves; how its protocol"
+        " differs from ours is said below the tables).",
+        "- Against the reference: at each budget some seed has reached, the mean final and the mean last"
+        f" {LAST} of our seeds that reached it (the mean row), how far above or below the reference's mean of"
+        " the same statistic each is, with Welch's t (that gap over sqrt(s^2/n + S^2/10), from the sample std"
+        " s of our n seeds and S of the reference's 10) and its Welch-Satterthwaite degrees of freedom"
+        " (two-sided at 5%, |t| must exceed 2.26 at 9 df and 4.30 at 2), and which of our seeds end that"
+        " budget below the reference's mean final.",
+        f"- Quarter by quarter: each seed's mean evaluation over each quarter of {high:,} steps (\"steps 0 to"
+        f' {QUARTER:,}": the evaluations of steps 5,000 to {QUARTER:,}, {QUARTER // 5000} for a run evaluated'
+        ' every 5,000 steps; "-" until the run has reached the quarter\'s end), its lowest evaluation after'
+        f" step {low:,} (once it has finished), and the train CSV's critic loss and mean Q1(s, a) averaged over"
+        " the evaluation intervals of its last quarter.",
     ]
     for env, runs in by_env.items():
         lines += ["", f"### {env}", "", *env_table(env, runs, seeds), *against_reference(env, runs)]

@@ -166,7 +166,9 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
     assert suite_main(runs, tmp_path / "out", docs) == 0
     text = docs.read_text()
     assert text.startswith(
-        'intro\n<!-- suite:start -->\nThe "5e5:" columns use each run\'s evaluations up to step 500,000'
+        "intro\n<!-- suite:start -->\nHow each table is made:\n\n"
+        '- "5e5:" and "1e6:" columns: each run\'s evaluations up to step 500,000 (its CSV cut there) and up to'
+        " step 1,000,000."
     )
     assert text.endswith(" |\n<!-- suite:end -->\nrest\n") and "old" not in text and "99999" not in text
     assert [line for line in text.splitlines() if line.startswith("### ")] == [
