@@ -37,7 +37,7 @@ SUITE_START, SUITE_END = "<!-- suite:start -->", "<!-- suite:end -->"  # docs/re
 README_START, README_END = "<!-- suite-readme:start -->", "<!-- suite-readme:end -->"  # README.md's
 SUITE_ORDER = ("HalfCheetahBulletEnv-v0", "HopperBulletEnv-v0", "Walker2DBulletEnv-v0", "AntBulletEnv-v0")
 BUDGETS = {500_000: "5e5", 1_000_000: "1e6"}  # the suite's tables at each: the run's CSV cut there
-QUARTER = 250_000  # the suite's quarter tables: each run's evaluations averaged over (k, k + 1] quarters
+QUARTER = 250_000  # the quarter tables' width: the evaluations at steps in (k * QUARTER, (k + 1) * QUARTER]
 # Published TD3 results on the suite, the final evaluation at 1e6 steps, (mean, std) or (value, None):
 # - fujimoto: the TD3 author's code (sfujim/TD3) with its defaults, run on pybullet by the fork
 #   github.com/georgesung/TD3 (learning_curves/*.npy, 10 seeds: mean +- sample std), also at 5e5 steps;
@@ -522,13 +522,15 @@ def suite_markdown(by_env: dict[str, list[dict]]) -> str:
         " does not name its CPU.",
         "- wall time: the CSV's last wall_seconds, the run's own time summed over its stretches (h:mm:ss;"
         " what else ran on the machine beside it is not recorded).",
-        "- reference, not ours: the TD3 author's code run on pybullet by the georgesung/TD3 fork (10 seeds,"
+        "- reference, not ours: the TD3 author's code run on pybullet by the georgesung/TD3 fork"
+        f" ({REFERENCE_SEEDS} seeds,"
         f" mean +- sample std of the final evaluation and of the last {LAST}, from its curves; how its protocol"
         " differs from ours is said below the tables).",
         "- Against the reference: at each budget some seed has reached, the mean final and the mean last"
         f" {LAST} of our seeds that reached it (the mean row), how far above or below the reference's mean of"
-        " the same statistic each is, with Welch's t (that gap over sqrt(s^2/n + S^2/10), from the sample std"
-        " s of our n seeds and S of the reference's 10) and its Welch-Satterthwaite degrees of freedom"
+        f" the same statistic each is, with Welch's t (that gap over sqrt(s^2/n + S^2/{REFERENCE_SEEDS}), from"
+        f" the sample std s of our n seeds and S of the reference's {REFERENCE_SEEDS}) and its"
+        " Welch-Satterthwaite degrees of freedom"
         " (two-sided at 5%, |t| must exceed 2.26 at 9 df and 4.30 at 2), and which of our seeds end that"
         " budget below the reference's mean final.",
         f"- Quarter by quarter: each seed's mean evaluation over each quarter of {high:,} steps (\"steps 0 to"
