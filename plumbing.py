@@ -17,6 +17,7 @@ import math
 import multiprocessing as mp
 import os
 import pickle
+import platform
 import queue
 import re
 import signal
@@ -151,24 +152,107 @@ def cgroup_free(folder: str, limit: str, usage: str, cache: str) -> int | None:
         return None
 
 
+# ---------------------------------------------------------------------------- numerics and the CPU
+PORTABLE = {  # --numerics portable: each library that picks its kernels by CPU, held to one choice; each is
+    # read when that library is first imported, so these are set before numpy and torch are (`numerics_env`)
+    "MKL_CBWR": "AVX2",  # MKL's reproducible AVX2 branch (non-Intel CPUs run its AUTO branch: the same there)
+    "ATEN_CPU_CAPABILITY": "avx2",  # torch's own kernels: sums and means, randn, tanh, Adam
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",  # numpy's AVX-512 loops (the envs' sin, cos)
+    "ONEDNN_MAX_CPU_ISA": "AVX2",  # oneDNN, behind some of torch's products
+}
+NUMBER_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16")  # the CPU flags that change numbers
+
+
+def numerics_of(environ) -> str:
+    """portable if every PORTABLE variable holds its value, native if none is set, else mixed."""
+    held = [environ.get(k) == v for k, v in PORTABLE.items()]
+    return "portable" if all(held) else "native" if not any(k in environ for k in PORTABLE) else "mixed"
+
+
+def numerics_env(numerics: str, environ) -> dict:
+    """`environ` with the PORTABLE variables set (portable) or removed (native: each CPU's own choice)."""
+    env = {k: v for k, v in environ.items() if k not in PORTABLE}
+    return env | PORTABLE if numerics == "portable" else env
+
+
+def cpu_info(path: str = "/proc/cpuinfo") -> dict:
+    """The first processor's fields of /proc/cpuinfo; {} where there is none."""
+    info = {}
+    with contextlib.suppress(OSError), open(path) as f:
+        for line in f:
+            if not line.strip():
+                break
+            if ":" in line:
+                key, value = map(str.strip, line.split(":", 1))
+                info[key] = value
+    return info
+
+
+def cpu_model(info: dict) -> str:
+    """The CPU exactly: "AMD EPYC (AuthenticAMD family 26 model 2 stepping 1, avx2 fma avx512f avx512_bf16)",
+    with the flags of NUMBER_FLAGS it has; virtual machines often name only the vendor's line."""
+    if not info:
+        return f"unknown ({platform.machine() or 'unknown machine'})"
+    ids = " ".join(f"{k} {info.get(k, '?')}" for k in ("cpu family", "model", "stepping")).removeprefix(
+        "cpu "
+    )
+    flags = " ".join(f for f in NUMBER_FLAGS if f in info.get("flags", "").split()) or "none of " + "/".join(
+        NUMBER_FLAGS
+    )
+    return f"{info.get('model name', 'unknown')} ({info.get('vendor_id', '?')} {ids}, {flags})"
+
+
 def cpu_facts() -> str:
-    """The CPU model, torch's CPU capability, and whether bfloat16 products are native (avx512_bf16, AMX)."""
+    """The CPU model exactly, torch's CPU capability, and whether bfloat16 products are native."""
     import torch
 
-    info = {}
-    with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
-        info = dict(map(str.strip, line.split(":", 1)) for line in f if ":" in line)
+    info = cpu_info()
     native = sorted(set(info.get("flags", "").split()) & {"avx512_bf16", "amx_bf16"})
     bf16 = f"bf16 native ({', '.join(native)})" if native else "bf16 emulated (--precision bf16 is slower)"
     capability = torch.backends.cpu.get_cpu_capability()
-    return f"{info.get('model name', 'unknown')}; torch CPU capability {capability}; {bf16}"
+    return f"{cpu_model(info)}; torch CPU capability {capability}; {bf16}"
+
+
+def outside_guarantee(info: dict) -> str:
+    """Why --numerics portable promises nothing on this CPU ("" if it does): it needs x86-64, AVX2 and FMA."""
+    if platform.machine() not in ("x86_64", "AMD64"):
+        return f"a {platform.machine() or 'non-x86'} CPU"
+    missing = [f for f in ("avx2", "fma") if f not in info.get("flags", "").split()]
+    return f"a CPU without {' and '.join(missing)}" if missing else ""
+
+
+def library_versions() -> str:
+    """torch, the MKL inside it, numpy and the C library: their kernels are part of what a log holds."""
+    import numpy
+    import torch
+
+    mkl = re.search(r"Math Kernel Library Version ([\d.]+)", torch.__config__.show())
+    libc = " ".join(platform.libc_ver()) or "unknown"
+    return f"torch {torch.__version__}, MKL {mkl[1] if mkl else 'none'}, numpy {numpy.__version__}, {libc}"
+
+
+def numerics_note(numerics: str) -> str:
+    """The log's line on the numerics: what holds each library's choice, the libraries, and, for portable on
+    a CPU it promises nothing for, why."""
+    if numerics == "portable":
+        held = " ".join(f"{k}={v.replace(' ', ',')}" for k, v in PORTABLE.items())
+        outside = outside_guarantee(cpu_info())
+        note = f"portable ({held})" + (f"; outside its guarantee on {outside}" if outside else "")
+    else:
+        note = "native (each library's own kernels for this CPU)"
+    return f"{note}; {library_versions()}"
 
 
 def machine_facts(script: str) -> dict:
-    """What a run's numbers depend on besides its config and thread count: the CPU, torch, the script."""
+    """What a run's numbers depend on besides its config and thread count: the CPU, the libraries, the script."""
     import torch
 
-    return dict(cpu=cpu_facts(), torch=str(torch.__version__), script_sha256=sha256_of(script))
+    return dict(
+        cpu=cpu_facts(),
+        libraries=library_versions(),
+        torch=str(torch.__version__),
+        script_sha256=sha256_of(script),
+    )
 
 
 def changed_facts(was: dict, now: dict) -> str:

@@ -24,17 +24,20 @@ import warnings
 from collections import namedtuple
 from typing import NamedTuple
 
-import numpy as np
-import torch
-import torch.nn.functional as F
+import plumbing  # imports nothing heavy: the numerics are read here, before numpy and torch load
 
-import plumbing
-from plumbing import atomic_write, c_output_silenced, hms, load_file, one_line, signal_name
+NUMERICS_LOADED = plumbing.numerics_of(os.environ)  # what numpy and torch load with: portable, native, mixed
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+import torch.nn.functional as F  # noqa: E402
+
+from plumbing import atomic_write, c_output_silenced, hms, load_file, one_line, signal_name  # noqa: E402
 
 warnings.filterwarnings("ignore", module="gymnasium")  # its env checker's noise drowns the log
 import gymnasium as gym  # noqa: E402
 
 # ============================================================================ config
+NUMERICS = ("portable", "native")  # --numerics: plumbing.PORTABLE holds each library's kernels to one choice
 PRESETS = {  # --policy: what policy_noise, policy_freq and twin are when not given
     "TD3": dict(twin=True, policy_noise=0.2, policy_freq=2),
     "DDPG": dict(twin=False, policy_noise=0.0, policy_freq=1),
@@ -74,6 +77,8 @@ class Config:
     policy: str = _hp("TD3", "TD3, or DDPG (one critic, policy_noise 0, policy_freq 1)", choices=PRESETS)
     hidden: tuple = _hp((400, 300), "hidden layer sizes of actor and critics", metavar=("H1", "H2"))
     precision: str = _hp("fp32", "fp32, or bf16 for the middle layers' products", choices=["fp32", "bf16"])
+    numerics: str = _hp(None, "portable: the same log on any x86-64 CPU with AVX2 and FMA; native: each CPU's "
+                        "own kernels (default: portable; native for bf16)", choices=NUMERICS)  # fmt: skip
     # runtime options: they change where and how fast a run goes, never what it computes
     out: str = _hp(".", "folder of the run: results/, models/ and checkpoints/ go under it", runtime=True)
     resume: bool = _hp(False, "continue the run under --out from its latest checkpoint", runtime=True)
@@ -89,6 +94,8 @@ class Config:
             if getattr(self, name) is None:
                 setattr(self, name, value)
         self.hidden = tuple(self.hidden)
+        if self.numerics is None:  # bfloat16 products are each CPU's own: portable holds for fp32
+            self.numerics = "native" if self.precision == "bf16" else "portable"
         for message in (message for holds, message in RANGES if not holds(self)):
             raise ConfigError(message.format(c=self))
 
@@ -108,6 +115,9 @@ RANGES = [  # (holds, message formatted with c=the config): the first that fails
     (lambda c: 0 <= c.discount <= 1, "--discount must be in [0, 1], got {c.discount}"),
     (lambda c: 0 < min(c.hidden) <= max(c.hidden) <= 100_000, "--hidden must be 1..100000, got {c.hidden}"),
     (lambda c: c.seed < 2**31, "--seed must be 0 to 2**31 - 1, got {c.seed}"),
+    (lambda c: c.numerics in NUMERICS, "--numerics must be portable or native, got {c.numerics!r}"),
+    (lambda c: c.numerics == "native" or c.precision == "fp32",
+     "--numerics portable is for fp32 (bfloat16 products run on each CPU's own kernels): use --numerics native"),
 ]  # fmt: skip
 
 
@@ -821,6 +831,7 @@ def run_training(run: Run) -> int:
             script, name = run.facts["script_sha256"], run.paths.name
             run.say(f"# td3_ant.py sha256:{script} {name}: torch {torch.__version__}")
             run.say(f"# cpu: {run.facts['cpu']}")
+            run.say(f"# numerics: {plumbing.numerics_note(cfg.numerics)}")
             run.say("# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items() if k != "resume"))
             run.launch_eval()  # the untrained policy, as the reference does
             save_checkpoint(run)
@@ -915,6 +926,7 @@ def config_for_resume(cfg: Config, given: dict, saved_state: dict) -> Config:
     """The checkpoint's config; given flags must agree, except runtime ones and a larger --max_timesteps."""
     try:
         saved = dict(saved_state["config"], hidden=tuple(saved_state["config"]["hidden"]))
+        saved.setdefault("numerics", "native")  # a checkpoint from before --numerics: made natively
         merged = Config(**(saved | {k: getattr(cfg, k) for k in RUNTIME}))
     except (KeyError, TypeError, ValueError) as e:  # ConfigError among them
         raise UsageError(f"--resume: the checkpoint's config is damaged ({one_line(e)})") from None
@@ -944,6 +956,20 @@ def configure_torch(threads: int) -> None:
     torch.set_flush_denormal(True)
 
 
+def load_numerics(numerics: str, command_line: bool) -> None:
+    """numpy and torch read the numerics' variables when they load: a command whose process loaded them
+    otherwise starts again with them set (its evaluation worker inherits them); a caller in-process is told."""
+    if NUMERICS_LOADED == numerics:
+        return
+    if command_line:
+        sys.stdout.flush()
+        os.execve(sys.executable, sys.orig_argv, plumbing.numerics_env(numerics, os.environ))
+    raise UsageError(
+        f"--numerics {numerics}: numpy and torch were loaded with {NUMERICS_LOADED} numerics here; "
+        "run td3_ant.py as a command (it sets them), or set plumbing.PORTABLE's variables before they load"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         cfg, given = config_from_args(sys.argv[1:] if argv is None else argv)
@@ -954,6 +980,7 @@ def main(argv: list[str] | None = None) -> int:
             cfg = config_for_resume(cfg, given, saved := read_checkpoint(paths.state))
         for message in (message for holds, message in MACHINE_CHECKS if not holds(cfg)):
             raise UsageError(message.format(c=cfg))
+        load_numerics(cfg.numerics, command_line=argv is None)
         configure_torch(cfg.threads)
         return start_or_resume(Run(cfg, torch.device("cpu")), saved)
     except ExitError as e:
