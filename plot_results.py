@@ -360,9 +360,11 @@ def run_state(r: dict) -> str:
 
 
 def cpu_label(cpu: str) -> str:
-    """ "AMD EPYC (AVX2)" of plumbing.cpu_facts' "AMD EPYC; torch CPU capability AVX2; ...": the model and
-    the instructions torch uses (virtual machines often name only the vendor's line)."""
+    """ "AMD EPYC family 26 model 2 (AVX2)" of plumbing.cpu_facts' "AMD EPYC (AuthenticAMD family 26 model 2
+    stepping 1, avx2 fma ...); torch CPU capability AVX2; ...": the model, its family and model number where
+    recorded (virtual machines often name only the vendor's line), and the instructions torch uses."""
     model, *rest = cpu.split("; ")
+    model = re.sub(r" \(\S+ (family \S+ model \S+) stepping [^)]*\)$", r" \1", model)
     capability = next(
         (x.removeprefix("torch CPU capability ") for x in rest if x.startswith("torch CPU")), ""
     )

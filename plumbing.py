@@ -1,7 +1,7 @@
 """What td3_ant.py, sweep.py, watch.py, plot_results.py and the benchmarks share that is not reinforcement
 learning: one-line errors, durations, numbers on the command line, atomic writes, run locks, weights-only
-loads, run records, file-descriptor redirection, facts about this CPU, and an env replayed to where a run
-stopped. Imports nothing heavy (sweep.py and the tests import it without torch)."""
+loads, run records, file-descriptor redirection, the numerics and facts about this CPU, an env replayed to
+where a run stopped, the evaluation worker, and --verify (a recorded run made again and compared). Imports nothing heavy (sweep.py and the tests import it without torch)."""
 
 from __future__ import annotations
 
@@ -20,8 +20,15 @@ import pickle
 import platform
 import queue
 import re
+import shutil
 import signal
+import subprocess
 import sys
+import tempfile
+
+
+class Refusal(ValueError):
+    """Bad input, refused before anything is written: one line on stderr, exit 2."""
 
 
 def one_line(e: BaseException) -> str:
@@ -111,6 +118,22 @@ def sha256_of(path: str) -> str:
     """The first 12 hex digits of a file's sha256."""
     with open(path, "rb") as f:
         return hashlib.sha256(f.read()).hexdigest()[:12]
+
+
+def memory_refusal(cfg, obs_dim: int, act_dim: int) -> str:
+    """Why a replay buffer or networks of `cfg` do not fit in the memory this run can have ("" if they do)."""
+    params = lambda n_in, n_out: sum((a + 1) * b for a, b in zip((n_in, *cfg.hidden), (*cfg.hidden, n_out)))
+    nets = params(obs_dim, act_dim) + (2 if cfg.twin else 1) * params(obs_dim + act_dim, 1)
+    nets *= 4 * 5  # bytes: weights, gradients, Adam's two moments, targets
+    replay = 4 * cfg.buffer_size * (2 * obs_dim + act_dim + 2)  # bytes: rows [s | a | r | not_done | s']
+    free = available_memory()
+    gb = lambda n: f"{n / 1e9:.3g} GB"
+    for need, what in ((replay, f"--buffer_size {cfg.buffer_size} needs {{}} of replay memory"),
+                       (nets, f"--hidden {' '.join(map(str, cfg.hidden))} needs {{}} for the networks"),
+                       (replay + nets, "the replay buffer and the networks need {} together")):  # fmt: skip
+        if free is not None and need > free:
+            return f"{what.format(gb(need))}; this run can have {gb(free)}"
+    return ""
 
 
 CGROUP_V2 = ("memory.max", "memory.current", "inactive_file")  # limit, usage, page cache it can drop
@@ -243,6 +266,20 @@ def numerics_note(numerics: str) -> str:
     return f"{note}; {library_versions()}"
 
 
+def load_numerics(loaded: str, numerics: str, command_line: bool) -> None:
+    """numpy and torch read the numerics' variables when they load (`loaded`: what they read here): a command
+    whose process loaded others starts again with them set (its evaluation worker inherits them)."""
+    if loaded == numerics:
+        return
+    if command_line:
+        sys.stdout.flush()
+        os.execve(sys.executable, sys.orig_argv, numerics_env(numerics, os.environ))
+    raise Refusal(
+        f"--numerics {numerics}: numpy and torch were loaded with {loaded} numerics here; run td3_ant.py "
+        "as a command (it sets them), or set plumbing.PORTABLE's variables before they load"
+    )
+
+
 def machine_facts(script: str) -> dict:
     """What a run's numbers depend on besides its config and thread count: the CPU, the libraries, the script."""
     import torch
@@ -313,6 +350,29 @@ def load_tensors(path: str, shapes: dict):
     for k, shape in ((k, tuple(v.shape)) for k, v in tensors.items() if tuple(v.shape) != tuple(shapes[k])):
         raise ValueError(f"{path}: {k} has shape {shape}, this env needs {shapes[k]}")
     return tensors
+
+
+RESULT_FILES = (".csv", "_train.csv", ".npy", ".log", ".json")
+
+
+class RunPaths:
+    """The files of one run (`cfg`'s policy, env, seed) under --out, laid out as the TD3 author's reference does."""
+
+    def __init__(self, cfg):
+        name, under = f"{cfg.policy}_{cfg.env}_{cfg.seed}", lambda *parts: os.path.join(cfg.out, *parts)
+        self.name, self.model_prefix, self.tensorboard = name, under("models", name), under("tensorboard", name)  # fmt: skip
+        self.csv, self.train_csv, self.npy, self.log, self.record = (
+            under("results", name + x) for x in RESULT_FILES
+        )
+        self.ckpt_dir, self.lock = under("checkpoints", name), under(f".td3_ant-{name}.lock")
+        self.state, self.chunks = under("checkpoints", name, "state.pt"), under("checkpoints", name, "buffer")
+
+    def chunk(self, start: int, stop: int) -> str:
+        return os.path.join(self.chunks, f"{start:012d}-{stop:012d}.npy")
+
+    def existing(self) -> list[str]:
+        """A checkpoint or results make a run (a log alone: killed before its first checkpoint)."""
+        return [p for p in (self.state, self.csv) if os.path.exists(p)]
 
 
 _held_locks = []  # open lock files, held until release_locks(): for a command, until the process exits
@@ -472,3 +532,184 @@ class Evaluator:
             self.proc.join(timeout=0 if self.waiting else 5)
             self.proc.kill()
             self.inbox.cancel_join_thread()  # a job left in a dead worker's pipe must not block our exit
+
+
+# ---------------------------------------------------------------------------- --verify: a run made again here
+EPISODE_LINE = re.compile(r"Total Timesteps: (\d+) Episode Num: ")
+RERUN_SKIPS = (
+    "out",
+    "resume",
+    "load_model",
+    "tensorboard",
+    "save_model",
+)  # where it goes, not what it computes
+
+
+def run_record(folder: str) -> tuple[str, dict]:
+    """(results prefix, record) of the one run under the --out folder `folder`; a Refusal says why not."""
+    results = os.path.join(folder, "results")
+    if not os.path.isdir(folder):
+        raise Refusal(f"--verify {folder} is not a folder")
+    names = sorted(f[: -len(".json")] for f in os.listdir(results) if f.endswith(".json")) if os.path.isdir(results) else []  # fmt: skip
+    if len(names) != 1:
+        found = f"several runs ({', '.join(names)})" if names else "no run record (results/<run>.json)"
+        raise Refusal(f"--verify {folder}: {found}; give the --out folder of one recorded run")
+    record = read_record(prefix := os.path.join(results, names[0]))
+    if record is None or not isinstance(record.get("config"), dict) or "steps" not in record:
+        raise Refusal(f"--verify {prefix}.json is not a td3_ant.py run record")
+    if record["config"].get("load_model"):
+        raise Refusal(f"--verify {folder}: the run started from --load_model weights, not from scratch")
+    return prefix, record
+
+
+def rerun_args(config: dict, out: str, until: int) -> list[str]:
+    """td3_ant.py's flags for the run of `config` made again under `out`, to step `until` (at least to the
+    end of its random steps: the config must stay valid). Runs before --numerics were native."""
+    config = config | {"max_timesteps": max(until, config["start_timesteps"])}
+    args = ["--out", out, "--no-save_model", "--numerics", config.get("numerics", "native")]
+    for key, value in ((k, v) for k, v in config.items() if k not in (*RERUN_SKIPS, "numerics")):
+        if isinstance(value, bool):
+            args.append(f"--{key}" if value else f"--no-{key}")
+        else:
+            args += [f"--{key}", *map(str, value if isinstance(value, list | tuple) else [value])]
+    return args
+
+
+def comparable_lines(prefix: str, until: int) -> list[tuple[int, str]]:
+    """(step, text) of what a run made again must repeat through step `until`, in the log's order: its
+    episode and evaluation lines, then its CSV rows and train CSV rows without their times and speeds."""
+    with open(prefix + ".csv") as f:
+        evals = [row for row in csv.DictReader(f) if int(row["timesteps"]) <= until]
+    with open(prefix + "_train.csv") as f:
+        trains = [row for row in csv.DictReader(f) if int(row["timesteps"]) <= until]
+    lines, averages = [], iter(evals)
+    with open(prefix + ".log") as f:
+        for text in f.read().splitlines():
+            if (episode := EPISODE_LINE.match(text)) and int(episode[1]) <= until:
+                lines.append((int(episode[1]), text))
+            elif text.startswith("Average Reward") and (row := next(averages, None)):
+                lines.append((int(row["timesteps"]), text))
+    lines += [(int(r["timesteps"]), f"csv {r['timesteps']},{r['avg_reward']}") for r in evals]
+    columns = ("timesteps", "critic_loss", "actor_loss", "q_mean")
+    return lines + [(int(r["timesteps"]), "train csv " + ",".join(r[c] for c in columns)) for r in trains]
+
+
+def first_difference(made: list, again: list) -> str | None:
+    """The first line where `again` is not `made`, both values; None if they are the same."""
+    for k in range(max(len(made), len(again))):
+        a, b = (x[k] if k < len(x) else (None, "(no line)") for x in (made, again))
+        if a != b:
+            return f"at step {(a[0] if a[0] is not None else b[0])}: the run has {a[1]!r}, here {b[1]!r}"
+    return None
+
+
+def cpus_of(record: dict) -> str:
+    """The CPU models that made the run (each with its first step if several); old records: as they say."""
+    stretches = record.get("machines") or [{"from_step": 0, "cpu": record.get("cpu")}]
+    models = [(m.get("from_step", 0), (m.get("cpu") or "unknown").split("; ")[0]) for m in stretches]
+    models = [m for k, m in enumerate(models) if k == 0 or m[1] != models[k - 1][1]]
+    named = [m if "family" in m else f"{m} (model unknown)" for _, m in models]
+    return (
+        named[0] if len(named) == 1 else ", ".join(f"{m} from step {s}" for (s, _), m in zip(models, named))
+    )
+
+
+def match_expected(record: dict, here_cpu: str, here_libraries: str) -> str:
+    """Why a rerun here need not match the run ("" if it should)."""
+    numerics = record["config"].get("numerics", "native")
+    made_on, libraries = cpus_of(record), record.get("libraries", "unknown libraries")
+    if libraries != here_libraries:
+        return f"it was made with {libraries}, here {here_libraries}"
+    if numerics == "native" and made_on != here_cpu:
+        return f"it was made with native numerics on {made_on}, and this CPU is {here_cpu}"
+    if numerics == "portable" and (outside := outside_guarantee(cpu_info())):
+        return f"portable numerics hold on x86-64 CPUs with AVX2 and FMA, and this is {outside}"
+    return ""
+
+
+def verify_command(argv: list[str], script: str) -> int:
+    """td3_ant.py --verify DIR --until N [--append_to CSV]: `verify_run`; bad input a Refusal."""
+    parser = one_line_usage(argparse.ArgumentParser(prog="td3_ant.py --verify"), "td3_ant.py")
+    parser.add_argument("--verify", required=True, metavar="DIR", help="the --out folder of a recorded run")
+    parser.add_argument("--until", required=True, type=lambda t: number(t, True), metavar="N")
+    parser.add_argument(
+        "--append_to", default="", metavar="CSV", help="add a row to this (results/verified.csv)"
+    )
+    args = parser.parse_args(argv)
+    return verify_run(args.verify, args.until, script, args.append_to)
+
+
+def verify_run(folder: str, until: int, script: str, append_to: str = "") -> int:
+    """td3_ant.py --verify: the run under `folder` made again from scratch in a temporary folder, with its
+    config, numerics and threads, to step `until`; its lines compared with the run's. 0: identical, 1: not,
+    128 + n: stopped by signal n. Bad input: a Refusal."""
+    import time
+
+    prefix, record = run_record(folder)
+    if not 0 < until <= record["steps"]:
+        raise Refusal(f"--until must be 1 to the run's {record['steps']} steps, got {until}")
+    here, libraries, t0 = cpu_model(cpu_info()), library_versions(), time.perf_counter()
+    config, name = record["config"], os.path.basename(prefix)
+    numerics = config.get("numerics", "native")
+    print(
+        f"verify: {name} of {folder}, made on {cpus_of(record)} ({numerics} numerics, --threads {config.get('threads', 1)})"
+    )
+    print(f"verify: this CPU is {here}; {libraries}")
+    if why := match_expected(record, here, libraries):
+        print(f"verify: no match is expected here: {why}")
+    tmp = tempfile.mkdtemp(prefix="td3_ant-verify-")
+    cmd = [sys.executable, script, *rerun_args(config, tmp, until)]
+    stop = []
+
+    def on_signal(number, _):
+        stop.append(number)
+        with contextlib.suppress(ProcessLookupError):
+            child.send_signal(signal.SIGTERM)  # it saves and exits; a Ctrl-C reached it already
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in STOPS}
+    try:
+        env = numerics_env(numerics, os.environ)
+        child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        for text in child.stdout:
+            if text.startswith("Progress:"):
+                print("verify: " + text.rstrip(), flush=True)
+        error = child.stderr.read().strip().splitlines()
+        if stop or child.wait() != 0:
+            if stop:
+                print(f"verify: stopped by {signal_name(stop[0])}; nothing compared")
+                return 128 + stop[0]
+            if child.returncode == 2:
+                raise Refusal(f"the rerun refused to start: {(error or ['?'])[-1]}")
+            print(f"verify: the rerun failed (exit {child.returncode}): {(error or ['?'])[-1]}")
+            return 1
+        made, again = (
+            comparable_lines(prefix, until),
+            comparable_lines(os.path.join(tmp, "results", name), until),
+        )
+        difference = first_difference(made, again)
+        result = f"identical through step {until} ({len(made)} lines)" if difference is None else "differs"
+        print(f"verify: {result}" if difference is None else f"verify: differs {difference}")
+        if difference is not None:
+            print(f"verify: the run was made on {cpus_of(record)}; this CPU is {here}")
+        if append_to:
+            append_verified(append_to, here, folder, until, result, time.perf_counter() - t0)
+        return 0 if difference is None else 1
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+VERIFIED_COLUMNS = ("date", "cpu", "run", "until", "result", "seconds")
+
+
+def append_verified(path: str, cpu: str, run: str, until: int, result: str, seconds: float) -> None:
+    """A row of results/verified.csv: where --verify ran, on what, and what it found."""
+    import datetime
+
+    new = not os.path.exists(path)
+    with open(path, "a", newline="") as f:
+        out = csv.writer(f)
+        if new:
+            out.writerow(VERIFIED_COLUMNS)
+        out.writerow([datetime.date.today().isoformat(), cpu, run, until, result, f"{seconds:.0f}"])

@@ -3,6 +3,7 @@
 
     python td3_ant.py --seed 0              # the paper's experiment: 5e5 steps on AntBulletEnv-v0
     python td3_ant.py --seed 0 --resume     # continue it after a kill, exactly where it stopped
+    python td3_ant.py --verify results/runs/td3_seed0 --until 20000   # make a run again here and compare
 
 Start reading at `Config`; the algorithm reads top to bottom down to `train`, Algorithm 1. Below the line
 `# === machinery` is what makes a run robust and fast without changing what it computes."""
@@ -490,29 +491,11 @@ class TrainStats:
 
 # ---------------------------------------------------------------------------- a run's folder and checkpoint
 CHECKPOINT_FORMAT, RECORD_FORMAT = "td3_ant-checkpoint-v3", "td3_ant-run-v1"
-RESULT_FILES = (".csv", "_train.csv", ".npy", ".log", ".json")
 NETS = ("actor", "critic", "actor_target", "critic_target")  # each a FlatParams of the agent
 RUN_STATE = {"t": "t", "episode_num": "episode_num", "chunks": "chunks", "held": "held_lines"}  # key: Run's
 
 
-class RunPaths:
-    """The files of one run under --out, laid out as the TD3 author's reference does."""
-
-    def __init__(self, cfg: Config):
-        name, under = f"{cfg.policy}_{cfg.env}_{cfg.seed}", lambda *parts: os.path.join(cfg.out, *parts)
-        self.name, self.model_prefix, self.tensorboard = name, under("models", name), under("tensorboard", name)  # fmt: skip
-        self.csv, self.train_csv, self.npy, self.log, self.record = (
-            under("results", name + x) for x in RESULT_FILES
-        )
-        self.ckpt_dir, self.lock = under("checkpoints", name), under(f".td3_ant-{name}.lock")
-        self.state, self.chunks = under("checkpoints", name, "state.pt"), under("checkpoints", name, "buffer")
-
-    def chunk(self, start: int, stop: int) -> str:
-        return os.path.join(self.chunks, f"{start:012d}-{stop:012d}.npy")
-
-    def existing(self) -> list[str]:
-        """A checkpoint or results make a run (a log alone: killed before its first checkpoint)."""
-        return [p for p in (self.state, self.csv) if os.path.exists(p)]
+RunPaths = plumbing.RunPaths
 
 
 def take_lock(paths: RunPaths) -> None:
@@ -623,21 +606,6 @@ def restore(run: Run, saved: dict) -> None:
         raise UsageError(f"--resume: {run.paths.state} is damaged or incomplete ({one_line(e)})") from None
 
 
-def check_memory(cfg: Config, obs_dim: int, act_dim: int) -> None:
-    """Refuse a replay buffer or networks larger than the memory this run can have, before allocating."""
-    params = lambda n_in, n_out: sum((a + 1) * b for a, b in zip((n_in, *cfg.hidden), (*cfg.hidden, n_out)))
-    nets = params(obs_dim, act_dim) + (2 if cfg.twin else 1) * params(obs_dim + act_dim, 1)
-    nets *= 4 * 5  # bytes: weights, gradients, Adam's two moments, targets
-    replay = 4 * cfg.buffer_size * (2 * obs_dim + act_dim + 2)  # bytes: rows [s | a | r | not_done | s']
-    free = plumbing.available_memory()
-    gb = lambda n: f"{n / 1e9:.3g} GB"
-    for need, what in ((replay, f"--buffer_size {cfg.buffer_size} needs {{}} of replay memory"),
-                       (nets, f"--hidden {' '.join(map(str, cfg.hidden))} needs {{}} for the networks"),
-                       (replay + nets, "the replay buffer and the networks need {} together")):  # fmt: skip
-        if free is not None and need > free:
-            raise UsageError(f"{what.format(gb(need))}; this run can have {gb(free)}")
-
-
 # ---------------------------------------------------------------------------- the run
 class Run:
     """Everything a run is: a checkpoint captures it, a resume continues it exactly. `train` drives it."""
@@ -645,7 +613,8 @@ class Run:
     def __init__(self, cfg: Config, device: torch.device):
         self.cfg, self.device, self.paths = cfg, device, RunPaths(cfg)
         self.obs_dim, self.act_dim, self.low, self.high = env_dims(cfg.env)
-        check_memory(cfg, self.obs_dim, self.act_dim)
+        if refusal := plumbing.memory_refusal(cfg, self.obs_dim, self.act_dim):  # before allocating
+            raise UsageError(refusal)
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)  # exploration noise, random actions, episode seeds
         self.agent = TD3(self.obs_dim, self.act_dim, self.low, self.high, cfg, device)
@@ -956,23 +925,12 @@ def configure_torch(threads: int) -> None:
     torch.set_flush_denormal(True)
 
 
-def load_numerics(numerics: str, command_line: bool) -> None:
-    """numpy and torch read the numerics' variables when they load: a command whose process loaded them
-    otherwise starts again with them set (its evaluation worker inherits them); a caller in-process is told."""
-    if NUMERICS_LOADED == numerics:
-        return
-    if command_line:
-        sys.stdout.flush()
-        os.execve(sys.executable, sys.orig_argv, plumbing.numerics_env(numerics, os.environ))
-    raise UsageError(
-        f"--numerics {numerics}: numpy and torch were loaded with {NUMERICS_LOADED} numerics here; "
-        "run td3_ant.py as a command (it sets them), or set plumbing.PORTABLE's variables before they load"
-    )
-
-
 def main(argv: list[str] | None = None) -> int:
+    command_line, argv = argv is None, sys.argv[1:] if argv is None else argv
     try:
-        cfg, given = config_from_args(sys.argv[1:] if argv is None else argv)
+        if "--verify" in argv:  # make a recorded run again here and compare (plumbing.verify_run)
+            return plumbing.verify_command(argv, os.path.abspath(__file__))
+        cfg, given = config_from_args(argv)
         paths, saved = RunPaths(cfg), None
         if cfg.resume:
             if not os.path.isfile(paths.state):
@@ -980,9 +938,12 @@ def main(argv: list[str] | None = None) -> int:
             cfg = config_for_resume(cfg, given, saved := read_checkpoint(paths.state))
         for message in (message for holds, message in MACHINE_CHECKS if not holds(cfg)):
             raise UsageError(message.format(c=cfg))
-        load_numerics(cfg.numerics, command_line=argv is None)
+        plumbing.load_numerics(NUMERICS_LOADED, cfg.numerics, command_line)  # may start this process again
         configure_torch(cfg.threads)
         return start_or_resume(Run(cfg, torch.device("cpu")), saved)
+    except plumbing.Refusal as e:  # bad input, refused by plumbing: nothing is written
+        sys.stderr.write(f"td3_ant.py: error: {e}\n")
+        return 2
     except ExitError as e:
         sys.stderr.write(f"td3_ant.py: {e.label}: {e}\n")
         return e.code

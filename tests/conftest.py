@@ -1,20 +1,28 @@
 """Shared helpers: run td3_ant.py as a user does (a subprocess), read what it wrote, tiny envs."""
 
-import csv
-import fcntl
-import json
 import os
-import shutil
-import subprocess
 import sys
-import time
-import types
-
-import gymnasium as gym
-import numpy as np
-import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+import plumbing  # noqa: E402
+
+# numpy and torch read the numerics' variables when they load: this process and every run it starts load
+# them portable (td3_ant.py's default for fp32), so that td3_ant.main runs here as its command does
+os.environ.update(plumbing.numerics_env("portable", os.environ))
+
+import csv  # noqa: E402
+import fcntl  # noqa: E402
+import json  # noqa: E402
+import shutil  # noqa: E402
+import subprocess  # noqa: E402
+import time  # noqa: E402
+import types  # noqa: E402
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
 SCRIPT = os.path.join(ROOT, "td3_ant.py")
 HOOKED = os.path.join(ROOT, "tests", "hooked_td3_ant.py")  # td3_ant.py that signals itself (signal_at)
 sys.path.insert(0, ROOT)

@@ -11,7 +11,7 @@ import plumbing
 import sweep
 import td3_ant
 import watch
-from conftest import ROOT, record
+from conftest import ROOT, record, run_cli
 from plumbing import read_record
 
 RUN = ["--env", "Pendulum-v1", "--max_timesteps", "400", "--start_timesteps", "200", "--eval_freq", "200",
@@ -21,16 +21,17 @@ NAME = "TD3_Pendulum-v1_0"
 
 def test_the_tools_read_the_record_not_the_log(tmp_path, capsys):
     out = str(tmp_path / "bf16_seed0")
-    assert td3_ant.main([*RUN, "--precision", "bf16", "--out", out]) == 0
-    capsys.readouterr()
+    assert run_cli(*RUN, "--precision", "bf16", "--out", out).returncode == 0  # native: its own process
     os.unlink(os.path.join(out, "results", NAME + ".log"))  # the log is for people: nothing reads it
     made = record(out, NAME)
     assert made["status"] == "finished" and made["config"]["precision"] == "bf16"
     assert watch.run_precision(os.path.join(out, "models", NAME + "_actor.pth")) == "bf16"
     run = plot_results.read_run(out)
     assert (run["target"], run["done"], run["final"]) == (400, True, made["last_evaluation"]["avg_reward"])
-    model, capability = plumbing.cpu_facts().split("; ")[:2]
-    assert plot_results.fmt_machines(run) == f"{model} ({capability.split()[-1]})"  # as "AMD EPYC (AVX2)"
+    info = plumbing.cpu_info()
+    family = f"family {info['cpu family']} model {info['model']}"
+    capability = made["cpu"].split("torch CPU capability ")[1].split(";")[0]  # native here: its own
+    assert plot_results.fmt_machines(run) == f"{info['model name']} {family} ({capability})"
     job = sweep.Job("bf16", 0, str(tmp_path), RUN)
     assert job.state() == "finished" and job.steps_done() == 400
     assert "400/400 steps | last evaluation" in job.progress()
@@ -69,13 +70,13 @@ def test_the_record_names_the_machine_of_each_stretch_and_a_resume_elsewhere_say
 
     assert td3_ant.main([*RUN, "--out", out]) == 0
     made = record(out, NAME)
-    here = {k: made[k] for k in ("cpu", "torch", "script_sha256")}
+    here = {k: made[k] for k in ("cpu", "libraries", "torch", "script_sha256")}
     assert made["machines"] == [{"from_step": 0, **here}] and made["cpu"] == plumbing.cpu_facts()
     machines, line = resume_to(600)  # the same machine: one stretch
     assert machines == [{"from_step": 0, **here}] and "since the checkpoint" not in line
     machines, line = resume_to(800, lambda saved: saved.pop("machines"))  # a checkpoint that does not say
     assert machines == [{"from_step": 0}, {"from_step": 600, **here}]
-    assert f"; cpu 'not recorded' -> {here['cpu']!r}, torch 'not recorded' -> " in line
+    assert f"; cpu 'not recorded' -> {here['cpu']!r}, libraries 'not recorded' -> " in line
     assert line.endswith(" since the checkpoint, so not necessarily bit-identical")
     machines, line = resume_to(
         1000, lambda saved: saved["machines"][-1].update(cpu="Another CPU; torch CPU capability X")

@@ -1,0 +1,100 @@
+"""--numerics: portable (the default for fp32) and native, set before numpy and torch load, named with the
+exact CPU in the log header and the run record; a resume that would switch them is refused."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+import plumbing
+import td3_ant
+from conftest import PENDULUM, PENDULUM_NAME, ROOT, SCRIPT, record, run_cli
+
+
+def header(out):
+    with open(os.path.join(out, "results", PENDULUM_NAME + ".log")) as f:
+        return [line for line in f.read().splitlines() if line.startswith("# ")]
+
+
+def test_portable_is_the_default_for_fp32_and_native_for_bf16():
+    assert td3_ant.Config().numerics == "portable"
+    assert td3_ant.Config(precision="bf16").numerics == "native"
+    assert td3_ant.Config(numerics="native").numerics == "native"
+    with pytest.raises(td3_ant.ConfigError, match="--numerics portable is for fp32"):
+        td3_ant.Config(precision="bf16", numerics="portable")
+    with pytest.raises(td3_ant.ConfigError, match="--numerics must be portable or native"):
+        td3_ant.Config(numerics="exact")
+
+
+def test_portable_sets_every_variable_and_native_removes_them():
+    env = plumbing.numerics_env("portable", {"PATH": "/bin", "MKL_CBWR": "COMPATIBLE"})
+    assert env == {"PATH": "/bin", **plumbing.PORTABLE} and plumbing.numerics_of(env) == "portable"
+    assert plumbing.numerics_env("native", env) == {"PATH": "/bin"}
+    assert plumbing.numerics_of({"PATH": "/bin"}) == "native"
+    assert plumbing.numerics_of({"MKL_CBWR": "AVX2"}) == "mixed"
+    assert td3_ant.NUMERICS_LOADED == "portable"  # conftest set them before numpy and torch loaded here
+
+
+def test_a_command_started_without_the_variables_starts_again_with_them(tmp_path):
+    """The user's shell sets none of them: the run is still portable, the worker too, and the log says so."""
+    out = str(tmp_path / "run")
+    env = plumbing.numerics_env("native", os.environ)
+    done = subprocess.run([sys.executable, SCRIPT, *PENDULUM, "--async_eval", "--out", out], env=env,
+                          capture_output=True, text=True, cwd=ROOT, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    lines = header(out)
+    held = " ".join(f"{k}={v.replace(' ', ',')}" for k, v in plumbing.PORTABLE.items())
+    assert any(line.startswith(f"# numerics: portable ({held})") for line in lines)
+    assert "torch CPU capability AVX2" in next(line for line in lines if line.startswith("# cpu: "))
+    made = record(out, PENDULUM_NAME)
+    assert made["config"]["numerics"] == "portable" and "MKL " in made["libraries"]
+
+
+def test_the_cpu_is_named_exactly_in_header_and_record(tmp_path):
+    out = str(tmp_path / "run")
+    assert run_cli(*PENDULUM, "--numerics", "native", "--out", out).returncode == 0
+    info = plumbing.cpu_info()
+    exact = (
+        f"{info['vendor_id']} family {info['cpu family']} model {info['model']} stepping {info['stepping']}"
+    )
+    made = record(out, PENDULUM_NAME)
+    assert made["config"]["numerics"] == "native" and made["cpu"].startswith(
+        f"{info['model name']} ({exact}, "
+    )
+    flags = made["cpu"].split(", ", 1)[1].split(")")[0].split()
+    assert flags == [f for f in plumbing.NUMBER_FLAGS if f in info["flags"].split()]
+    assert f"# cpu: {made['cpu']}" in header(out)
+    assert f"# numerics: native (each library's own kernels for this CPU); {made['libraries']}" in header(out)
+
+
+def test_a_resume_that_switches_numerics_is_refused(tmp_path):
+    out = str(tmp_path / "run")
+    first = [*PENDULUM, "--max_timesteps", "1000", "--out", out]
+    assert run_cli(*first).returncode == 0
+    refused = run_cli(*first, "--max_timesteps", "1500", "--resume", "--numerics", "native")
+    assert refused.returncode == 2 and refused.stdout == ""
+    assert refused.stderr == (
+        "td3_ant.py: error: --resume: --numerics is 'native' but the run under --out has 'portable'\n"
+    )
+    assert record(out, PENDULUM_NAME)["steps"] == 1000  # the run is as it was
+
+
+def test_a_checkpoint_made_before_numerics_resumes_as_native(tmp_path):
+    """Runs made before --numerics ran each library's own kernels: their checkpoints resume so."""
+    import torch
+
+    out = str(tmp_path / "run")
+    assert run_cli(*PENDULUM, "--max_timesteps", "1000", "--numerics", "native", "--out", out).returncode == 0
+    state = os.path.join(out, "checkpoints", PENDULUM_NAME, "state.pt")
+    saved = torch.load(state, weights_only=True)
+    del saved["config"]["numerics"]
+    torch.save(saved, state)
+    assert run_cli(*PENDULUM, "--max_timesteps", "1500", "--resume", "--out", out).returncode == 0
+    assert record(out, PENDULUM_NAME)["config"]["numerics"] == "native"
+
+
+def test_outside_the_guarantee_is_named():
+    assert plumbing.outside_guarantee({"flags": "sse2 avx"}) == "a CPU without avx2 and fma"
+    assert plumbing.outside_guarantee({"flags": "avx2 fma"}) == ""
+    assert plumbing.cpu_model({}).startswith("unknown (")

@@ -1,0 +1,137 @@
+"""td3_ant.py --verify DIR --until N: a recorded run made again here from scratch and compared line by line;
+a committed portable run made on another CPU model verifies on this one."""
+
+import csv
+import glob
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+
+import pytest
+
+import plumbing
+from conftest import PENDULUM, PENDULUM_NAME, ROOT, SCRIPT, run_cli, run_main
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory):
+    """A short portable Pendulum run, recorded."""
+    out = str(tmp_path_factory.mktemp("verify") / "run")
+    assert run_cli(*PENDULUM, "--out", out).returncode == 0
+    return out
+
+
+def verify(*args, env=None):
+    return subprocess.run([sys.executable, SCRIPT, "--verify", *map(str, args)], capture_output=True,
+                          text=True, cwd=ROOT, timeout=300, env=env)  # fmt: skip
+
+
+def edited_copy(made, tmp_path, edit, name="_train.csv"):
+    copy = str(tmp_path / "copy")
+    shutil.copytree(os.path.join(made, "results"), os.path.join(copy, "results"))
+    path = os.path.join(copy, "results", PENDULUM_NAME + name)
+    with open(path) as f:
+        text = f.read()
+    with open(path, "w") as f:
+        f.write(edit(text))
+    return copy
+
+
+def test_a_run_verifies_here_and_an_altered_one_names_its_first_difference(made, tmp_path):
+    same = verify(made, "--until", 2000)
+    assert same.returncode == 0, same.stderr
+    lines = same.stdout.splitlines()
+    assert lines[-1].startswith("verify: identical through step 2000 (") and lines[-1].endswith(" lines)")
+    assert any(x.startswith("verify: Progress: 2000/2000 steps") for x in lines)  # it shows progress
+    with open(os.path.join(made, "results", PENDULUM_NAME + "_train.csv")) as f:
+        last = list(csv.DictReader(f))[-1]
+    changed = repr(float(last["critic_loss"]) * 2)
+    copy = edited_copy(made, tmp_path, lambda text: text.replace(last["critic_loss"], changed))
+    differs = verify(copy, "--until", 2000)
+    assert differs.returncode == 1
+    values = ",".join(last[c] for c in ("timesteps", "critic_loss", "actor_loss", "q_mean"))
+    expected = f"verify: differs at step 2000: the run has {'train csv ' + values.replace(last['critic_loss'], changed)!r}, here {'train csv ' + values!r}"
+    assert expected in differs.stdout.splitlines()
+    assert "verify: the run was made on " in differs.stdout and "; this CPU is " in differs.stdout
+    assert verify(copy, "--until", 1500).returncode == 0  # the altered row is past step 1500
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["/no/such/folder", "--until", "5"], "--verify /no/such/folder is not a folder"),
+        (["{tmp}", "--until", "5"], "--verify {tmp}: no run record (results/<run>.json); give the --out folder of one recorded run"),
+        (["{made}", "--until", "0"], "--until must be 1 to the run's 2000 steps, got 0"),
+        (["{made}", "--until", "2001"], "--until must be 1 to the run's 2000 steps, got 2001"),
+        (["{made}", "--until", "1e9x"], "argument --until: not a number: '1e9x'"),
+        (["{made}", "--until", "5", "--seed", "1"], "unrecognized arguments: --seed 1"),
+        (["{made}"], "the following arguments are required: --until"),
+    ],
+)  # fmt: skip
+def test_bad_verify_input_is_one_line_and_exit_2(made, tmp_path, capsys, args, message):
+    args = [a.format(tmp=tmp_path, made=made) for a in args]
+    try:
+        said = run_main(capsys, "--verify", *args)
+        code, out, err = said.returncode, said.stdout, said.stderr
+    except SystemExit as e:  # argparse's refusal, as the command line exits with it
+        said = capsys.readouterr()
+        code, out, err = e.code, said.out, said.err
+    assert (code, out) == (2, "")
+    assert err == f"td3_ant.py: error: {message.format(tmp=tmp_path, made=made)}\n"
+
+
+def test_a_committed_portable_run_made_on_another_cpu_model_verifies_here():
+    """results/verify/<cpu>/ holds short portable runs (Ant, Table 1's networks, 500 updates), one per CPU
+    model that made one. Those made elsewhere are rerun here (this model's own where it is the only one),
+    and must be identical to the last line."""
+    here = plumbing.cpu_model(plumbing.cpu_info())
+    folders = sorted(glob.glob(os.path.join(ROOT, "results", "verify", "*")))
+    assert folders
+    made_on = {
+        f: json.load(open(glob.glob(os.path.join(f, "results", "*.json"))[0]))["cpu"].split("; ")[0]
+        for f in folders
+    }
+    others = [f for f in folders if made_on[f] != here] or folders
+    for folder in others:
+        done = verify(folder, "--until", 1500)
+        assert done.returncode == 0, f"{made_on[folder]} -> {here}: {done.stdout[-600:]}"
+        assert "no match is expected" not in done.stdout
+
+
+def test_ctrl_c_stops_verify_cleanly(made, tmp_path):
+    env = dict(os.environ, TMPDIR=str(tmp_path))
+    proc = subprocess.Popen([sys.executable, SCRIPT, "--verify", made, "--until", "2000"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)  # fmt: skip
+    for line in proc.stdout:  # by progress, never by time: the first Progress line is step 0's
+        if line.startswith("verify: Progress:"):
+            proc.send_signal(signal.SIGINT)
+            break
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert out.splitlines()[-1] == "verify: stopped by SIGINT; nothing compared"
+    assert not glob.glob(str(tmp_path / "td3_ant-verify-*"))  # its temporary run is gone
+
+
+def test_where_no_match_is_expected_it_says_so_before_it_starts(made, tmp_path):
+    other = "Other CPU (GenuineIntel family 6 model 143 stepping 8, avx2 fma avx512f); torch CPU capability AVX512"
+
+    def native_elsewhere(text):
+        record = json.loads(text)
+        record["config"]["numerics"] = "native"
+        record["machines"] = [{"from_step": 0, "cpu": other}]
+        return json.dumps(record)
+
+    copy = edited_copy(made, tmp_path, native_elsewhere, ".json")
+    done = verify(copy, "--until", 500)
+    lines = done.stdout.splitlines()
+    said = [
+        k
+        for k, x in enumerate(lines)
+        if x.startswith(
+            "verify: no match is expected here: it was made with native numerics on Other CPU (GenuineIntel family 6 model 143"
+        )
+    ]
+    assert said and said[0] < min(k for k, x in enumerate(lines) if x.startswith("verify: Progress:"))
