@@ -35,6 +35,11 @@ LAST = 10  # evaluations averaged for the "last 10" column: one evaluation alone
 MARK_START, MARK_END = "<!-- summary:start -->", "<!-- summary:end -->"
 SUITE_START, SUITE_END = "<!-- suite:start -->", "<!-- suite:end -->"  # docs/results.md's suite tables
 README_START, README_END = "<!-- suite-readme:start -->", "<!-- suite-readme:end -->"  # README.md's
+ANT_START, ANT_END = "<!-- ant-readme:start -->", "<!-- ant-readme:end -->"  # README.md's paper table
+VERIFIED_START, VERIFIED_END = (
+    "<!-- verified:start -->",
+    "<!-- verified:end -->",
+)  # README.md's, of verified.csv
 SUITE_ORDER = ("HalfCheetahBulletEnv-v0", "HopperBulletEnv-v0", "Walker2DBulletEnv-v0", "AntBulletEnv-v0")
 BUDGETS = {500_000: "5e5", 1_000_000: "1e6"}  # the suite's tables at each: the run's CSV cut there
 QUARTER = 250_000  # the quarter tables' width: the evaluations at steps in (k * QUARTER, (k + 1) * QUARTER]
@@ -219,6 +224,57 @@ def summary_markdown(groups: dict[str, list[dict]]) -> str:
             f"the paper reports {PAPER['after_random']:.2f}.",
         ]
     return "\n".join(lines) + "\n"
+
+
+def ant_readme_markdown(groups: dict[str, list[dict]]) -> str:
+    """README.md's paper table: the paper's maximum and final beside td3_ant.py's seeds (finished ones; while
+    none is, those under way, marked so far)."""
+    td3 = groups.get("td3", [])
+    runs, under_way = counted(td3), sum(not r["done"] for r in td3)
+    so_far = (
+        "" if any(r["done"] for r in runs) else f" so far (at {min(r['final_step'] for r in runs):,}+ steps)"
+    )
+    seeds = f"{len(runs)} seed{'s' * (len(runs) != 1)}" + (
+        f", {under_way} more under way" if under_way and so_far == "" else ""
+    )
+
+    def ms(key):
+        v = np.array([r[key] for r in runs], dtype=float)
+        return (f"{v.mean():.2f} +- {v.std(ddof=1):.2f}" if len(v) > 1 else f"{v[0]:.2f}") + so_far
+
+    lines = [
+        "| AntBulletEnv-v0, 5e5 steps | max avg reward | final avg reward |",
+        "|---|---|---|",
+        f"| the paper (one seed) | {PAPER['max']:.2f} | {PAPER['final']:.2f} |",
+    ]
+    if runs:
+        lines.append(f"| td3_ant.py, {seeds}: mean of per-seed maxima | {ms('max')} | {ms('final')} |")
+    if len(runs) > 1 and not so_far:
+        n = min(len(r["rewards"]) for r in runs)
+        stack = np.stack([r["rewards"][:n] for r in runs])
+        best = int(np.argmax(stack.mean(0)))
+        lines.append(
+            f"| td3_ant.py, {seeds}: maximum of the mean curve (the TD3 paper's convention) | "
+            f"{stack.mean(0)[best]:.2f} +- {stack[:, best].std(ddof=1):.2f} at step {int(runs[0]['steps'][best]):,} | |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def verified_markdown(path: str) -> str:
+    """README.md's line on where `--verify` found committed runs identical: results/verified.csv's rows, per
+    CPU model (its family and model number), each run with the step it was checked through."""
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    found: dict[tuple[bool, str], list[str]] = {}
+    for r in rows:
+        held = r["result"].startswith("identical")
+        run = f"{os.path.basename(r['run'].rstrip('/'))}" + (f" to step {int(r['until']):,}" if held else "")
+        found.setdefault((held, cpu_label(r["cpu"])), []).append(run)
+    said = lambda held: "; ".join(
+        f"{cpu}: {', '.join(runs)}" for (h, cpu), runs in found.items() if h == held
+    )
+    text = f"`--verify` found runs identical on {said(True) or 'no CPU yet'}"
+    return text + (f"; and a difference on {said(False)}" if said(False) else "") + ".\n"
 
 
 def draw_group(ax, runs: list[dict], color: str, name: str) -> None:
@@ -567,41 +623,23 @@ def ours_at(runs: list[dict], budget: int, seeds: list[int] = ()) -> str:
 
 
 def readme_markdown(by_env: dict[str, list[dict]]) -> str:
-    """README.md's suite table: ours at 1e6, final and last 10, beside the published references; the figure."""
+    """README.md's suite summary: ours at 1e6 (final, mean +- std over the seeds) beside the TD3 author's
+    code on pybullet with the same hyperparameters; the wide tables are docs/results.md's."""
     top, seeds = max(BUDGETS), suite_seeds(by_env)
-    heads = [
-        f"td3_ant.py, final at {BUDGETS[top]} (mean +- sample std over N seeds)",
-        f"td3_ant.py, last {LAST} at {BUDGETS[top]}",
-        f"{REFERENCE_TITLES['fujimoto']}: final",
-        f"georgesung/TD3: last {LAST}",
-        REFERENCE_TITLES["sb3"],
-        REFERENCE_TITLES["zoo"],
+    lines = [
+        f"| env | td3_ant.py, final at {BUDGETS[top]} | {REFERENCE_TITLES['fujimoto']}: final |",
+        "|---|---|---|",
     ]
-    lines = ["| env | " + " | ".join(heads) + " |", "|---" * (1 + len(heads)) + "|"]
     for env in ordered(set(by_env) | set(REFERENCES), SUITE_ORDER):
-        refs, runs = REFERENCES.get(env, {}), by_env.get(env, [])
-        cells = [
-            ours_at(runs, top, seeds),
-            mean_std([s["last_mean"] for _, s in reached(runs, top)]),
-            fmt_ref(refs.get("fujimoto", {}).get(top)),
-            fmt_ref(refs.get("fujimoto_last10", {}).get(top)),
-            fmt_ref(refs.get("sb3")),
-            fmt_ref(refs.get("zoo")),
-        ]
-        lines.append(f"| {env} | " + " | ".join(cells) + " |")
+        refs = REFERENCES.get(env, {})
+        lines.append(
+            f"| {env} | {ours_at(by_env.get(env, []), top, seeds)} | {fmt_ref(refs.get('fujimoto', {}).get(top))} |"
+        )
     lines += [
         "",
-        f"td3_ant.py's columns are each seed's final evaluation at step {top:,} and the mean of its last {LAST}"
-        " evaluations up to it (less exposed than the final one to a single evaluation's fall), averaged over"
-        " the seeds that reached it (one seed: its value, no +- std); georgesung/TD3's are the same two"
-        " statistics over its 10 seeds. The per-seed tables at "
-        + " and ".join(BUDGETS.values())
-        + ", with each run's best evaluation, and their reading are in"
-        " [docs/results.md](docs/results.md#the-bullet-locomotion-suite-at-1e6-steps). The other columns"
-        " are other people's published results, made with other code and protocols: "
-        "[how each was made](docs/results.md#the-published-numbers-beside-ours-and-how-each-was-made).",
-        "",
-        "![TD3 on the Bullet locomotion suite: evaluation average over steps, per environment](results/suite.png)",
+        f"Each is the mean +- sample std of the seeds' final evaluations at step {top:,}. The last {LAST}"
+        " evaluations, the budget of 5e5, each seed, the other published results and how each was made:"
+        " [docs/results.md](docs/results.md#the-bullet-locomotion-suite-at-1e6-steps).",
     ]
     return "\n".join(lines) + "\n"
 
@@ -796,6 +834,13 @@ def write_ant(runs: list[dict], args) -> None:
     plot_ablations(groups, os.path.join(args.out, "ablations.png"))
     if os.path.exists(args.readme):
         replace_between_markers(args.readme, text)
+    if os.path.exists(args.readme_main):
+        replace_between_markers(args.readme_main, ant_readme_markdown(groups), ANT_START, ANT_END)
+        verified = os.path.join(os.path.dirname(os.path.abspath(args.runs)), "verified.csv")
+        if os.path.exists(verified):
+            replace_between_markers(
+                args.readme_main, verified_markdown(verified), VERIFIED_START, VERIFIED_END
+            )
     print(text, end="")
 
 

@@ -616,12 +616,11 @@ def cpus_of(record: dict) -> str:
 
 def match_expected(record: dict, here_cpu: str, here_libraries: str) -> str:
     """Why a rerun here need not match the run ("" if it should)."""
-    numerics = record["config"].get("numerics", "native")
-    made_on, libraries = cpus_of(record), record.get("libraries", "unknown libraries")
-    if libraries != here_libraries:
-        return f"it was made with {libraries}, here {here_libraries}"
+    numerics, made_on = record["config"].get("numerics", "native"), cpus_of(record)
     if numerics == "native" and made_on != here_cpu:
         return f"it was made with native numerics on {made_on}, and this CPU is {here_cpu}"
+    if record.get("libraries", here_libraries) != here_libraries:
+        return f"it was made with {record['libraries']}, here {here_libraries}"
     if numerics == "portable" and (outside := outside_guarantee(cpu_info())):
         return f"portable numerics hold on x86-64 CPUs with AVX2 and FMA, and this is {outside}"
     return ""

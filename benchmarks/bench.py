@@ -18,12 +18,15 @@ import sys
 import tempfile
 import time
 
-import numpy as np
-import torch
-
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
+import plumbing  # noqa: E402
+
+LOADED = plumbing.numerics_of(os.environ)  # before numpy and torch load: main starts again if not as asked
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
 import td3_ant  # noqa: E402
 from plain_td3 import NumpyBuffer, PlainTD3  # noqa: E402
 from plumbing import cpu_facts  # noqa: E402
@@ -95,10 +98,10 @@ def env_steps_per_s(n=3000):
     return rate
 
 
-def end_to_end_steps_per_s(async_eval: bool, start=1000, eval_freq=5000, precision="fp32", episodes=10):
+def end_to_end_steps_per_s(async_eval: bool, start=4000, eval_freq=5000, precision="fp32", episodes=10):
     """td3_ant.py's own loop with the paper's evaluations (10 episodes every 5000 steps), learning phase only:
     steps/s between the evaluations at eval_freq and 2 * eval_freq, the evaluation at eval_freq included
-    (in the worker process beside training, or in-process)."""
+    (in the worker process beside training, or in-process). A run that ends otherwise is a RuntimeError."""
     out = tempfile.mkdtemp(prefix="td3_bench_")
     try:
         cfg = td3_ant.Config(
@@ -111,15 +114,22 @@ def end_to_end_steps_per_s(async_eval: bool, start=1000, eval_freq=5000, precisi
             threads=torch.get_num_threads(),
             precision=precision,
             eval_episodes=episodes,
+            numerics=LOADED,
         )
         run = td3_ant.Run(cfg, torch.device("cpu"))
         with open(os.devnull, "w") as quiet:
             stdout, sys.stdout = sys.stdout, quiet
             try:
-                td3_ant.run_training(run)
+                code = td3_ant.run_training(run)
+            except td3_ant.ExitError as e:
+                code = f"{e.code} ({e})"
             finally:
                 sys.stdout = stdout
         walls = {s: w for s, _, w in run.history}
+        if code != 0 or 2 * eval_freq not in walls:
+            raise RuntimeError(
+                f"the {precision} end-to-end run (async_eval={async_eval}) ended with exit {code}"
+            )
         return eval_freq / (walls[2 * eval_freq] - walls[eval_freq])
     finally:
         shutil.rmtree(out, ignore_errors=True)
@@ -149,7 +159,12 @@ def trained_update_ms(checkpoint, n=300):
 
 def precision_line(updates: int, rounds: int) -> str:
     """--precision fp32 against bf16 on one thread: the update, its products, and the learning phase end to
-    end without evaluations (one 1-episode evaluation in the timed interval, in the worker)."""
+    end without evaluations (one 1-episode evaluation in the timed interval, in the worker). Skipped, with
+    why, where bf16 would not run on this CPU's own bfloat16 instructions."""
+    if "bf16 emulated" in cpu_facts():
+        return "1 thread: fp32 against bf16 skipped: this CPU emulates bfloat16 (bf16 runs are several times slower)"
+    if LOADED != "native":
+        return "1 thread: fp32 against bf16 skipped under --numerics portable (bf16 runs native): add --numerics native"
     fp32, bf16 = project_update("fp32"), project_update("bf16")
     ms_per_call(fp32, 30), ms_per_call(bf16, 30)
     t32, t16 = [], []
@@ -182,6 +197,14 @@ def profile_updates(n=100):
 
 
 def main():
+    try:
+        return bench()
+    except RuntimeError as e:  # a run that ended early: one line that names it
+        sys.stderr.write(f"bench.py: error: {e}\n")
+        return 1
+
+
+def bench():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
     parser.add_argument("--updates", type=int, default=300, help="updates per timing round")
@@ -195,12 +218,16 @@ def main():
     parser.add_argument(
         "--profile", action="store_true", help="only: the operator profile of the fp32 and bf16 updates"
     )
+    parser.add_argument(
+        "--numerics", default="portable", choices=td3_ant.NUMERICS, help="as td3_ant.py's (default: portable)"
+    )
     args = parser.parse_args()
+    plumbing.load_numerics(LOADED, args.numerics, command_line=True)  # this process, started again if need be
     if args.profile:
         td3_ant.configure_torch(1)
         return profile_updates()
     print(
-        f"{cpu_facts()}; torch {torch.__version__}, {os.cpu_count()} CPUs; batch {BATCH}, 400-300, Ant sizes"
+        f"{cpu_facts()}; {LOADED} numerics; torch {torch.__version__}, {os.cpu_count()} CPUs; batch {BATCH}, 400-300, Ant sizes"
     )
     print(f"env only: AntBulletEnv-v0 {env_steps_per_s():.0f} steps/s (random actions)")
     for threads in map(int, args.threads.split(",")):
@@ -236,4 +263,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -108,11 +108,16 @@ class NumpyBuffer:
         )
         self.size = 0
 
+    def add(self, s, a, r, not_done, s2):
+        k = self.size % len(self.s)
+        self.s[k], self.a[k], self.r[k], self.nd[k], self.s2[k] = s, a, r, not_done, s2
+        self.size += 1
+
     def fill_random(self, n, rng):
         for x in (self.s, self.a, self.s2, self.r, self.nd):
             x[:n] = rng.standard_normal(x[:n].shape)
         self.size = n
 
     def sample(self, batch_size):
-        i = np.random.randint(0, self.size, size=batch_size)
+        i = np.random.randint(0, min(self.size, len(self.s)), size=batch_size)
         return Batch(*(torch.FloatTensor(x[i]) for x in (self.s, self.a, self.r, self.nd, self.s2)))

@@ -145,11 +145,14 @@ def test_each_committed_suite_run_logs_table_1_at_1e6_steps():
         with open(os.path.join(ROOT, "results", "runs", folder, "results", f"TD3_{env}_{seed}.log")) as f:
             lines = [line for line in f if line.startswith("# env=")]
         cfg = td3_ant.Config(env=env, seed=int(seed), max_timesteps=1_000_000, threads=1)
-        want = {k: str(v) for k, v in dataclasses.asdict(cfg).items() if k not in ("resume", "out")}
+        want = {
+            k: str(v) for k, v in dataclasses.asdict(cfg).items() if k not in ("resume", "out", "numerics")
+        }
         assert lines, folder
         for line in lines:
             got = dict(re.findall(r"(\w+)=(.*?)(?= \w+=|$)", line[2:].rstrip("\n")))
             assert {k: got.get(k) for k in want} == want, folder
+            assert got.get("numerics", "native") == "native", folder  # made before --numerics: natively
 
 
 def test_the_evaluation_worker_ignores_ctrl_c_from_its_start_and_reports_a_failure_with_its_traceback():

@@ -171,7 +171,8 @@ ARGS = st.lists(st.one_of(PAIR, st.tuples(st.sampled_from(["--bogus", "--resume"
 
 def call_main_until_training(out, argv):
     """td3_ant.main as the command line runs it, up to and with the construction of the Run; its training
-    replaced by a stub. (exit code, stderr, whether training was reached)."""
+    replaced by a stub, and so is its start with other numerics (a command starts again, this process
+    cannot). (exit code, stderr, whether training was reached)."""
     import contextlib
     import io
     from unittest import mock
@@ -180,6 +181,7 @@ def call_main_until_training(out, argv):
     with (
         contextlib.redirect_stderr(err),
         mock.patch.object(td3_ant, "run_training", lambda run: reached.append(run) or 0),
+        mock.patch.object(td3_ant.plumbing, "load_numerics", lambda *args: None),
     ):
         try:
             code = td3_ant.main(["--out", str(out), *argv])

@@ -297,24 +297,17 @@ def test_the_readme_block_and_the_suite_figure_come_with_suite_runs_only(tmp_pat
         "rest",
     ]
     assert lines[2:8] == [
-        "| env | td3_ant.py, final at 1e6 (mean +- sample std over N seeds) | td3_ant.py, last 10 at 1e6 | TD3 "
-        "author's code on pybullet (georgesung/TD3, 10 seeds): final | georgesung/TD3: last 10 | stable-baselines3 "
-        "docs (3 seeds, tuned; +- is the standard error) | rl-baselines3-zoo (1 agent) |",
-        "|---|---|---|---|---|---|---|",
-        "| HalfCheetahBulletEnv-v0 | 1000.50 (1 seed, 2 not started) | 978.00 | 2165 +- 528 | 2143 +- 543 | "
-        "2774 +- 35 | 2822 |",
-        "| HopperBulletEnv-v0 | 1500.00 +- 707.11 (2 seeds, 1 unfinished) | 1466.25 +- 691.20 | 2431 +- 249 | "
-        "2348 +- 244 | 2429 +- 126 | 2682 |",  # the last 10 of seed 0: (955,000 + ... + 1,000,000) / 10 / 1000
-        "| Walker2DBulletEnv-v0 | unfinished (100,000 steps; 2 not started) | - | 1392 +- 643 | 1556 +- 409 | "
-        "2063 +- 185 | 2214 |",
-        "| AntBulletEnv-v0 | 7.00 (1 seed, 2 not started) | 7.00 | 2712 +- 222 | 2704 +- 237 | 3305 +- 43 | 3300 |",
+        "| env | td3_ant.py, final at 1e6 | TD3 author's code on pybullet (georgesung/TD3, 10 seeds): final |",
+        "|---|---|---|",
+        "| HalfCheetahBulletEnv-v0 | 1000.50 (1 seed, 2 not started) | 2165 +- 528 |",
+        "| HopperBulletEnv-v0 | 1500.00 +- 707.11 (2 seeds, 1 unfinished) | 2431 +- 249 |",
+        "| Walker2DBulletEnv-v0 | unfinished (100,000 steps; 2 not started) | 1392 +- 643 |",
+        "| AntBulletEnv-v0 | 7.00 (1 seed, 2 not started) | 2712 +- 222 |",
     ]
-    assert lines[-3].startswith("![") and lines[-3].endswith("](results/suite.png)")
-    assert lines[-5].startswith("td3_ant.py's columns are each seed's final evaluation at step 1,000,000 and")
-    assert (
-        "| AntBulletEnv-v0 | not run yet | - | 2712 +- 222 | 2704 +- 237 |"
-        in plot_results.readme_markdown({})
+    assert lines[-3].startswith(
+        "Each is the mean +- sample std of the seeds' final evaluations at step 1,000,000."
     )
+    assert "| AntBulletEnv-v0 | not run yet | 2712 +- 222 |" in plot_results.readme_markdown({})
     from PIL import Image
 
     assert Image.open(out / "suite.png").size == (2 * 520, 2 * 380)  # four environments, two panels a row
