@@ -630,7 +630,13 @@ def verify_command(argv: list[str], script: str) -> int:
     """td3_ant.py --verify DIR --until N [--append_to CSV]: `verify_run`; bad input a Refusal."""
     parser = one_line_usage(argparse.ArgumentParser(prog="td3_ant.py --verify"), "td3_ant.py")
     parser.add_argument("--verify", required=True, metavar="DIR", help="the --out folder of a recorded run")
-    parser.add_argument("--until", required=True, type=lambda t: number(t, True), metavar="N")
+    parser.add_argument(
+        "--until",
+        required=True,
+        type=lambda t: number(t, True),
+        metavar="N",
+        help="compare through this step",
+    )
     parser.add_argument(
         "--append_to", default="", metavar="CSV", help="add a row to this (results/verified.csv)"
     )
@@ -645,8 +651,13 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "") -> int
     import time
 
     prefix, record = run_record(folder)
-    if not 0 < until <= record["steps"]:
-        raise Refusal(f"--until must be 1 to the run's {record['steps']} steps, got {until}")
+    if record.get("status") == "finished":
+        limit, what = record["steps"], f"the run's {record['steps']} steps"
+    else:  # its log is complete up to its last evaluation: later lines may wait behind a pending one
+        limit = (record.get("last_evaluation") or {}).get("timesteps", 0)
+        what = f"the unfinished run's last evaluation, step {limit}"
+    if not 0 < until <= limit:
+        raise Refusal(f"--until must be 1 to {what}, got {until}")
     here, libraries, t0 = cpu_model(cpu_info()), library_versions(), time.perf_counter()
     config, name = record["config"], os.path.basename(prefix)
     numerics = config.get("numerics", "native")
@@ -658,17 +669,19 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "") -> int
         print(f"verify: no match is expected here: {why}")
     tmp = tempfile.mkdtemp(prefix="td3_ant-verify-")
     cmd = [sys.executable, script, *rerun_args(config, tmp, until)]
-    stop = []
+    stop, child = [], None
 
     def on_signal(number, _):
         stop.append(number)
-        with contextlib.suppress(ProcessLookupError):
+        with contextlib.suppress(ProcessLookupError, AttributeError):  # AttributeError: not started yet
             child.send_signal(signal.SIGTERM)  # it saves and exits; a Ctrl-C reached it already
 
     previous = {sig: signal.signal(sig, on_signal) for sig in STOPS}
     try:
         env = numerics_env(numerics, os.environ)
         child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        if stop:  # a stop came while it started
+            child.send_signal(signal.SIGTERM)
         for text in child.stdout:
             if text.startswith("Progress:"):
                 print("verify: " + text.rstrip(), flush=True)

@@ -876,7 +876,11 @@ class Interrupted(BaseException):  # a BaseException: an evaluation's `except Ex
 def config_from_args(argv: list[str]) -> tuple[Config, dict]:
     """The config, and the options the user gave explicitly (name -> value). With --resume, the config
     names the run and holds the runtime options; the rest comes from the checkpoint (`config_for_resume`)."""
-    given = vars(plumbing.dataclass_parser(Config, __doc__.split("\n\n")[0], "td3_ant.py").parse_args(argv))
+    parser = plumbing.dataclass_parser(Config, __doc__.split("\n\n")[0], "td3_ant.py")
+    parser.epilog = (
+        "td3_ant.py --verify DIR --until N: make the run recorded under DIR again here and compare"
+    )
+    given = vars(parser.parse_args(argv))
     if "hidden" in given:
         given["hidden"] = tuple(given["hidden"])
     try:

@@ -51,9 +51,14 @@ def test_a_command_started_without_the_variables_starts_again_with_them(tmp_path
     assert made["config"]["numerics"] == "portable" and "MKL " in made["libraries"]
 
 
-def test_the_cpu_is_named_exactly_in_header_and_record(tmp_path):
+def test_a_native_run_names_its_cpu_exactly_and_its_resume_keeps_its_numerics(tmp_path):
+    """The header and record name the CPU exactly; a resume that would switch the numerics is refused and
+    leaves the run as it was; a checkpoint made before --numerics resumes as native."""
+    import torch
+
     out = str(tmp_path / "run")
-    assert run_cli(*PENDULUM, "--numerics", "native", "--out", out).returncode == 0
+    first = [*PENDULUM, "--max_timesteps", "1000", "--out", out]
+    assert run_cli(*first, "--numerics", "native").returncode == 0
     info = plumbing.cpu_info()
     exact = (
         f"{info['vendor_id']} family {info['cpu family']} model {info['model']} stepping {info['stepping']}"
@@ -66,31 +71,17 @@ def test_the_cpu_is_named_exactly_in_header_and_record(tmp_path):
     assert flags == [f for f in plumbing.NUMBER_FLAGS if f in info["flags"].split()]
     assert f"# cpu: {made['cpu']}" in header(out)
     assert f"# numerics: native (each library's own kernels for this CPU); {made['libraries']}" in header(out)
-
-
-def test_a_resume_that_switches_numerics_is_refused(tmp_path):
-    out = str(tmp_path / "run")
-    first = [*PENDULUM, "--max_timesteps", "1000", "--out", out]
-    assert run_cli(*first).returncode == 0
-    refused = run_cli(*first, "--max_timesteps", "1500", "--resume", "--numerics", "native")
+    refused = run_cli(*first, "--max_timesteps", "1500", "--resume", "--numerics", "portable")
     assert refused.returncode == 2 and refused.stdout == ""
     assert refused.stderr == (
-        "td3_ant.py: error: --resume: --numerics is 'native' but the run under --out has 'portable'\n"
+        "td3_ant.py: error: --resume: --numerics is 'portable' but the run under --out has 'native'\n"
     )
     assert record(out, PENDULUM_NAME)["steps"] == 1000  # the run is as it was
-
-
-def test_a_checkpoint_made_before_numerics_resumes_as_native(tmp_path):
-    """Runs made before --numerics ran each library's own kernels: their checkpoints resume so."""
-    import torch
-
-    out = str(tmp_path / "run")
-    assert run_cli(*PENDULUM, "--max_timesteps", "1000", "--numerics", "native", "--out", out).returncode == 0
     state = os.path.join(out, "checkpoints", PENDULUM_NAME, "state.pt")
     saved = torch.load(state, weights_only=True)
-    del saved["config"]["numerics"]
+    del saved["config"]["numerics"]  # as a checkpoint made before the flag
     torch.save(saved, state)
-    assert run_cli(*PENDULUM, "--max_timesteps", "1500", "--resume", "--out", out).returncode == 0
+    assert run_cli(*first, "--max_timesteps", "1500", "--resume").returncode == 0
     assert record(out, PENDULUM_NAME)["config"]["numerics"] == "native"
 
 

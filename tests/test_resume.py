@@ -267,6 +267,7 @@ def test_a_signal_checkpoints_and_the_printed_command_continues_bit_for_bit(
     assert same_run(out, pendulum_baseline, PENDULUM_NAME)
 
 
+@pytest.mark.slow
 def test_stops_before_any_episode_and_inside_a_resumed_evaluation_resume_bit_for_bit(
     pendulum_baseline, tmp_path
 ):
@@ -434,6 +435,7 @@ def test_atomic_write_killed_midway_leaves_the_old_file(tmp_path):
     assert len(temps) == 1 and temps[0].read_bytes() == b"new"  # the kill landed between write and rename
 
 
+@pytest.mark.slow
 def test_a_kill_inside_the_first_checkpoint_write_starts_again_cleanly(baseline, tmp_path):
     """Killed while writing its step-0 state: no checkpoint, no CSV, only a log header; a plain rerun
     starts the run again and gives the uninterrupted run."""

@@ -110,6 +110,7 @@ COLUMNS = {"losses/critic": "critic_loss", "losses/actor": "actor_loss", "q/mean
 WRITES = [21, 51]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("write", WRITES)
 def test_tensorboard_has_each_tag_and_step_once_after_a_sigkill_between_its_flush_and_the_checkpoint(
     tb_run, tmp_path, write
