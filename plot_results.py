@@ -206,14 +206,11 @@ def summary_markdown(groups: dict[str, list[dict]]) -> str:
     lines += run_table([r for g in order for r in groups[g]])
     td3 = counted(groups.get("td3", []))
     if len(td3) > 1:
-        n = min(len(r["rewards"]) for r in td3)
-        stack = np.stack([r["rewards"][:n] for r in td3])
-        best = int(np.argmax(stack.mean(0)))
+        mean, std, step = mean_curve_max(td3)
         lines += [
             "",
             f"TD3 over {len(td3)} seeds, the TD3 paper's convention (the maximum of the mean curve, sample std "
-            f"across seeds at that step): {stack.mean(0)[best]:.2f} +- {stack[:, best].std(ddof=1):.2f} at step "
-            f"{int(td3[0]['steps'][best]):,}.",
+            f"across seeds at that step): {mean:.2f} +- {std:.2f} at step {step:,}.",
         ]
     first = [r for r in groups.get("td3", []) if len(r["rewards"]) > 2 and r["steps"][2] == 10000]
     if first:
@@ -226,14 +223,22 @@ def summary_markdown(groups: dict[str, list[dict]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def mean_curve_max(runs: list[dict]) -> tuple[float, float, int]:
+    """The TD3 paper's convention: the maximum of the mean curve over seeds, the sample std across seeds at
+    that step, and the step."""
+    n = min(len(r["rewards"]) for r in runs)
+    stack = np.stack([r["rewards"][:n] for r in runs])
+    best = int(np.argmax(stack.mean(0)))
+    return float(stack.mean(0)[best]), float(stack[:, best].std(ddof=1)), int(runs[0]["steps"][best])
+
+
 def ant_readme_markdown(groups: dict[str, list[dict]]) -> str:
     """README.md's paper table: the paper's maximum and final beside td3_ant.py's seeds (finished ones; while
     none is, those under way, marked so far)."""
     td3 = groups.get("td3", [])
     runs, under_way = counted(td3), sum(not r["done"] for r in td3)
-    so_far = (
-        "" if any(r["done"] for r in runs) else f" so far (at {min(r['final_step'] for r in runs):,}+ steps)"
-    )
+    steps = min((r["final_step"] for r in runs), default=0)
+    so_far = "" if any(r["done"] for r in runs) else f" so far (at {steps:,}+ steps)"
     seeds = f"{len(runs)} seed{'s' * (len(runs) != 1)}" + (
         f", {under_way} more under way" if under_way and so_far == "" else ""
     )
@@ -250,12 +255,10 @@ def ant_readme_markdown(groups: dict[str, list[dict]]) -> str:
     if runs:
         lines.append(f"| td3_ant.py, {seeds}: mean of per-seed maxima | {ms('max')} | {ms('final')} |")
     if len(runs) > 1 and not so_far:
-        n = min(len(r["rewards"]) for r in runs)
-        stack = np.stack([r["rewards"][:n] for r in runs])
-        best = int(np.argmax(stack.mean(0)))
+        mean, std, step = mean_curve_max(runs)
         lines.append(
             f"| td3_ant.py, {seeds}: maximum of the mean curve (the TD3 paper's convention) | "
-            f"{stack.mean(0)[best]:.2f} +- {stack[:, best].std(ddof=1):.2f} at step {int(runs[0]['steps'][best]):,} | |"
+            f"{mean:.2f} +- {std:.2f} at step {step:,} | |"
         )
     return "\n".join(lines) + "\n"
 

@@ -192,6 +192,11 @@ def numerics_of(environ) -> str:
     return "portable" if all(held) else "native" if not any(k in environ for k in PORTABLE) else "mixed"
 
 
+def numerics_of_config(config: dict) -> str:
+    """A recorded config's numerics: runs made before --numerics ran each library's own kernels."""
+    return config.get("numerics", "native")
+
+
 def numerics_env(numerics: str, environ) -> dict:
     """`environ` with the PORTABLE variables set (portable) or removed (native: each CPU's own choice)."""
     env = {k: v for k, v in environ.items() if k not in PORTABLE}
@@ -250,7 +255,7 @@ def library_versions() -> str:
     import torch
 
     mkl = re.search(r"Math Kernel Library Version ([\d.]+)", torch.__config__.show())
-    libc = " ".join(platform.libc_ver()) or "unknown"
+    libc = " ".join(platform.libc_ver()).strip() or "unknown libc"
     return f"torch {torch.__version__}, MKL {mkl[1] if mkl else 'none'}, numpy {numpy.__version__}, {libc}"
 
 
@@ -261,6 +266,8 @@ def numerics_note(numerics: str) -> str:
         held = " ".join(f"{k}={v.replace(' ', ',')}" for k, v in PORTABLE.items())
         outside = outside_guarantee(cpu_info())
         note = f"portable ({held})" + (f"; outside its guarantee on {outside}" if outside else "")
+    elif numerics == "mixed":
+        note = "mixed (some of the portable variables set, not all: no guarantee)"
     else:
         note = "native (each library's own kernels for this CPU)"
     return f"{note}; {library_versions()}"
@@ -557,6 +564,8 @@ def run_record(folder: str) -> tuple[str, dict]:
     record = read_record(prefix := os.path.join(results, names[0]))
     if record is None or not isinstance(record.get("config"), dict) or "steps" not in record:
         raise Refusal(f"--verify {prefix}.json is not a td3_ant.py run record")
+    for missing in (prefix + x for x in (".csv", "_train.csv", ".log") if not os.path.isfile(prefix + x)):
+        raise Refusal(f"--verify {folder}: {missing} is missing: nothing to compare with")
     if record["config"].get("load_model"):
         raise Refusal(f"--verify {folder}: the run started from --load_model weights, not from scratch")
     return prefix, record
@@ -566,7 +575,7 @@ def rerun_args(config: dict, out: str, until: int) -> list[str]:
     """td3_ant.py's flags for the run of `config` made again under `out`, to step `until` (at least to the
     end of its random steps: the config must stay valid). Runs before --numerics were native."""
     config = config | {"max_timesteps": max(until, config["start_timesteps"])}
-    args = ["--out", out, "--no-save_model", "--numerics", config.get("numerics", "native")]
+    args = ["--out", out, "--no-save_model", "--numerics", numerics_of_config(config)]
     for key, value in ((k, v) for k, v in config.items() if k not in (*RERUN_SKIPS, "numerics")):
         if isinstance(value, bool):
             args.append(f"--{key}" if value else f"--no-{key}")
@@ -616,7 +625,7 @@ def cpus_of(record: dict) -> str:
 
 def match_expected(record: dict, here_cpu: str, here_libraries: str) -> str:
     """Why a rerun here need not match the run ("" if it should)."""
-    numerics, made_on = record["config"].get("numerics", "native"), cpus_of(record)
+    numerics, made_on = numerics_of_config(record["config"]), cpus_of(record)
     if numerics == "native" and made_on != here_cpu:
         return f"it was made with native numerics on {made_on}, and this CPU is {here_cpu}"
     if record.get("libraries", here_libraries) != here_libraries:
@@ -628,7 +637,9 @@ def match_expected(record: dict, here_cpu: str, here_libraries: str) -> str:
 
 def verify_command(argv: list[str], script: str) -> int:
     """td3_ant.py --verify DIR --until N [--append_to CSV]: `verify_run`; bad input a Refusal."""
-    parser = one_line_usage(argparse.ArgumentParser(prog="td3_ant.py --verify"), "td3_ant.py")
+    parser = one_line_usage(
+        argparse.ArgumentParser(prog="td3_ant.py --verify", allow_abbrev=False), "td3_ant.py"
+    )
     parser.add_argument("--verify", required=True, metavar="DIR", help="the --out folder of a recorded run")
     parser.add_argument(
         "--until",
@@ -647,7 +658,7 @@ def verify_command(argv: list[str], script: str) -> int:
 def verify_run(folder: str, until: int, script: str, append_to: str = "") -> int:
     """td3_ant.py --verify: the run under `folder` made again from scratch in a temporary folder, with its
     config, numerics and threads, to step `until`; its lines compared with the run's. 0: identical, 1: not,
-    128 + n: stopped by signal n. Bad input: a Refusal."""
+    3: the rerun failed (nothing compared), 128 + n: stopped by signal n. Bad input: a Refusal."""
     import time
 
     prefix, record = run_record(folder)
@@ -660,13 +671,15 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "") -> int
         raise Refusal(f"--until must be 1 to {what}, got {until}")
     here, libraries, t0 = cpu_model(cpu_info()), library_versions(), time.perf_counter()
     config, name = record["config"], os.path.basename(prefix)
-    numerics = config.get("numerics", "native")
+    numerics = numerics_of_config(config)
     print(
         f"verify: {name} of {folder}, made on {cpus_of(record)} ({numerics} numerics, --threads {config.get('threads', 1)})"
     )
     print(f"verify: this CPU is {here}; {libraries}")
     if why := match_expected(record, here, libraries):
         print(f"verify: no match is expected here: {why}")
+    if (made_by := record.get("script_sha256")) and made_by != sha256_of(script):
+        print(f"verify: the run was made by td3_ant.py sha256:{made_by}, this is {sha256_of(script)}")
     tmp = tempfile.mkdtemp(prefix="td3_ant-verify-")
     cmd = [sys.executable, script, *rerun_args(config, tmp, until)]
     stop, child = [], None
@@ -678,22 +691,25 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "") -> int
 
     previous = {sig: signal.signal(sig, on_signal) for sig in STOPS}
     try:
-        env = numerics_env(numerics, os.environ)
-        child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-        if stop:  # a stop came while it started
-            child.send_signal(signal.SIGTERM)
-        for text in child.stdout:
-            if text.startswith("Progress:"):
-                print("verify: " + text.rstrip(), flush=True)
-        error = child.stderr.read().strip().splitlines()
-        if stop or child.wait() != 0:
-            if stop:
-                print(f"verify: stopped by {signal_name(stop[0])}; nothing compared")
-                return 128 + stop[0]
-            if child.returncode == 2:
-                raise Refusal(f"the rerun refused to start: {(error or ['?'])[-1]}")
-            print(f"verify: the rerun failed (exit {child.returncode}): {(error or ['?'])[-1]}")
-            return 1
+        with tempfile.TemporaryFile("w+") as err:  # a file: a full pipe would block the rerun
+            env = numerics_env(numerics, os.environ)
+            child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, env=env)
+            if stop:  # a stop came while it started
+                child.send_signal(signal.SIGTERM)
+            for text in child.stdout:
+                if text.startswith("Progress:"):
+                    print("verify: " + text.rstrip(), flush=True)
+            code = child.wait()
+            err.seek(0)
+            error = (err.read().strip().splitlines() or ["no message"])[-1]
+        if stop:
+            print(f"verify: stopped by {signal_name(stop[0])}; nothing compared")
+            return 128 + stop[0]
+        if code == 2:
+            raise Refusal(f"the rerun refused to start: {error}")
+        if code != 0:
+            print(f"verify: the rerun failed (exit {code}): {error}; nothing compared")
+            return 3
         made, again = (
             comparable_lines(prefix, until),
             comparable_lines(os.path.join(tmp, "results", name), until),
@@ -707,9 +723,9 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "") -> int
             append_verified(append_to, here, folder, until, result, time.perf_counter() - t0)
         return 0 if difference is None else 1
     finally:
+        shutil.rmtree(tmp, ignore_errors=True)  # before the handlers go: a Ctrl-C now still cleans up
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 VERIFIED_COLUMNS = ("date", "cpu", "run", "until", "result", "seconds")

@@ -800,7 +800,9 @@ def run_training(run: Run) -> int:
             script, name = run.facts["script_sha256"], run.paths.name
             run.say(f"# td3_ant.py sha256:{script} {name}: torch {torch.__version__}")
             run.say(f"# cpu: {run.facts['cpu']}")
-            run.say(f"# numerics: {plumbing.numerics_note(cfg.numerics)}")
+            run.say(
+                f"# numerics: {plumbing.numerics_note(NUMERICS_LOADED)}"
+            )  # as loaded: main makes it cfg's
             run.say("# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items() if k != "resume"))
             run.launch_eval()  # the untrained policy, as the reference does
             save_checkpoint(run)
@@ -899,7 +901,7 @@ def config_for_resume(cfg: Config, given: dict, saved_state: dict) -> Config:
     """The checkpoint's config; given flags must agree, except runtime ones and a larger --max_timesteps."""
     try:
         saved = dict(saved_state["config"], hidden=tuple(saved_state["config"]["hidden"]))
-        saved.setdefault("numerics", "native")  # a checkpoint from before --numerics: made natively
+        saved["numerics"] = plumbing.numerics_of_config(saved)  # a checkpoint from before it: native
         merged = Config(**(saved | {k: getattr(cfg, k) for k in RUNTIME}))
     except (KeyError, TypeError, ValueError) as e:  # ConfigError among them
         raise UsageError(f"--resume: the checkpoint's config is damaged ({one_line(e)})") from None
@@ -932,7 +934,7 @@ def configure_torch(threads: int) -> None:
 def main(argv: list[str] | None = None) -> int:
     command_line, argv = argv is None, sys.argv[1:] if argv is None else argv
     try:
-        if "--verify" in argv:  # make a recorded run again here and compare (plumbing.verify_run)
+        if any(a == "--verify" or a.startswith("--verify=") for a in argv):  # plumbing.verify_run
             return plumbing.verify_command(argv, os.path.abspath(__file__))
         cfg, given = config_from_args(argv)
         paths, saved = RunPaths(cfg), None

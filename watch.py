@@ -6,18 +6,22 @@
 
 It reads `<out>/models/<policy>_<env>_<seed>_actor.pth` (or --load_model's file) and evaluates it exactly
 as td3_ant.py's evaluations do (td3_ant.evaluate: deterministic actor, a fresh env seeded seed + 100), so
-on the run's CPU model the average equals the run's evaluation of those weights. Bad input: one line on
-stderr, exit 2.
+with the run's numerics (its record's: portable runs on any x86-64 CPU with AVX2 and FMA, native ones on the
+run's CPU model) the average equals the run's evaluation of those weights. Bad input: one line on stderr,
+exit 2.
 """
 
 import argparse
 import os
 import sys
 
-import torch
+import plumbing
 
-import td3_ant
-from plumbing import one_line, one_line_usage, read_record
+LOADED = plumbing.numerics_of(os.environ)  # before numpy and torch load: main starts again if not the run's
+import torch  # noqa: E402
+
+import td3_ant  # noqa: E402
+from plumbing import one_line, one_line_usage, read_record  # noqa: E402
 
 
 class BadInput(Exception):
@@ -37,6 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--precision", choices=("fp32", "bf16"), help="as the run trained (default: its run record's)"
     )
+    parser.add_argument(
+        "--numerics", choices=td3_ant.NUMERICS, help="as the run trained (default: its run record's)"
+    )
     parser.add_argument("--video", default="", help="render one episode to this .gif instead")
     parser.add_argument("--video_steps", type=int, default=1000, help="with --video: at most this many steps")
     parser.add_argument(
@@ -49,14 +56,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def run_precision(actor: str) -> str:
-    """The --precision the actor's run trained with: from the run record beside its models/ folder
-    (<run>/results/<name>.json); fp32 without one."""
+def run_config(actor: str) -> dict:
+    """The config of the actor's run, from the run record beside its models/ folder
+    (<run>/results/<name>.json); {} without one."""
     name = os.path.basename(actor).removesuffix("_actor.pth")
     record = read_record(
         os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(actor))), "results", name)
     )
-    return (record or {}).get("config", {}).get("precision", "fp32")
+    return (record or {}).get("config", {})
+
+
+def run_precision(actor: str) -> str:
+    """The --precision the actor's run trained with; fp32 without a record."""
+    return run_config(actor).get("precision", "fp32")
 
 
 def load_actor(path: str, obs_dim: int, act_dim: int) -> tuple[torch.Tensor, dict]:
@@ -101,7 +113,9 @@ def main(argv: list[str] | None = None) -> int:
         obs_dim, act_dim, _, _ = td3_ant.env_dims(args.env)
         actor = (args.load_model.removesuffix("_actor.pth") or paths.model_prefix) + "_actor.pth"
         flat, shapes = load_actor(actor, obs_dim, act_dim)
-    except (BadInput, td3_ant.UsageError, td3_ant.ConfigError) as e:
+        numerics = args.numerics or plumbing.numerics_of_config(run_config(actor))
+        plumbing.load_numerics(LOADED, numerics, command_line=argv is None)  # may start this process again
+    except (BadInput, td3_ant.UsageError, td3_ant.ConfigError, plumbing.Refusal) as e:
         sys.stderr.write(f"watch.py: error: {e}\n")
         return 2
     td3_ant.configure_torch(1)  # as the run's evaluation worker computes

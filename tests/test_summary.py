@@ -383,3 +383,22 @@ def test_the_suite_panel_averages_the_finished_seeds_and_draws_every_seed():
     assert len(ax.get_lines()) == 3 + 1 + 1  # every seed faint, the mean, the reference
     assert ax.get_title() == "HopperBulletEnv-v0 (3 seeds, 1 unfinished)"
     plt.close(fig)
+
+
+def test_the_readme_paper_table_and_verified_line(tmp_path):
+    assert (
+        plot_results.ant_readme_markdown({}).splitlines()[-1]
+        == "| the paper (one seed) | 2364.48 | 2271.71 |"
+    )
+    verified = tmp_path / "verified.csv"
+    cpu = "AMD EPYC (AuthenticAMD family 26 model 2 stepping 1, avx2 fma avx512f avx512_bf16)"
+    verified.write_text(
+        "date,cpu,run,until,result,seconds\n"
+        f'2026-01-01,"{cpu}",results/runs/td3_seed0,20000,identical through step 20000 (51 lines),95\n'
+        f'2026-01-01,"{cpu}",results/runs/x_seed1,500,identical through step 500 (9 lines),5\n'
+        '2026-01-02,"Intel Xeon (GenuineIntel family 6 model 143 stepping 8, avx2 fma)",results/runs/td3_seed0,20000,differs,90\n'
+    )
+    assert plot_results.verified_markdown(str(verified)) == (
+        "`--verify` found runs identical on AMD EPYC family 26 model 2: td3_seed0 to step 20,000, x_seed1 to step "
+        "500; and a difference on Intel Xeon family 6 model 143: td3_seed0.\n"
+    )

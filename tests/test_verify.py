@@ -135,3 +135,41 @@ def test_where_no_match_is_expected_it_says_so_before_it_starts(made, tmp_path):
         )
     ]
     assert said and said[0] < min(k for k, x in enumerate(lines) if x.startswith("verify: Progress:"))
+
+
+def test_the_rerun_takes_every_setting_of_the_record_and_old_records_read_as_native():
+    config = {"env": "AntBulletEnv-v0", "seed": 3, "start_timesteps": 1000, "max_timesteps": 5000,
+              "twin": False, "async_eval": True, "hidden": [400, 300], "lr": 0.001, "threads": 1,
+              "out": "/elsewhere", "resume": True, "load_model": "", "tensorboard": True, "save_model": True}  # fmt: skip
+    args = plumbing.rerun_args(config, "/tmp/x", 800)
+    assert args[:5] == ["--out", "/tmp/x", "--no-save_model", "--numerics", "native"]  # no numerics: native
+    pairs = " ".join(args[5:])
+    assert pairs == ("--env AntBulletEnv-v0 --seed 3 --start_timesteps 1000 --max_timesteps 1000 --no-twin "
+                     "--async_eval --hidden 400 300 --lr 0.001 --threads 1")  # fmt: skip
+    assert plumbing.rerun_args(config | {"numerics": "portable"}, "/tmp/x", 4000)[4:6] == [
+        "portable",
+        "--env",
+    ]
+
+
+def test_what_makes_a_match_unexpected():
+    here = "AMD EPYC (AuthenticAMD family 26 model 2 stepping 1, avx2 fma)"
+    libs = "torch 2.13.0+cpu, MKL 2024.2, numpy 2.4.6, glibc 2.36"
+    made = {"config": {"numerics": "native"}, "machines": [{"from_step": 0, "cpu": here + "; torch CPU capability AVX2"}], "libraries": libs}  # fmt: skip
+    assert plumbing.cpus_of(made) == here and plumbing.match_expected(made, here, libs) == ""
+    other = dict(made, machines=[{"from_step": 0, "cpu": "AMD EPYC; torch CPU capability AVX2"}])
+    assert plumbing.cpus_of(other) == "AMD EPYC (model unknown)"
+    assert plumbing.match_expected(other, here, libs).startswith(
+        "it was made with native numerics on AMD EPYC (model unknown)"
+    )
+    assert (
+        plumbing.match_expected(dict(other, config={"numerics": "portable"}), here, libs) == ""
+    )  # any AVX2 CPU
+    assert plumbing.match_expected(dict(made, libraries="torch 2.12.0+cpu"), here, libs).startswith(
+        "it was made with torch 2.12.0+cpu"
+    )
+    resumed = dict(made, machines=[*made["machines"], {"from_step": 600, "cpu": "Intel Xeon (GenuineIntel family 6 model 143 stepping 8, avx2 fma)"}])  # fmt: skip
+    assert (
+        plumbing.cpus_of(resumed)
+        == f"{here} from step 0, Intel Xeon (GenuineIntel family 6 model 143 stepping 8, avx2 fma) from step 600"
+    )
