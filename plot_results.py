@@ -640,9 +640,8 @@ def readme_markdown(by_env: dict[str, list[dict]]) -> str:
         )
     lines += [
         "",
-        f"Each is the mean +- sample std of the seeds' final evaluations at step {top:,}. The last {LAST}"
-        " evaluations, the budget of 5e5, each seed, the other published results and how each was made:"
-        " [docs/results.md](docs/results.md#the-bullet-locomotion-suite-at-1e6-steps).",
+        f"Mean +- sample std of the seeds' final evaluations at step {top:,}; the last {LAST}, 5e5, each seed"
+        " and other published results: [docs/results.md](docs/results.md#the-bullet-locomotion-suite-at-1e6-steps).",
     ]
     return "\n".join(lines) + "\n"
 

@@ -68,6 +68,7 @@ def bf16_run(tmp_path_factory):
     return made_once(tmp_path_factory, "bf16", make)
 
 
+@pytest.mark.slow
 def test_a_sigkilled_bf16_run_refuses_an_fp32_resume_and_resumes_as_the_uninterrupted_bf16_run(
     bf16_run, tmp_path
 ):

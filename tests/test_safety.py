@@ -82,6 +82,7 @@ def test_a_second_run_while_the_first_holds_the_lock_is_refused_naming_the_first
     assert [s for s, _ in rewards(out, PENDULUM_NAME)] == [0, 500, 1000]
 
 
+@pytest.mark.slow
 def test_resume_beside_a_live_run_is_refused_and_a_sigkilled_owner_leaves_no_lock(tmp_path):
     out = str(tmp_path / "run")
     owner = subprocess.Popen([sys.executable, HOOKED, *PENDULUM, "--out", out], cwd=ROOT,

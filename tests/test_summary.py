@@ -305,7 +305,7 @@ def test_the_readme_block_and_the_suite_figure_come_with_suite_runs_only(tmp_pat
         "| AntBulletEnv-v0 | 7.00 (1 seed, 2 not started) | 2712 +- 222 |",
     ]
     assert lines[-3].startswith(
-        "Each is the mean +- sample std of the seeds' final evaluations at step 1,000,000."
+        "Mean +- sample std of the seeds' final evaluations at step 1,000,000; the last 10"
     )
     assert "| AntBulletEnv-v0 | not run yet | 2712 +- 222 |" in plot_results.readme_markdown({})
     from PIL import Image

@@ -56,7 +56,9 @@ def test_a_run_verifies_here_and_an_altered_one_names_its_first_difference(made,
     expected = f"verify: differs at step 2000: the run has {'train csv ' + values.replace(last['critic_loss'], changed)!r}, here {'train csv ' + values!r}"
     assert expected in differs.stdout.splitlines()
     assert "verify: the run was made on " in differs.stdout and "; this CPU is " in differs.stdout
-    assert verify(copy, "--until", 1500).returncode == 0  # the altered row is past step 1500
+    prefix = lambda folder: os.path.join(folder, "results", PENDULUM_NAME)
+    assert plumbing.comparable_lines(prefix(copy), 1500) == plumbing.comparable_lines(prefix(made), 1500)
+    assert plumbing.comparable_lines(prefix(copy), 2000) != plumbing.comparable_lines(prefix(made), 2000)
 
 
 @pytest.mark.parametrize(
