@@ -235,7 +235,9 @@ def pendulum_baseline(tmp_path_factory):
     return made_once(tmp_path_factory, "pendulum_baseline", make)
 
 
-@pytest.mark.parametrize("sig, code, step", [("TERM", 143, 900), ("INT", 130, 1000)])
+@pytest.mark.parametrize(
+    "sig, code, step", [pytest.param("TERM", 143, 900, marks=pytest.mark.slow), ("INT", 130, 1000)]
+)
 def test_a_signal_checkpoints_and_the_printed_command_continues_bit_for_bit(
     pendulum_baseline, tmp_path, sig, code, step
 ):
@@ -299,6 +301,7 @@ def test_sigterm_mid_episode_then_resume_is_bit_identical_on_pybullet(baseline, 
     assert same_record(record(out), record(baseline))
 
 
+@pytest.mark.slow
 def test_a_stop_whose_episode_the_buffer_no_longer_holds_says_so_and_goes_on(tmp_path):
     """With a 100-row ring, the 300 steps since the env was built are partly overwritten: no replay."""
     out, small = str(tmp_path / "run"), [*PENDULUM, "--buffer_size", "100"]
@@ -320,6 +323,7 @@ def test_resume_needs_only_the_run_name_and_out(baseline, tmp_path):
     assert [s for s, _ in rewards(out)] == [0, 500, 1000, 1500, 2000, 2500]
 
 
+@pytest.mark.slow
 def test_a_finished_run_can_be_extended(baseline, tmp_path):
     out = copy_of(baseline, tmp_path)
     r = run_cli(*TINY, "--out", out, "--resume")
@@ -452,6 +456,7 @@ def test_a_kill_inside_the_first_checkpoint_write_starts_again_cleanly(baseline,
     assert same_run(out, baseline)
 
 
+@pytest.mark.slow
 def test_a_dead_evaluation_worker_stops_the_run_cleanly_and_resume_finishes_it(baseline, tmp_path):
     out = str(tmp_path / "run")
     r = run_cli(*TINY, *ASYNC, "--out", out, signal_at="KILL@worker:700")
@@ -477,6 +482,7 @@ def test_results_without_a_checkpoint_are_never_overwritten(baseline, tmp_path):
     assert digest(out) == before
 
 
+@pytest.mark.slow
 def test_the_evaluation_worker_does_not_outlive_a_killed_run(tmp_path):
     out = str(tmp_path / "run")
     proc = subprocess.Popen([sys.executable, HOOKED, *TINY, *ASYNC, "--out", out], cwd=ROOT,
