@@ -157,12 +157,15 @@ def trained_update_ms(checkpoint, n=300):
     return st["t"], out[True], out[False]
 
 
-def precision_line(updates: int, rounds: int) -> str:
+def precision_line(updates: int, rounds: int, emulated_too: bool = False) -> str:
     """--precision fp32 against bf16 on one thread: the update, its products, and the learning phase end to
     end without evaluations (one 1-episode evaluation in the timed interval, in the worker). Skipped, with
-    why, where bf16 would not run on this CPU's own bfloat16 instructions."""
-    if "bf16 emulated" in cpu_facts():
-        return "1 thread: fp32 against bf16 skipped: this CPU emulates bfloat16 (bf16 runs are several times slower)"
+    why, where bf16 would not run on this CPU's own bfloat16 instructions (unless emulated_too)."""
+    if "bf16 emulated" in cpu_facts() and not emulated_too:
+        return (
+            "1 thread: fp32 against bf16 skipped: this CPU emulates bfloat16 (bf16 runs are several times "
+            "slower; --emulated_bf16 times it anyway)"
+        )
     if LOADED != "native":
         return "1 thread: fp32 against bf16 skipped under --numerics portable (bf16 runs native): add --numerics native"
     fp32, bf16 = project_update("fp32"), project_update("bf16")
@@ -219,6 +222,11 @@ def bench():
         "--profile", action="store_true", help="only: the operator profile of the fp32 and bf16 updates"
     )
     parser.add_argument(
+        "--emulated_bf16",
+        action="store_true",
+        help="time fp32 against bf16 also on a CPU that emulates bfloat16 (minutes)",
+    )
+    parser.add_argument(
         "--numerics", default="portable", choices=td3_ant.NUMERICS, help="as td3_ant.py's (default: portable)"
     )
     args = parser.parse_args()
@@ -253,7 +261,7 @@ def bench():
             "--no-async_eval"
         )
     td3_ant.configure_torch(1)
-    print(precision_line(args.updates, args.rounds))
+    print(precision_line(args.updates, args.rounds, args.emulated_bf16))
     if args.checkpoint:
         step, flushed, raw = trained_update_ms(args.checkpoint)
         print(

@@ -12,7 +12,8 @@ stable-baselines3's TD3, installed and driven, not copied. All on AntBulletEnv-v
 clipped at 0.5, exploration noise 0.1, a 1e6 buffer, one torch thread. Each takes --steps random steps, then is
 timed over the next --steps steps, which begin with one deterministic evaluation episode (td3_ant.py evaluates
 there as its log does; the others are given the same episode). Prints each one's median steps/s over the reps
-and td3_ant.py's ratio to each.
+and td3_ant.py's ratio to each: per rep (the contenders of one rep ran minutes apart, under the same load) and
+the median of those per-rep ratios, the figure to quote.
 """
 
 import argparse
@@ -170,11 +171,12 @@ def main() -> int:
     except RuntimeError as e:
         sys.stderr.write(f"peers.py: error: {e}\n")
         return 1
-    ours = float(np.median(rates["td3_ant.py"]))
+    ours = np.array(rates["td3_ant.py"])
     for name, values in rates.items():
-        median = float(np.median(values))
-        print(f"{name}: {median:.1f} steps/s (median of {', '.join(f'{v:.1f}' for v in values)}); "
-              f"td3_ant.py / this: {ours / median:.2f}x")  # fmt: skip
+        per_rep = ours / np.array(values)
+        print(f"{name}: {np.median(values):.1f} steps/s (median of {', '.join(f'{v:.1f}' for v in values)}); "
+              f"td3_ant.py / this: {np.median(per_rep):.2f}x "
+              f"(median of the reps' {', '.join(f'{r:.2f}' for r in per_rep)})")  # fmt: skip
     return 0
 
 
