@@ -212,6 +212,7 @@ def summary_markdown(groups: dict[str, list[dict]]) -> str:
             f"TD3 over {len(td3)} seeds, the TD3 paper's convention (the maximum of the mean curve, sample std "
             f"across seeds at that step): {mean:.2f} +- {std:.2f} at step {step:,}.",
         ]
+    lines += bf16_against_fp32(groups)
     first = [r for r in groups.get("td3", []) if len(r["rewards"]) > 2 and r["steps"][2] == 10000]
     if first:
         per_seed = ", ".join(f"seed {r['seed']}: {r['rewards'][2]:.2f}" for r in first)
@@ -221,6 +222,24 @@ def summary_markdown(groups: dict[str, list[dict]]) -> str:
             f"the paper reports {PAPER['after_random']:.2f}.",
         ]
     return "\n".join(lines) + "\n"
+
+
+def bf16_against_fp32(groups: dict[str, list[dict]]) -> list[str]:
+    """The bf16 seeds' means less fp32's (TD3's), two independent samples of finished seeds, with Welch's t:
+    a seed k of one is not a pair of the other's (the runs part once updates begin)."""
+    fp32, bf16 = ([r for r in groups.get(g, []) if r["done"]] for g in ("td3", "bf16"))
+    if len(fp32) < 2 or len(bf16) < 2:
+        return []
+    cells = []
+    for key, name in (("max", "max"), ("final", "final"), ("last_mean", f"last {LAST}")):
+        ours = [r[key] for r in bf16]
+        ref = [r[key] for r in fp32]
+        t, df = welch(ours, (np.mean(ref), np.std(ref, ddof=1)), n_ref=len(ref))
+        cells.append(f"{name} {np.mean(ours) - np.mean(ref):+.2f} (Welch's t {t:.2f}, {df:.1f} df)")
+    return [
+        "",
+        f"bf16 ({len(bf16)} seeds) less fp32 ({len(fp32)} seeds), the group means: {'; '.join(cells)}.",
+    ]
 
 
 def mean_curve_max(runs: list[dict]) -> tuple[float, float, int]:

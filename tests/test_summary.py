@@ -402,3 +402,18 @@ def test_the_readme_paper_table_and_verified_line(tmp_path):
         "`--verify` found runs identical on AMD EPYC family 26 model 2: td3_seed0 to step 20,000, x_seed1 to step "
         "500; and a difference on Intel Xeon family 6 model 143: td3_seed0.\n"
     )
+
+
+def test_bf16_against_fp32_compares_the_finished_seeds_of_both_groups_with_welchs_t():
+    def run(v, done=True):
+        return {"done": done, "max": v, "final": v - 1, "last_mean": v - 2}
+
+    groups = {"td3": [run(1.0), run(3.0)], "bf16": [run(4.0), run(6.0), run(1e6, done=False)]}
+    # both spreads sqrt(2) over two seeds: t = 3 / sqrt(1 + 1), df = 2^2 / (1 + 1)
+    assert plot_results.bf16_against_fp32(groups) == [
+        "",
+        "bf16 (2 seeds) less fp32 (2 seeds), the group means: max +3.00 (Welch's t 2.12, 2.0 df); "
+        "final +3.00 (Welch's t 2.12, 2.0 df); last 10 +3.00 (Welch's t 2.12, 2.0 df).",
+    ]
+    groups["td3"][1]["done"] = False  # one finished fp32 seed: no spread, no comparison
+    assert plot_results.bf16_against_fp32(groups) == []
