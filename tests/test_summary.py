@@ -80,7 +80,10 @@ def test_statistics_and_reproducible_files(tmp_path):
     readme = tmp_path / "README.md"
     readme.write_text(f"intro\n{plot_results.MARK_START}\nold\n{plot_results.MARK_END}\nrest\n")
     out = str(tmp_path / "out")
-    assert plot_results.main(["--runs", runs, "--out", out, "--readme", str(readme)]) == 0
+    assert (
+        plot_results.main(["--runs", runs, "--out", out, "--readme", str(readme), "--readme_main", "none"])
+        == 0
+    )
     summary = open(os.path.join(out, "summary.md")).read()
     assert "| td3_seed0 | 20 | 2500.00 (10) | 2100.00 | 1533.67 | 10 | 2.0 min |" in summary
     assert "| td3_seed1 | 20 | 1900.00 (20) | 1900.00 | 1134.33 | - | 1.5 min |" in summary
@@ -112,7 +115,10 @@ def test_statistics_and_reproducible_files(tmp_path):
     first = {
         n: open(os.path.join(out, n), "rb").read() for n in ("summary.md", "ant_td3.png", "ablations.png")
     }
-    assert plot_results.main(["--runs", runs, "--out", out, "--readme", str(readme)]) == 0
+    assert (
+        plot_results.main(["--runs", runs, "--out", out, "--readme", str(readme), "--readme_main", "none"])
+        == 0
+    )
     assert {n: open(os.path.join(out, n), "rb").read() for n in first} == first
 
 
