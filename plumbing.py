@@ -176,31 +176,43 @@ def cgroup_free(folder: str, limit: str, usage: str, cache: str) -> int | None:
 
 
 # ---------------------------------------------------------------------------- numerics and the CPU
-PORTABLE = {  # --numerics portable: each library that picks its kernels by CPU, held to one choice; each is
-    # read when that library is first imported, so these are set before numpy and torch are (`numerics_env`)
-    "MKL_CBWR": "AVX2",  # MKL's reproducible AVX2 branch (non-Intel CPUs run its AUTO branch: the same there)
+PORTABLE_V1 = {  # --numerics portable-v1: each library that picks its kernels by CPU held to one choice; each
+    # is read when that library is first imported, so these are set before numpy and torch are (`numerics_env`)
+    "MKL_CBWR": "AVX2",  # MKL's AVX2 branch on Intel; AMD CPUs run its AUTO branch whatever it says
     "ATEN_CPU_CAPABILITY": "avx2",  # torch's own kernels: sums and means, randn, tanh, Adam
     "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",  # numpy's AVX-512 loops (the envs' sin, cos)
     "ONEDNN_MAX_CPU_ISA": "AVX2",  # oneDNN, behind some of torch's products
 }
+# --numerics portable-v2 (portable): MKL's strict AVX2 branch on Intel gives AMD's bits for every product of
+# an update but the skinny ones, which td3_ant.linear reshapes under it (docs/algorithm.md#reproducibility)
+PORTABLE = PORTABLE_V1 | {"MKL_CBWR": "AVX2,STRICT"}
+NUMERICS_SETS = {"portable-v2": PORTABLE, "portable-v1": PORTABLE_V1, "native": {}}
 NUMBER_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16")  # the CPU flags that change numbers
 
 
+def numerics_named(name: str) -> str:
+    """--numerics as recorded: "portable" is the current portable set, portable-v2."""
+    return "portable-v2" if name == "portable" else name
+
+
 def numerics_of(environ) -> str:
-    """portable if every PORTABLE variable holds its value, native if none is set, else mixed."""
-    held = [environ.get(k) == v for k, v in PORTABLE.items()]
-    return "portable" if all(held) else "native" if not any(k in environ for k in PORTABLE) else "mixed"
+    """The portable set whose every variable `environ` holds, native if it sets none of them, else mixed."""
+    for name, held in NUMERICS_SETS.items():
+        if held and all(environ.get(k) == v for k, v in held.items()):
+            return name
+    return "native" if not any(k in environ for k in PORTABLE) else "mixed"
 
 
 def numerics_of_config(config: dict) -> str:
-    """A recorded config's numerics: runs made before --numerics ran each library's own kernels."""
-    return config.get("numerics", "native")
+    """A recorded config's numerics: runs made before --numerics ran each library's own kernels, and runs
+    that recorded "portable" before portable-v2 existed ran portable-v1."""
+    return {"portable": "portable-v1"}.get(config.get("numerics"), config.get("numerics", "native"))
 
 
 def numerics_env(numerics: str, environ) -> dict:
-    """`environ` with the PORTABLE variables set (portable) or removed (native: each CPU's own choice)."""
+    """`environ` with the variables of the numerics set (portable-v1/v2) or without them all (native)."""
     env = {k: v for k, v in environ.items() if k not in PORTABLE}
-    return env | PORTABLE if numerics == "portable" else env
+    return env | NUMERICS_SETS[numerics_named(numerics)]
 
 
 def cpu_info(path: str = "/proc/cpuinfo") -> dict:
@@ -241,12 +253,20 @@ def cpu_facts() -> str:
     return f"{cpu_model(info)}; torch CPU capability {capability}; {bf16}"
 
 
-def outside_guarantee(info: dict) -> str:
-    """Why --numerics portable promises nothing on this CPU ("" if it does): it needs x86-64, AVX2 and FMA."""
+def outside_guarantee(info: dict, numerics: str = "portable-v2") -> str:
+    """Why portable numerics promise nothing on this CPU ("" if they do): both sets need x86-64, AVX2 and
+    FMA; portable-v2 holds on Intel and AMD CPUs, portable-v1 between AMD CPUs only."""
     if platform.machine() not in ("x86_64", "AMD64"):
         return f"a {platform.machine() or 'non-x86'} CPU"
     missing = [f for f in ("avx2", "fma") if f not in info.get("flags", "").split()]
-    return f"a CPU without {' and '.join(missing)}" if missing else ""
+    if missing:
+        return f"a CPU without {' and '.join(missing)}"
+    vendor = info.get("vendor_id", "unknown")
+    if numerics == "portable-v1" and vendor != "AuthenticAMD":
+        return f"a {vendor} CPU (portable-v1 agrees between AMD CPUs only)"
+    if vendor not in ("GenuineIntel", "AuthenticAMD"):
+        return f"a {vendor} CPU ({numerics} is made for Intel and AMD CPUs)"
+    return ""
 
 
 def library_versions() -> str:
@@ -260,12 +280,14 @@ def library_versions() -> str:
 
 
 def numerics_note(numerics: str) -> str:
-    """The log's line on the numerics: what holds each library's choice, the libraries, and, for portable on
-    a CPU it promises nothing for, why."""
-    if numerics == "portable":
-        held = " ".join(f"{k}={v.replace(' ', ',')}" for k, v in PORTABLE.items())
-        outside = outside_guarantee(cpu_info())
-        note = f"portable ({held})" + (f"; outside its guarantee on {outside}" if outside else "")
+    """The log's line on the numerics: the set and what it holds, the libraries, and, for portable on a CPU
+    it promises nothing for, why."""
+    if held := NUMERICS_SETS.get(numerics):
+        variables = " ".join(f"{k}={v.replace(' ', ',')}" for k, v in held.items())
+        products = "; one-row products by torch's kernels, others of under 16 rows or outputs padded to 16"
+        note = f"{numerics} ({variables}{products if numerics == 'portable-v2' else ''})"
+        if outside := outside_guarantee(cpu_info(), numerics):
+            note += f"; outside its guarantee on {outside}"
     elif numerics == "mixed":
         note = "mixed (some of the portable variables set, not all: no guarantee)"
     else:
@@ -276,7 +298,7 @@ def numerics_note(numerics: str) -> str:
 def load_numerics(loaded: str, numerics: str, command_line: bool) -> None:
     """numpy and torch read the numerics' variables when they load (`loaded`: what they read here): a command
     whose process loaded others starts again with them set (its evaluation worker inherits them)."""
-    if loaded == numerics:
+    if loaded == numerics_named(numerics):
         return
     if command_line:
         sys.stdout.flush()
@@ -630,8 +652,8 @@ def match_expected(record: dict, here_cpu: str, here_libraries: str) -> str:
         return f"it was made with native numerics on {made_on}, and this CPU is {here_cpu}"
     if record.get("libraries", here_libraries) != here_libraries:
         return f"it was made with {record['libraries']}, here {here_libraries}"
-    if numerics == "portable" and (outside := outside_guarantee(cpu_info())):
-        return f"portable numerics hold on x86-64 CPUs with AVX2 and FMA, and this is {outside}"
+    if numerics != "native" and (outside := outside_guarantee(cpu_info(), numerics)):
+        return f"it was made with {numerics} numerics, and this is {outside}"
     return ""
 
 

@@ -27,7 +27,9 @@ from typing import NamedTuple
 
 import plumbing  # imports nothing heavy: the numerics are read here, before numpy and torch load
 
-NUMERICS_LOADED = plumbing.numerics_of(os.environ)  # what numpy and torch load with: portable, native, mixed
+NUMERICS_LOADED = plumbing.numerics_of(
+    os.environ
+)  # what numpy and torch load with: a portable set, native, mixed
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
@@ -38,7 +40,7 @@ warnings.filterwarnings("ignore", module="gymnasium")  # its env checker's noise
 import gymnasium as gym  # noqa: E402
 
 # ============================================================================ config
-NUMERICS = ("portable", "native")  # --numerics: plumbing.PORTABLE holds each library's kernels to one choice
+NUMERICS = ("portable", "portable-v2", "portable-v1", "native")  # --numerics: plumbing.NUMERICS_SETS
 PRESETS = {  # --policy: what policy_noise, policy_freq and twin are when not given
     "TD3": dict(twin=True, policy_noise=0.2, policy_freq=2),
     "DDPG": dict(twin=False, policy_noise=0.0, policy_freq=1),
@@ -78,8 +80,9 @@ class Config:
     policy: str = _hp("TD3", "TD3, or DDPG (one critic, policy_noise 0, policy_freq 1)", choices=PRESETS)
     hidden: tuple = _hp((400, 300), "hidden layer sizes of actor and critics", metavar=("H1", "H2"))
     precision: str = _hp("fp32", "fp32, or bf16 for the middle layers' products", choices=["fp32", "bf16"])
-    numerics: str = _hp(None, "portable: the same log on any x86-64 CPU with AVX2 and FMA; native: each CPU's "
-                        "own kernels (default: portable; native for bf16)", choices=NUMERICS)  # fmt: skip
+    numerics: str = _hp(None, "portable (portable-v2): the same log on Intel and AMD x86-64 CPUs with AVX2 and "
+                        "FMA; portable-v1: the earlier set, the same between AMD CPUs; native: each CPU's own "
+                        "kernels (default: portable; native for bf16)", choices=NUMERICS)  # fmt: skip
     # runtime options: they change where and how fast a run goes, never what it computes
     out: str = _hp(".", "folder of the run: results/, models/ and checkpoints/ go under it", runtime=True)
     resume: bool = _hp(False, "continue the run under --out from its latest checkpoint", runtime=True)
@@ -97,6 +100,7 @@ class Config:
         self.hidden = tuple(self.hidden)
         if self.numerics is None:  # bfloat16 products are each CPU's own: portable holds for fp32
             self.numerics = "native" if self.precision == "bf16" else "portable"
+        self.numerics = plumbing.numerics_named(self.numerics)  # recorded by version: portable-v2
         for message in (message for holds, message in RANGES if not holds(self)):
             raise ConfigError(message.format(c=self))
 
@@ -116,7 +120,7 @@ RANGES = [  # (holds, message formatted with c=the config): the first that fails
     (lambda c: 0 <= c.discount <= 1, "--discount must be in [0, 1], got {c.discount}"),
     (lambda c: 0 < min(c.hidden) <= max(c.hidden) <= 100_000, "--hidden must be 1..100000, got {c.hidden}"),
     (lambda c: c.seed < 2**31, "--seed must be 0 to 2**31 - 1, got {c.seed}"),
-    (lambda c: c.numerics in NUMERICS, "--numerics must be portable or native, got {c.numerics!r}"),
+    (lambda c: c.numerics in NUMERICS, "--numerics must be portable, portable-v1 or native, got {c.numerics!r}"),
     (lambda c: c.numerics == "native" or c.precision == "fp32",
      "--numerics portable is for fp32 (bfloat16 products run on each CPU's own kernels): use --numerics native"),
 ]  # fmt: skip
@@ -214,8 +218,25 @@ def init_mlp(sizes: tuple, names: tuple, device) -> dict[str, torch.Tensor]:
     return out
 
 
+# MKL computes skinny products (few input rows, or few outputs) with other kernels on AMD than on Intel CPUs.
+# Under --numerics portable-v2 a single row (act, evaluate) is a broadcast multiply and a row sum, torch's
+# own kernels; other products are padded with zeros to at least PAD rows and outputs, where MKL's kernels
+# agree, and the padding is dropped (a zero changes no kept value).
+VENDOR_NEUTRAL = NUMERICS_LOADED == "portable-v2"
+PAD = 16
+
+
 def linear(p: dict, name: str, x: torch.Tensor) -> torch.Tensor:
-    return F.linear(x, p[name + ".weight"], p[name + ".bias"])
+    w, b = p[name + ".weight"], p[name + ".bias"]
+    rows, outputs = x.shape[0], w.shape[0]
+    if not VENDOR_NEUTRAL or min(rows, outputs) >= PAD:
+        return F.linear(x, w, b)
+    if rows == 1:
+        return (x.unsqueeze(-2) * w).sum(-1) + b
+    x = F.pad(x, (0, 0, 0, PAD - rows)) if rows < PAD else x
+    if outputs < PAD:
+        w, b = F.pad(w, (0, 0, 0, PAD - outputs)), F.pad(b, (0, PAD - outputs))
+    return F.linear(x, w, b)[:rows, :outputs]
 
 
 def mlp(p: dict, x: torch.Tensor, names: tuple) -> torch.Tensor:
@@ -901,11 +922,12 @@ def config_for_resume(cfg: Config, given: dict, saved_state: dict) -> Config:
     """The checkpoint's config; given flags must agree, except runtime ones and a larger --max_timesteps."""
     try:
         saved = dict(saved_state["config"], hidden=tuple(saved_state["config"]["hidden"]))
-        saved["numerics"] = plumbing.numerics_of_config(saved)  # a checkpoint from before it: native
+        saved["numerics"] = plumbing.numerics_of_config(saved)  # before --numerics: native; "portable": v1
         merged = Config(**(saved | {k: getattr(cfg, k) for k in RUNTIME}))
     except (KeyError, TypeError, ValueError) as e:  # ConfigError among them
         raise UsageError(f"--resume: the checkpoint's config is damaged ({one_line(e)})") from None
     for name, value in given.items():
+        value = plumbing.numerics_named(value) if name == "numerics" else value
         if name not in (*RUNTIME, "max_timesteps") and value != saved[name]:
             raise UsageError(f"--resume: --{name} is {value!r} but the run under --out has {saved[name]!r}")
     steps = given.get("max_timesteps", saved["max_timesteps"])
