@@ -645,14 +645,14 @@ def cpus_of(record: dict) -> str:
     )
 
 
-def match_expected(record: dict, here_cpu: str, here_libraries: str) -> str:
-    """Why a rerun here need not match the run ("" if it should)."""
+def match_expected(record: dict, here_cpu: str, here_libraries: str, here_info: dict | None = None) -> str:
+    """Why a rerun here (on `here_info`, default this CPU's) need not match the run ("" if it should)."""
     numerics, made_on = numerics_of_config(record["config"]), cpus_of(record)
     if numerics == "native" and made_on != here_cpu:
         return f"it was made with native numerics on {made_on}, and this CPU is {here_cpu}"
     if record.get("libraries", here_libraries) != here_libraries:
         return f"it was made with {record['libraries']}, here {here_libraries}"
-    if numerics != "native" and (outside := outside_guarantee(cpu_info(), numerics)):
+    if numerics != "native" and (outside := outside_guarantee(here_info or cpu_info(), numerics)):
         return f"it was made with {numerics} numerics, and this is {outside}"
     return ""
 
@@ -673,11 +673,34 @@ def verify_command(argv: list[str], script: str) -> int:
     parser.add_argument(
         "--append_to", default="", metavar="CSV", help="add a row to this (results/verified.csv)"
     )
+    parser.add_argument(
+        "--emulate",
+        default="",
+        metavar="MODEL",
+        help="make it again under qemu-x86_64 -cpu MODEL (qemu-user)",
+    )
     args = parser.parse_args(argv)
-    return verify_run(args.verify, args.until, script, args.append_to)
+    return verify_run(args.verify, args.until, script, args.append_to, args.emulate)
 
 
-def verify_run(folder: str, until: int, script: str, append_to: str = "") -> int:
+def emulated_cpu(model: str) -> tuple[str, dict]:
+    """(label, cpu_info-like facts) of qemu-user's CPU `model`, e.g. "Intel Core Processor (Haswell)
+    (emulated: qemu-user 7.2.22, -cpu Haswell)"; a Refusal where qemu-x86_64 or the model is missing."""
+    if not shutil.which("qemu-x86_64"):
+        raise Refusal("--emulate needs qemu-x86_64 (Debian: apt-get install -y qemu-user)")
+    run = lambda *a: subprocess.run(["qemu-x86_64", *a], capture_output=True, text=True).stdout
+    rows = [line.split(None, 2)[1:] for line in run("-cpu", "help").splitlines() if line.startswith("x86 ")]
+    models = {row[0]: row[1] if len(row) > 1 else row[0] for row in rows}
+    if model not in models:
+        raise Refusal(f"--emulate {model}: qemu-x86_64 has no such CPU (qemu-x86_64 -cpu help lists them)")
+    name = models[model] if not models[model].startswith("(alias") else models.get(f"{model}-v1", model)
+    version = re.search(r"version ([\d.]+)", run("--version"))
+    vendor = {"Intel": "GenuineIntel", "AMD": "AuthenticAMD"}.get(name.split()[0], "unknown")
+    label = f"{name} (emulated: qemu-user {version[1] if version else '?'}, -cpu {model})"
+    return label, {"vendor_id": vendor, "flags": "avx2 fma"}  # a model without them stops the rerun
+
+
+def verify_run(folder: str, until: int, script: str, append_to: str = "", emulate: str = "") -> int:
     """td3_ant.py --verify: the run under `folder` made again from scratch in a temporary folder, with its
     config, numerics and threads, to step `until`; its lines compared with the run's. 0: identical, 1: not,
     3: the rerun failed (nothing compared), 128 + n: stopped by signal n. Bad input: a Refusal."""
@@ -691,19 +714,23 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "") -> int
         what = f"the unfinished run's last evaluation, step {limit}"
     if not 0 < until <= limit:
         raise Refusal(f"--until must be 1 to {what}, got {until}")
-    here, libraries, t0 = cpu_model(cpu_info()), library_versions(), time.perf_counter()
+    here, info, libraries, t0 = cpu_model(cpu_info()), cpu_info(), library_versions(), time.perf_counter()
+    if emulate:  # the rerun runs on the emulated CPU: its child processes would leave qemu, so it has none
+        here, info = emulated_cpu(emulate)
     config, name = record["config"], os.path.basename(prefix)
     numerics = numerics_of_config(config)
     print(
         f"verify: {name} of {folder}, made on {cpus_of(record)} ({numerics} numerics, --threads {config.get('threads', 1)})"
     )
     print(f"verify: this CPU is {here}; {libraries}")
-    if why := match_expected(record, here, libraries):
+    if why := match_expected(record, here, libraries, info):
         print(f"verify: no match is expected here: {why}")
     if (made_by := record.get("script_sha256")) and made_by != sha256_of(script):
         print(f"verify: the run was made by td3_ant.py sha256:{made_by}, this is {sha256_of(script)}")
     tmp = tempfile.mkdtemp(prefix="td3_ant-verify-")
     cmd = [sys.executable, script, *rerun_args(config, tmp, until)]
+    if emulate:  # numerics_env sets the variables first, and the evaluations run in the rerun itself
+        cmd = ["qemu-x86_64", "-cpu", emulate, *cmd, "--no-async_eval"]
     stop, child = [], None
 
     def on_signal(number, _):

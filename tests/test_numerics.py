@@ -18,22 +18,28 @@ def header(out):
 
 
 def test_portable_is_the_default_for_fp32_and_native_for_bf16():
-    assert td3_ant.Config().numerics == "portable"
+    assert td3_ant.Config().numerics == "portable-v2"  # recorded by version
+    assert td3_ant.Config(numerics="portable").numerics == "portable-v2"
+    assert td3_ant.Config(numerics="portable-v1").numerics == "portable-v1"
     assert td3_ant.Config(precision="bf16").numerics == "native"
     assert td3_ant.Config(numerics="native").numerics == "native"
     with pytest.raises(td3_ant.ConfigError, match="--numerics portable is for fp32"):
         td3_ant.Config(precision="bf16", numerics="portable")
-    with pytest.raises(td3_ant.ConfigError, match="--numerics must be portable or native"):
+    with pytest.raises(td3_ant.ConfigError, match="--numerics must be portable, portable-v1 or native"):
         td3_ant.Config(numerics="exact")
 
 
 def test_portable_sets_every_variable_and_native_removes_them():
     env = plumbing.numerics_env("portable", {"PATH": "/bin", "MKL_CBWR": "COMPATIBLE"})
-    assert env == {"PATH": "/bin", **plumbing.PORTABLE} and plumbing.numerics_of(env) == "portable"
+    assert env == {"PATH": "/bin", **plumbing.PORTABLE} and plumbing.numerics_of(env) == "portable-v2"
+    assert plumbing.PORTABLE["MKL_CBWR"] == "AVX2,STRICT"
+    v1 = plumbing.numerics_env("portable-v1", env)
+    assert v1 == {"PATH": "/bin", **plumbing.PORTABLE_V1} and plumbing.numerics_of(v1) == "portable-v1"
     assert plumbing.numerics_env("native", env) == {"PATH": "/bin"}
     assert plumbing.numerics_of({"PATH": "/bin"}) == "native"
     assert plumbing.numerics_of({"MKL_CBWR": "AVX2"}) == "mixed"
-    assert td3_ant.NUMERICS_LOADED == "portable"  # conftest set them before numpy and torch loaded here
+    assert td3_ant.NUMERICS_LOADED == "portable-v2"  # conftest set them before numpy and torch loaded here
+    assert td3_ant.VENDOR_NEUTRAL
 
 
 def test_a_command_started_without_the_variables_starts_again_with_them(tmp_path):
@@ -45,10 +51,10 @@ def test_a_command_started_without_the_variables_starts_again_with_them(tmp_path
     assert done.returncode == 0, done.stderr
     lines = header(out)
     held = " ".join(f"{k}={v.replace(' ', ',')}" for k, v in plumbing.PORTABLE.items())
-    assert any(line.startswith(f"# numerics: portable ({held})") for line in lines)
+    assert any(line.startswith(f"# numerics: portable-v2 ({held}; ") for line in lines)
     assert "torch CPU capability AVX2" in next(line for line in lines if line.startswith("# cpu: "))
     made = record(out, PENDULUM_NAME)
-    assert made["config"]["numerics"] == "portable" and "MKL " in made["libraries"]
+    assert made["config"]["numerics"] == "portable-v2" and "MKL " in made["libraries"]
 
 
 def test_a_native_run_names_its_cpu_exactly_and_its_resume_keeps_its_numerics(tmp_path):
@@ -74,7 +80,7 @@ def test_a_native_run_names_its_cpu_exactly_and_its_resume_keeps_its_numerics(tm
     refused = run_cli(*first, "--max_timesteps", "1500", "--resume", "--numerics", "portable")
     assert refused.returncode == 2 and refused.stdout == ""
     assert refused.stderr == (
-        "td3_ant.py: error: --resume: --numerics is 'portable' but the run under --out has 'native'\n"
+        "td3_ant.py: error: --resume: --numerics is 'portable-v2' but the run under --out has 'native'\n"
     )
     assert record(out, PENDULUM_NAME)["steps"] == 1000  # the run is as it was
     state = os.path.join(out, "checkpoints", PENDULUM_NAME, "state.pt")
@@ -85,7 +91,31 @@ def test_a_native_run_names_its_cpu_exactly_and_its_resume_keeps_its_numerics(tm
     assert record(out, PENDULUM_NAME)["config"]["numerics"] == "native"
 
 
+def test_a_checkpoint_recorded_as_portable_resumes_under_portable_v1(tmp_path):
+    """Runs recorded "portable" before portable-v2 existed ran portable-v1: a resume goes on with it."""
+    import torch
+
+    out = str(tmp_path / "run")
+    first = [*PENDULUM, "--max_timesteps", "1000", "--out", out, "--numerics", "portable-v1"]
+    assert run_cli(*first).returncode == 0
+    assert any(line.startswith("# numerics: portable-v1 (MKL_CBWR=AVX2 ") for line in header(out))
+    state = os.path.join(out, "checkpoints", PENDULUM_NAME, "state.pt")
+    saved = torch.load(state, weights_only=True)
+    saved["config"]["numerics"] = "portable"  # as such a checkpoint says
+    torch.save(saved, state)
+    assert run_cli(*PENDULUM, "--out", out, "--max_timesteps", "1500", "--resume").returncode == 0
+    assert record(out, PENDULUM_NAME)["config"]["numerics"] == "portable-v1"
+
+
 def test_outside_the_guarantee_is_named():
     assert plumbing.outside_guarantee({"flags": "sse2 avx"}) == "a CPU without avx2 and fma"
-    assert plumbing.outside_guarantee({"flags": "avx2 fma"}) == ""
+    intel, amd = ({"vendor_id": v, "flags": "avx2 fma"} for v in ("GenuineIntel", "AuthenticAMD"))
+    assert plumbing.outside_guarantee(intel) == plumbing.outside_guarantee(amd) == ""
+    assert plumbing.outside_guarantee(amd, "portable-v1") == ""
+    assert plumbing.outside_guarantee(intel, "portable-v1") == (
+        "a GenuineIntel CPU (portable-v1 agrees between AMD CPUs only)"
+    )
+    assert plumbing.outside_guarantee({"vendor_id": "HygonGenuine", "flags": "avx2 fma"}) == (
+        "a HygonGenuine CPU (portable-v2 is made for Intel and AMD CPUs)"
+    )
     assert plumbing.cpu_model({}).startswith("unknown (")

@@ -149,9 +149,10 @@ def test_the_rerun_takes_every_setting_of_the_record_and_old_records_read_as_nat
     assert pairs == ("--env AntBulletEnv-v0 --seed 3 --start_timesteps 1000 --max_timesteps 1000 --no-twin "
                      "--async_eval --hidden 400 300 --lr 0.001 --threads 1")  # fmt: skip
     assert plumbing.rerun_args(config | {"numerics": "portable"}, "/tmp/x", 4000)[4:6] == [
-        "portable",
+        "portable-v1",  # recorded before portable-v2 existed
         "--env",
     ]
+    assert plumbing.rerun_args(config | {"numerics": "portable-v2"}, "/tmp/x", 4000)[4] == "portable-v2"
 
 
 def test_what_makes_a_match_unexpected():
@@ -164,9 +165,14 @@ def test_what_makes_a_match_unexpected():
     assert plumbing.match_expected(other, here, libs).startswith(
         "it was made with native numerics on AMD EPYC (model unknown)"
     )
-    assert (
-        plumbing.match_expected(dict(other, config={"numerics": "portable"}), here, libs) == ""
-    )  # any AVX2 CPU
+    amd, intel = ({"vendor_id": v, "flags": "avx2 fma"} for v in ("AuthenticAMD", "GenuineIntel"))
+    for numerics in ("portable-v2", "portable-v1", "portable"):  # any AVX2 CPU of the vendors it holds on
+        assert plumbing.match_expected(dict(other, config={"numerics": numerics}), here, libs, amd) == ""
+    assert plumbing.match_expected(dict(other, config={"numerics": "portable-v2"}), here, libs, intel) == ""
+    assert plumbing.match_expected(dict(other, config={"numerics": "portable"}), here, libs, intel) == (
+        "it was made with portable-v1 numerics, and this is a GenuineIntel CPU (portable-v1 agrees between "
+        "AMD CPUs only)"
+    )
     assert plumbing.match_expected(dict(made, libraries="torch 2.12.0+cpu"), here, libs).startswith(
         "it was made with torch 2.12.0+cpu"
     )
@@ -175,3 +181,18 @@ def test_what_makes_a_match_unexpected():
         plumbing.cpus_of(resumed)
         == f"{here} from step 0, Intel Xeon (GenuineIntel family 6 model 143 stepping 8, avx2 fma) from step 600"
     )
+
+
+def test_emulate_names_the_emulated_cpu_or_refuses_in_one_line(monkeypatch):
+    if shutil.which("qemu-x86_64"):
+        label, info = plumbing.emulated_cpu("Haswell")
+        assert label.startswith("Intel Core Processor (Haswell) (emulated: qemu-user ")
+        assert label.endswith(", -cpu Haswell)") and info["vendor_id"] == "GenuineIntel"
+        assert plumbing.emulated_cpu("EPYC-Rome")[1]["vendor_id"] == "AuthenticAMD"
+        with pytest.raises(plumbing.Refusal, match="--emulate Nehalem9: qemu-x86_64 has no such CPU"):
+            plumbing.emulated_cpu("Nehalem9")
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    with pytest.raises(
+        plumbing.Refusal, match=r"--emulate needs qemu-x86_64 \(Debian: apt-get install -y qemu-user\)"
+    ):
+        plumbing.emulated_cpu("Haswell")

@@ -1,0 +1,57 @@
+"""--numerics portable-v2 gives the same bits on Intel and AMD CPUs: tests/vendor_workload.py (Ant's products:
+updates with critic and actor steps, act(), an evaluation episode) run natively and under qemu-user's
+emulated Haswell (an Intel CPU with AVX2 and FMA) and EPYC-Rome (an AMD one). The control: under
+portable-v1 the two emulated CPUs differ, so the emulator does show what a vendor changes."""
+
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+import plumbing
+from conftest import ROOT
+
+QEMU = shutil.which("qemu-x86_64")
+WORKLOAD = os.path.join(ROOT, "tests", "vendor_workload.py")
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(QEMU is None, reason="qemu-x86_64 is missing: apt-get install -y qemu-user"),
+]
+
+
+def start(numerics: str, cpu: str | None, updates: int) -> subprocess.Popen:
+    """The workload under `numerics`, natively (cpu None) or on qemu's `cpu`; the variables set before it
+    starts (a numerics re-exec would leave the emulator)."""
+    prefix = [QEMU, "-cpu", cpu] if cpu else []
+    return subprocess.Popen([*prefix, sys.executable, WORKLOAD, str(updates)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=plumbing.numerics_env(numerics, os.environ))  # fmt: skip
+
+
+def outputs(started: dict) -> dict:
+    done = {}
+    for name, proc in started.items():
+        out, err = proc.communicate(timeout=900)
+        assert proc.returncode == 0, f"{name}: {err.strip().splitlines()[-1:]}"
+        done[name] = out.splitlines()
+    return done
+
+
+def test_portable_v2_is_bit_identical_natively_and_on_emulated_intel_and_amd_cpus():
+    runs = {
+        "native": start("portable-v2", None, 2),
+        "Haswell": start("portable-v2", "Haswell", 2),
+        "EPYC-Rome": start("portable-v2", "EPYC-Rome", 2),
+        "v1 Haswell": start("portable-v1", "Haswell", 0),  # the control: act() and the evaluation
+        "v1 EPYC-Rome": start("portable-v1", "EPYC-Rome", 0),
+    }
+    found = outputs(runs)
+    native = found["native"]
+    assert native[0] == "numerics portable-v2, vendor-neutral products: True"
+    assert [x.split(":")[0] for x in native[1:3]] == ["update 1", "update 2"] and len(native[2].split()) == 5
+    assert found["Haswell"] == native
+    assert found["EPYC-Rome"] == native
+    control = [found[f"v1 {cpu}"] for cpu in ("Haswell", "EPYC-Rome")]
+    assert control[0][0] == "numerics portable-v1, vendor-neutral products: False"
+    assert control[0][-2] != control[1][-2]  # act(): MKL's one-row products differ between the vendors
