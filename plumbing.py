@@ -594,9 +594,10 @@ def run_record(folder: str) -> tuple[str, dict]:
 
 
 def rerun_args(config: dict, out: str, until: int) -> list[str]:
-    """td3_ant.py's flags for the run of `config` made again under `out`, to step `until` (at least to the
-    end of its random steps: the config must stay valid). Runs before --numerics were native."""
-    config = config | {"max_timesteps": max(until, config["start_timesteps"])}
+    """td3_ant.py's flags for the run of `config` made again under `out`, to step `until`; with fewer random
+    steps where `until` comes first (every step through it is the run's: learning would start after it, and
+    the config stays valid). Runs before --numerics were native."""
+    config = config | {"max_timesteps": until, "start_timesteps": min(until, config["start_timesteps"])}
     args = ["--out", out, "--no-save_model", "--numerics", numerics_of_config(config)]
     for key, value in ((k, v) for k, v in config.items() if k not in (*RERUN_SKIPS, "numerics")):
         if isinstance(value, bool):

@@ -4,9 +4,10 @@
     pip install -r requirements.txt -r benchmarks/requirements.txt
     python benchmarks/peers.py                 # 3 interleaved reps of 3000 learning steps each
     python benchmarks/peers.py --steps 2000 --reps 3
+    python benchmarks/peers.py --only 1 3 --reps 5   # portable (v2) against portable-v1 only
 
 Each contender runs in a process of its own, one after another, rep after rep: td3_ant.py (--numerics portable,
-its default, and native), benchmarks/plain_td3.py's TD3 in a loop of the reference's shape, and
+its default, native and portable-v1), benchmarks/plain_td3.py's TD3 in a loop of the reference's shape, and
 stable-baselines3's TD3, installed and driven, not copied. All on AntBulletEnv-v0 with Table 1's settings:
 400-300 ReLU networks, batch 100, Adam 1e-3, one update per environment step, policy delay 2, target noise 0.2
 clipped at 0.5, exploration noise 0.1, a 1e6 buffer, one torch thread. Each takes --steps random steps, then is
@@ -36,6 +37,7 @@ ENV, NAME = "AntBulletEnv-v0", "TD3_AntBulletEnv-v0_0"
 CONTENDERS = {  # name -> how it is started: td3_ant.py's flags, or this file's --one
     "td3_ant.py": ["--numerics", "portable"],
     "td3_ant.py --numerics native": ["--numerics", "native"],
+    "td3_ant.py --numerics portable-v1": ["--numerics", "portable-v1"],
     "plain TD3 (benchmarks/plain_td3.py)": "plain",
     "stable-baselines3 TD3": "sb3",
 }
@@ -155,17 +157,22 @@ def main() -> int:
     parser.add_argument("--steps", type=lambda t: plumbing.number(t, True), default=3000,
                         help="random steps, then as many timed learning steps (default: 3000)")  # fmt: skip
     parser.add_argument("--reps", type=lambda t: plumbing.number(t, True), default=3, help="interleaved reps")
+    parser.add_argument("--only", nargs="+", choices=range(1, len(CONTENDERS) + 1), type=int, metavar="K",
+                        help="time only these contenders, by number: " + ", ".join(
+                            f"{k} {name}" for k, name in enumerate(CONTENDERS, 1)) + " (1 is always timed)")  # fmt: skip
     parser.add_argument("--one", choices=["plain", "sb3"], help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
         return one(args.one, args.steps)
+    chosen = {1, *(args.only or range(1, len(CONTENDERS) + 1))}
+    contenders = {name: flags for k, (name, flags) in enumerate(CONTENDERS.items(), 1) if k in chosen}
     print(
         f"{plumbing.cpu_model(plumbing.cpu_info())}; {args.reps} reps of {args.steps} learning steps, one thread"
     )
-    rates = {name: [] for name in CONTENDERS}
+    rates = {name: [] for name in contenders}
     try:
         for rep in range(args.reps):
-            for name, flags in CONTENDERS.items():
+            for name, flags in contenders.items():
                 rates[name].append(timed(flags, args.steps))
                 print(f"rep {rep + 1}: {name} {rates[name][-1]:.1f} steps/s", flush=True)
     except RuntimeError as e:
