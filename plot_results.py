@@ -290,7 +290,8 @@ def verified_markdown(path: str) -> str:
     found: dict[tuple[bool, str], list[str]] = {}
     for r in rows:
         held = r["result"].startswith("identical")
-        run = f"{os.path.basename(r['run'].rstrip('/'))}" + (f" to step {int(r['until']):,}" if held else "")
+        where = r["run"].rstrip("/").removeprefix("results/").removeprefix("runs/")  # runs_portable_v1/...
+        run = where + (f" to step {int(r['until']):,}" if held else "")
         found.setdefault((held, cpu_label(r["cpu"])), []).append(run)
     said = lambda held: "; ".join(
         f"{cpu}: {', '.join(runs)}" for (h, cpu), runs in found.items() if h == held
