@@ -6,8 +6,8 @@
 
 It reads `<out>/models/<policy>_<env>_<seed>_actor.pth` (or --load_model's file) and evaluates it exactly
 as td3_ant.py's evaluations do (td3_ant.evaluate: deterministic actor, a fresh env seeded seed + 100), so
-with the run's numerics (its record's: portable runs on any x86-64 CPU with AVX2 and FMA, native ones on the
-run's CPU model) the average equals the run's evaluation of those weights. Bad input: one line on stderr,
+with the run's numerics (its record's: portable-v2 runs on Intel and AMD CPUs with AVX2 and FMA, portable-v1
+ones on AMD CPUs, native ones on the run's CPU model) the average equals the run's evaluation of those weights. Bad input: one line on stderr,
 exit 2.
 """
 
