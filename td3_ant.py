@@ -81,8 +81,8 @@ class Config:
     hidden: tuple = _hp((400, 300), "hidden layer sizes of actor and critics", metavar=("H1", "H2"))
     precision: str = _hp("fp32", "fp32, or bf16 for the middle layers' products", choices=["fp32", "bf16"])
     numerics: str = _hp(None, "portable (portable-v2): the same log on Intel and AMD x86-64 CPUs with AVX2 and "
-                        "FMA; portable-v1: the earlier set, the same between AMD CPUs; native: each CPU's own "
-                        "kernels (default: portable; native for bf16)", choices=NUMERICS)  # fmt: skip
+                        "FMA; portable-v1 (runs recorded as portable): the same between AMD CPUs; native: each "
+                        "CPU's own kernels (default: portable; native for bf16)", choices=NUMERICS)  # fmt: skip
     # runtime options: they change where and how fast a run goes, never what it computes
     out: str = _hp(".", "folder of the run: results/, models/ and checkpoints/ go under it", runtime=True)
     resume: bool = _hp(False, "continue the run under --out from its latest checkpoint", runtime=True)
