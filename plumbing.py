@@ -284,7 +284,7 @@ def numerics_note(numerics: str) -> str:
     it promises nothing for, why."""
     if held := NUMERICS_SETS.get(numerics):
         variables = " ".join(f"{k}={v.replace(' ', ',')}" for k, v in held.items())
-        products = "; one-row products by torch's kernels, others of under 16 rows or outputs padded to 16"
+        products = "; products of one row or output by torch's kernels, others under 16 padded to 16"
         note = f"{numerics} ({variables}{products if numerics == 'portable-v2' else ''})"
         if outside := outside_guarantee(cpu_info(), numerics):
             note += f"; outside its guarantee on {outside}"

@@ -219,9 +219,9 @@ def init_mlp(sizes: tuple, names: tuple, device) -> dict[str, torch.Tensor]:
 
 
 # MKL computes skinny products (few input rows, or few outputs) with other kernels on AMD than on Intel CPUs.
-# Under --numerics portable-v2 a single row (act, evaluate) is a broadcast multiply and a row sum, torch's
-# own kernels; other products are padded with zeros to at least PAD rows and outputs, where MKL's kernels
-# agree, and the padding is dropped (a zero changes no kept value).
+# Under --numerics portable-v2 a product with one row or one output is a broadcast multiply and a row sum,
+# torch's own kernels; other products are padded with zeros to at least PAD rows and outputs, where MKL's
+# kernels agree, and the padding is dropped (a zero changes no kept value).
 VENDOR_NEUTRAL = NUMERICS_LOADED == "portable-v2"
 PAD = 16
 
@@ -231,7 +231,7 @@ def linear(p: dict, name: str, x: torch.Tensor) -> torch.Tensor:
     rows, outputs = x.shape[0], w.shape[0]
     if not VENDOR_NEUTRAL or min(rows, outputs) >= PAD:
         return F.linear(x, w, b)
-    if rows == 1:
+    if min(rows, outputs) == 1:
         return (x.unsqueeze(-2) * w).sum(-1) + b
     x = F.pad(x, (0, 0, 0, PAD - rows)) if rows < PAD else x
     if outputs < PAD:
