@@ -185,7 +185,13 @@ PORTABLE_V1 = {  # --numerics portable-v1: each library that picks its kernels b
 }
 # --numerics portable-v2 (portable): MKL's strict AVX2 branch on Intel gives AMD's bits for every product of
 # an update but the skinny ones, which td3_ant.linear reshapes under it (docs/algorithm.md#reproducibility)
-PORTABLE = PORTABLE_V1 | {"MKL_CBWR": "AVX2,STRICT"}
+PORTABLE = (
+    PORTABLE_V1
+    | {
+        "MKL_CBWR": "AVX2,STRICT",
+        "OPENBLAS_CORETYPE": "Haswell",  # numpy's OpenBLAS (np.linalg.norm in the envs' rewards) at its AVX2 kernels
+    }
+)
 NUMERICS_SETS = {"portable-v2": PORTABLE, "portable-v1": PORTABLE_V1, "native": {}}
 NUMBER_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16")  # the CPU flags that change numbers
 
@@ -198,7 +204,8 @@ def numerics_named(name: str) -> str:
 def numerics_of(environ) -> str:
     """The portable set whose every variable `environ` holds, native if it sets none of them, else mixed."""
     for name, held in NUMERICS_SETS.items():
-        if held and all(environ.get(k) == v for k, v in held.items()):
+        others = [k for k in PORTABLE if k not in held and k in environ]
+        if held and all(environ.get(k) == v for k, v in held.items()) and not others:
             return name
     return "native" if not any(k in environ for k in PORTABLE) else "mixed"
 
@@ -279,6 +286,23 @@ def library_versions() -> str:
     return f"torch {torch.__version__}, MKL {mkl[1] if mkl else 'none'}, numpy {numpy.__version__}, {libc}"
 
 
+def openblas_core() -> str:
+    """The kernels numpy's OpenBLAS picked for this CPU (OPENBLAS_CORETYPE holds them), "unknown" if not found."""
+    import glob
+
+    import numpy
+
+    found = glob.glob(
+        os.path.join(os.path.dirname(numpy.__file__), os.pardir, "numpy.libs", "libscipy_openblas*")
+    )
+    try:
+        corename = ctypes.CDLL(found[0]).scipy_openblas_get_corename64_
+    except (IndexError, OSError, AttributeError):
+        return "unknown"
+    corename.restype = ctypes.c_char_p
+    return corename().decode()
+
+
 def numerics_note(numerics: str) -> str:
     """The log's line on the numerics: the set and what it holds, the libraries, and, for portable on a CPU
     it promises nothing for, why."""
@@ -292,7 +316,7 @@ def numerics_note(numerics: str) -> str:
         note = "mixed (some of the portable variables set, not all: no guarantee)"
     else:
         note = "native (each library's own kernels for this CPU)"
-    return f"{note}; {library_versions()}"
+    return f"{note}; {library_versions()}; numpy's OpenBLAS core {openblas_core()}"
 
 
 def load_numerics(loaded: str, numerics: str, command_line: bool) -> None:

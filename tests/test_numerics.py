@@ -39,7 +39,7 @@ def test_portable_sets_every_variable_and_native_removes_them():
     assert plumbing.numerics_of({"PATH": "/bin"}) == "native"
     assert plumbing.numerics_of({"MKL_CBWR": "AVX2"}) == "mixed"
     assert td3_ant.NUMERICS_LOADED == "portable-v2"  # conftest set them before numpy and torch loaded here
-    assert td3_ant.VENDOR_NEUTRAL
+    assert td3_ant.VENDOR_NEUTRAL and plumbing.openblas_core() == "Haswell"
 
 
 def test_a_command_started_without_the_variables_starts_again_with_them(tmp_path):
@@ -76,7 +76,8 @@ def test_a_native_run_names_its_cpu_exactly_and_its_resume_keeps_its_numerics(tm
     flags = made["cpu"].split(", ", 1)[1].split(")")[0].split()
     assert flags == [f for f in plumbing.NUMBER_FLAGS if f in info["flags"].split()]
     assert f"# cpu: {made['cpu']}" in header(out)
-    assert f"# numerics: native (each library's own kernels for this CPU); {made['libraries']}" in header(out)
+    native = f"# numerics: native (each library's own kernels for this CPU); {made['libraries']}; numpy's OpenBLAS core "
+    assert any(line.startswith(native) for line in header(out))
     refused = run_cli(*first, "--max_timesteps", "1500", "--resume", "--numerics", "portable")
     assert refused.returncode == 2 and refused.stdout == ""
     assert refused.stderr == (

@@ -1,7 +1,7 @@
 """A short workload of td3_ant.py's products, run by test_vendors.py natively and under an emulated CPU
 (`qemu-x86_64 -cpu Haswell python tests/vendor_workload.py [UPDATES]`): the Ant's sizes and Table 1's
 networks, random transitions, UPDATES updates (default 2: a critic step, then a critic and an actor step),
-act() and an evaluation episode cut at EVALUATION_STEPS. It prints a hash of every network and optimizer
+act() and an evaluation of EPISODES episodes, each cut at EVALUATION_STEPS. It prints a hash of every network and optimizer
 state, the action and the evaluation's return: one differing bit changes a line. The numerics' variables
 must be set before it starts (plumbing.numerics_env): it starts no other process, so none leaves qemu."""
 
@@ -13,7 +13,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import td3_ant  # noqa: E402  (reads the numerics from the environment before numpy and torch load)
 
 np, torch = td3_ant.np, td3_ant.torch
-EVALUATION_STEPS = 50  # of the one evaluation episode
+EVALUATION_STEPS, EPISODES = 50, 3  # the evaluation: 3 episodes, each cut at 50 steps
 
 
 def digest(t) -> str:
@@ -37,6 +37,12 @@ def main(updates: int) -> None:
         obs = next_obs if not (terminated or truncated) else env.reset()[0]
     env.close()
     print(f"numerics {td3_ant.NUMERICS_LOADED}, vendor-neutral products: {td3_ant.VENDOR_NEUTRAL}")
+    spec = td3_ant.gym.spec(cfg.env)  # the same env, its episodes cut at EVALUATION_STEPS
+    td3_ant.gym.register("ShortAnt-v0", spec.entry_point, max_episode_steps=EVALUATION_STEPS)
+    evaluation = lambda: td3_ant.evaluate(
+        agent.actor.flat, agent.actor.shapes, "ShortAnt-v0", cfg.seed, EPISODES
+    )
+    print(f"evaluation before the updates: {evaluation()!r}")  # as a run's step-0 evaluation
     for k in range(updates):
         losses = agent.update(buffer.sample(cfg.batch_size))
         print(f"update {k + 1}: " + " ".join(digest(x) for x in losses if x is not None))
@@ -46,10 +52,7 @@ def main(updates: int) -> None:
         state = getattr(agent, name).state_dict()["state"]
         print(f"{name}: " + " ".join(digest(state[0][k]) for k in ("exp_avg", "exp_avg_sq") if state))
     print(f"act: {digest(torch.from_numpy(agent.act(obs)))}")
-    spec = td3_ant.gym.spec(cfg.env)  # the same env, its episodes cut at EVALUATION_STEPS
-    td3_ant.gym.register("ShortAnt-v0", spec.entry_point, max_episode_steps=EVALUATION_STEPS)
-    ret = td3_ant.evaluate(agent.actor.flat, agent.actor.shapes, "ShortAnt-v0", cfg.seed, 1)
-    print(f"evaluation ({EVALUATION_STEPS} steps): {ret!r}")
+    print(f"evaluation after them: {evaluation()!r}")
 
 
 if __name__ == "__main__":
