@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
 """Which of td3_ant.py's products give other bits on another CPU: each forward product of the Ant's actor
 and critics (28 observations, 8 actions, Table 1's 400-300 networks), for a batch of 100 and for one row,
-as F.linear computes it (MKL) and as `td3_ant.linear` does under portable-v2 (padded, or a broadcast sum for
-one row), each a hash of its output on fixed inputs. Run it on two CPUs, or natively and emulated, with the
+as F.linear computes it (MKL) and as `td3_ant.linear` does under portable-v2 (padded, or a broadcast sum),
+each a hash of its output on fixed inputs; then a run's step-0 evaluation (10 Ant episodes of its untrained
+actor), whose rewards take numpy's OpenBLAS. Run it on two CPUs, or natively and emulated, with the
 same variables, and compare the lines:
 
-    env MKL_CBWR=AVX2,STRICT ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 \
+    env MKL_CBWR=AVX2,STRICT ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 OPENBLAS_CORETYPE=Haswell \
         NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR" python benchmarks/vendor_probe.py > here.txt
     env ... qemu-x86_64 -cpu EPYC-Rome "$(command -v python)" benchmarks/vendor_probe.py > rome.txt
     diff here.txt rome.txt
@@ -18,6 +19,7 @@ import os
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import plumbing  # noqa: E402
 import td3_ant  # noqa: E402
 
 np, torch, F = td3_ant.np, td3_ant.torch, td3_ant.F
@@ -32,7 +34,7 @@ def digest(t: torch.Tensor) -> str:
 
 
 def main() -> None:
-    torch.set_num_threads(1)
+    td3_ant.configure_torch(1)
     print(f"# loaded {td3_ant.NUMERICS_LOADED}; MKL_CBWR={os.environ.get('MKL_CBWR', '(unset)')}")
     for name, (fan_in, fan_out) in LAYERS.items():
         rng = np.random.default_rng(fan_in * 1000 + fan_out)
@@ -47,6 +49,14 @@ def main() -> None:
             print(
                 f"{name} {rows:3d}x{fan_in}->{fan_out}: F.linear {digest(mkl)}  portable-v2 {digest(neutral)}"
             )
+    # the env's side: the Ant's reward takes np.linalg.norm, numpy's OpenBLAS (OPENBLAS_CORETYPE picks its core)
+    cfg = td3_ant.Config()
+    obs_dim, act_dim, low, high = td3_ant.env_dims(cfg.env)
+    torch.manual_seed(cfg.seed)
+    agent = td3_ant.TD3(obs_dim, act_dim, low, high, cfg, torch.device("cpu"))  # a run's untrained actor
+    average = td3_ant.evaluate(agent.actor.flat, agent.actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes)
+    core = plumbing.openblas_core()
+    print(f"step-0 evaluation of seed {cfg.seed} (portable-v2 products): {average!r}; OpenBLAS core {core}")
 
 
 if __name__ == "__main__":

@@ -49,9 +49,12 @@ def test_portable_v2_is_bit_identical_natively_and_on_emulated_intel_and_amd_cpu
     found = outputs(runs)
     native = found["native"]
     assert native[0] == "numerics portable-v2, vendor-neutral products: True"
-    assert [x.split(":")[0] for x in native[1:3]] == ["update 1", "update 2"] and len(native[2].split()) == 5
+    assert native[1].startswith("evaluation before the updates: ") and native[-1].startswith(
+        "evaluation after"
+    )
+    assert [x.split(":")[0] for x in native[2:4]] == ["update 1", "update 2"] and len(native[3].split()) == 5
     assert found["Haswell"] == native
     assert found["EPYC-Rome"] == native
     control = [found[f"v1 {cpu}"] for cpu in ("Haswell", "EPYC-Rome")]
     assert control[0][0] == "numerics portable-v1, vendor-neutral products: False"
-    assert control[0][-2] != control[1][-2]  # act(): MKL's one-row products differ between the vendors
+    assert control[0][-2].startswith("act: ") and control[0][-2] != control[1][-2]  # MKL's one-row products
