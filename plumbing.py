@@ -211,9 +211,10 @@ def numerics_of(environ) -> str:
 
 
 def numerics_of_config(config: dict) -> str:
-    """A recorded config's numerics: runs made before --numerics ran each library's own kernels, and runs
-    that recorded "portable" before portable-v2 existed ran portable-v1."""
-    return {"portable": "portable-v1"}.get(config.get("numerics"), config.get("numerics", "native"))
+    """A recorded config's numerics: a record without one ran each library's own kernels (native), and a
+    record saying "portable" ran portable-v1 (runs record portable-v2 by name)."""
+    numerics = config.get("numerics", "native")
+    return "portable-v1" if numerics == "portable" else numerics
 
 
 def numerics_env(numerics: str, environ) -> dict:
@@ -329,7 +330,7 @@ def load_numerics(loaded: str, numerics: str, command_line: bool) -> None:
         os.execve(sys.executable, sys.orig_argv, numerics_env(numerics, os.environ))
     raise Refusal(
         f"--numerics {numerics}: numpy and torch were loaded with {loaded} numerics here; run td3_ant.py "
-        "as a command (it sets them), or set plumbing.PORTABLE's variables before they load"
+        "as a command (it sets them), or set plumbing.NUMERICS_SETS' variables before they load"
     )
 
 
@@ -718,7 +719,12 @@ def emulated_cpu(model: str) -> tuple[str, dict]:
     models = {row[0]: row[1] if len(row) > 1 else row[0] for row in rows}
     if model not in models:
         raise Refusal(f"--emulate {model}: qemu-x86_64 has no such CPU (qemu-x86_64 -cpu help lists them)")
-    name = models[model] if not models[model].startswith("(alias") else models.get(f"{model}-v1", model)
+    name = models[model]
+    for _ in range(3):  # "(alias of Haswell-v3)", or "(alias configured by machine type)": its -v1
+        if alias := re.fullmatch(r"\(alias of (\S+)\)", name):
+            name = models.get(alias[1], alias[1])
+        elif name.startswith("(alias"):
+            name = models.get(f"{model}-v1", model)
     version = re.search(r"version ([\d.]+)", run("--version"))
     vendor = {"Intel": "GenuineIntel", "AMD": "AuthenticAMD"}.get(name.split()[0], "unknown")
     label = f"{name} (emulated: qemu-user {version[1] if version else '?'}, -cpu {model})"
@@ -753,9 +759,10 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "", emulat
     if (made_by := record.get("script_sha256")) and made_by != sha256_of(script):
         print(f"verify: the run was made by td3_ant.py sha256:{made_by}, this is {sha256_of(script)}")
     tmp = tempfile.mkdtemp(prefix="td3_ant-verify-")
-    cmd = [sys.executable, script, *rerun_args(config, tmp, until)]
     if emulate:  # numerics_env sets the variables first, and the evaluations run in the rerun itself
-        cmd = ["qemu-x86_64", "-cpu", emulate, *cmd, "--no-async_eval"]
+        config = config | {"async_eval": False}
+    cmd = [sys.executable, script, *rerun_args(config, tmp, until)]
+    cmd = ["qemu-x86_64", "-cpu", emulate, *cmd] if emulate else cmd
     stop, child = [], None
 
     def on_signal(number, _):

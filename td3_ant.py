@@ -40,7 +40,10 @@ warnings.filterwarnings("ignore", module="gymnasium")  # its env checker's noise
 import gymnasium as gym  # noqa: E402
 
 # ============================================================================ config
-NUMERICS = ("portable", "portable-v2", "portable-v1", "native")  # --numerics: plumbing.NUMERICS_SETS
+NUMERICS = (
+    "portable",
+    *plumbing.NUMERICS_SETS,
+)  # --numerics: portable is portable-v2; plumbing.NUMERICS_SETS
 PRESETS = {  # --policy: what policy_noise, policy_freq and twin are when not given
     "TD3": dict(twin=True, policy_noise=0.2, policy_freq=2),
     "DDPG": dict(twin=False, policy_noise=0.0, policy_freq=1),
@@ -120,7 +123,7 @@ RANGES = [  # (holds, message formatted with c=the config): the first that fails
     (lambda c: 0 <= c.discount <= 1, "--discount must be in [0, 1], got {c.discount}"),
     (lambda c: 0 < min(c.hidden) <= max(c.hidden) <= 100_000, "--hidden must be 1..100000, got {c.hidden}"),
     (lambda c: c.seed < 2**31, "--seed must be 0 to 2**31 - 1, got {c.seed}"),
-    (lambda c: c.numerics in NUMERICS, "--numerics must be portable, portable-v1 or native, got {c.numerics!r}"),
+    (lambda c: c.numerics in NUMERICS, "--numerics must be portable, portable-v2, portable-v1 or native, got {c.numerics!r}"),
     (lambda c: c.numerics == "native" or c.precision == "fp32",
      "--numerics portable is for fp32 (bfloat16 products run on each CPU's own kernels): use --numerics native"),
 ]  # fmt: skip
@@ -229,7 +232,7 @@ PAD = 16
 def linear(p: dict, name: str, x: torch.Tensor) -> torch.Tensor:
     w, b = p[name + ".weight"], p[name + ".bias"]
     rows, outputs = x.shape[0], w.shape[0]
-    if not VENDOR_NEUTRAL or min(rows, outputs) >= PAD:
+    if not VENDOR_NEUTRAL or min(rows, outputs) >= PAD or x.dtype != torch.float32:  # bf16: native only
         return F.linear(x, w, b)
     if min(rows, outputs) == 1:
         return (x.unsqueeze(-2) * w).sum(-1) + b

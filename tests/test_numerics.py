@@ -9,7 +9,7 @@ import pytest
 
 import plumbing
 import td3_ant
-from conftest import PENDULUM, PENDULUM_NAME, ROOT, SCRIPT, record, run_cli
+from conftest import PENDULUM, PENDULUM_NAME, ROOT, SCRIPT, record, rewards, run_cli
 
 
 def header(out):
@@ -25,7 +25,9 @@ def test_portable_is_the_default_for_fp32_and_native_for_bf16():
     assert td3_ant.Config(numerics="native").numerics == "native"
     with pytest.raises(td3_ant.ConfigError, match="--numerics portable is for fp32"):
         td3_ant.Config(precision="bf16", numerics="portable")
-    with pytest.raises(td3_ant.ConfigError, match="--numerics must be portable, portable-v1 or native"):
+    with pytest.raises(
+        td3_ant.ConfigError, match="--numerics must be portable, portable-v2, portable-v1 or native"
+    ):
         td3_ant.Config(numerics="exact")
 
 
@@ -93,19 +95,30 @@ def test_a_native_run_names_its_cpu_exactly_and_its_resume_keeps_its_numerics(tm
 
 
 def test_a_checkpoint_recorded_as_portable_resumes_under_portable_v1(tmp_path):
-    """Runs recorded "portable" before portable-v2 existed ran portable-v1: a resume goes on with it."""
+    """A record or checkpoint saying "portable" ran portable-v1: its resume goes on under portable-v1, bit
+    for bit as the same resume of a checkpoint that names portable-v1 (and not as one under portable-v2)."""
     import torch
 
-    out = str(tmp_path / "run")
-    first = [*PENDULUM, "--max_timesteps", "1000", "--out", out, "--numerics", "portable-v1"]
-    assert run_cli(*first).returncode == 0
-    assert any(line.startswith("# numerics: portable-v1 (MKL_CBWR=AVX2 ") for line in header(out))
-    state = os.path.join(out, "checkpoints", PENDULUM_NAME, "state.pt")
-    saved = torch.load(state, weights_only=True)
-    saved["config"]["numerics"] = "portable"  # as such a checkpoint says
-    torch.save(saved, state)
-    assert run_cli(*PENDULUM, "--out", out, "--max_timesteps", "1500", "--resume").returncode == 0
-    assert record(out, PENDULUM_NAME)["config"]["numerics"] == "portable-v1"
+    resumed = {}
+    for says in ("portable", "portable-v1", "portable-v2"):
+        out = str(tmp_path / says)
+        assert (
+            run_cli(
+                *PENDULUM, "--max_timesteps", "1000", "--out", out, "--numerics", "portable-v1"
+            ).returncode
+            == 0
+        )
+        assert any(line.startswith("# numerics: portable-v1 (MKL_CBWR=AVX2 ") for line in header(out))
+        state = os.path.join(out, "checkpoints", PENDULUM_NAME, "state.pt")
+        saved = torch.load(state, weights_only=True)
+        saved["config"]["numerics"] = says  # "portable": as such a checkpoint says
+        torch.save(saved, state)
+        assert run_cli(*PENDULUM, "--out", out, "--max_timesteps", "1500", "--resume").returncode == 0
+        assert record(out, PENDULUM_NAME)["config"]["numerics"] == (
+            "portable-v1" if says == "portable" else says
+        )
+        resumed[says] = rewards(out, PENDULUM_NAME)
+    assert resumed["portable"] == resumed["portable-v1"] != resumed["portable-v2"]
 
 
 def test_outside_the_guarantee_is_named():

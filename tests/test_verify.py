@@ -149,7 +149,7 @@ def test_the_rerun_takes_every_setting_of_the_record_and_old_records_read_as_nat
     assert pairs == ("--env AntBulletEnv-v0 --seed 3 --start_timesteps 800 --max_timesteps 800 --no-twin "
                      "--async_eval --hidden 400 300 --lr 0.001 --threads 1")  # fmt: skip
     assert plumbing.rerun_args(config | {"numerics": "portable"}, "/tmp/x", 4000)[4:6] == [
-        "portable-v1",  # recorded before portable-v2 existed
+        "portable-v1",  # a record saying portable ran portable-v1
         "--env",
     ]
     assert plumbing.rerun_args(config | {"numerics": "portable-v2"}, "/tmp/x", 4000)[4] == "portable-v2"
