@@ -1,7 +1,8 @@
 """--numerics portable-v2 gives the same bits on Intel and AMD CPUs: tests/vendor_workload.py (Ant's products:
-updates with critic and actor steps, act(), an evaluation episode) run natively and under qemu-user's
+updates with critic and actor steps, act(), two short evaluations) run natively and under qemu-user's
 emulated Haswell (an Intel CPU with AVX2 and FMA) and EPYC-Rome (an AMD one). The control: under
-portable-v1 the two emulated CPUs differ, so the emulator does show what a vendor changes."""
+portable-v1 this CPU and the other vendor's emulated one differ, so the emulator does show what a vendor
+changes."""
 
 import os
 import shutil
@@ -15,6 +16,7 @@ from conftest import ROOT
 
 QEMU = shutil.which("qemu-x86_64")
 WORKLOAD = os.path.join(ROOT, "tests", "vendor_workload.py")
+HOST = plumbing.cpu_info().get("vendor_id")
 pytestmark = [
     pytest.mark.slow,
     pytest.mark.skipif(QEMU is None, reason="qemu-x86_64 is missing: apt-get install -y qemu-user"),
@@ -43,8 +45,9 @@ def test_portable_v2_is_bit_identical_natively_and_on_emulated_intel_and_amd_cpu
         "native": start("portable-v2", None, 2),
         "Haswell": start("portable-v2", "Haswell", 2),
         "EPYC-Rome": start("portable-v2", "EPYC-Rome", 2),
-        "v1 Haswell": start("portable-v1", "Haswell", 0),  # the control: act() and the evaluation
-        "v1 EPYC-Rome": start("portable-v1", "EPYC-Rome", 0),
+        # the control, act() and the evaluations under portable-v1: natively and on the other vendor's CPU
+        "v1 native": start("portable-v1", None, 0),
+        "v1 other": start("portable-v1", "EPYC-Rome" if HOST == "GenuineIntel" else "Haswell", 0),
     }
     found = outputs(runs)
     native = found["native"]
@@ -55,6 +58,6 @@ def test_portable_v2_is_bit_identical_natively_and_on_emulated_intel_and_amd_cpu
     assert [x.split(":")[0] for x in native[2:4]] == ["update 1", "update 2"] and len(native[3].split()) == 5
     assert found["Haswell"] == native
     assert found["EPYC-Rome"] == native
-    control = [found[f"v1 {cpu}"] for cpu in ("Haswell", "EPYC-Rome")]
+    control = [found[f"v1 {cpu}"] for cpu in ("native", "other")]
     assert control[0][0] == "numerics portable-v1, vendor-neutral products: False"
     assert control[0][-2].startswith("act: ") and control[0][-2] != control[1][-2]  # MKL's one-row products
