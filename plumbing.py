@@ -10,8 +10,10 @@ import contextlib
 import csv
 import ctypes
 import dataclasses
+import errno
 import fcntl
 import hashlib
+import io
 import json
 import math
 import multiprocessing as mp
@@ -366,7 +368,8 @@ def number(text: str, whole: bool):
 
 
 def atomic_write(path: str, write) -> None:
-    """Write a temp file beside `path`, fsync, rename: a kill leaves the old file or the new, never half."""
+    """`write(file)` into a temp file beside `path`, fsync, rename: a kill leaves the old file or the new,
+    never half. A refused write (a full disk) is an OSError naming `path`."""
     folder = os.path.dirname(os.path.abspath(path))
     tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp{os.getpid()}")
     try:
@@ -375,13 +378,32 @@ def atomic_write(path: str, write) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+        fd = os.open(folder, os.O_RDONLY)  # the rename itself reaches the disk
+        os.fsync(fd)
+        os.close(fd)
+    except BaseException as e:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(e, OSError):
+            raise OSError(e.errno, e.strerror or str(e), path) from None
         raise
-    fd = os.open(folder, os.O_RDONLY)  # the rename itself reaches the disk
-    os.fsync(fd)
-    os.close(fd)
+
+
+def saved_by(save, obj):
+    """A writer for atomic_write of what torch.save makes of `obj`, made in memory first: a full disk is
+    then the OSError of a plain write, not a failure deep in torch's zip writer."""
+    buf = io.BytesIO()
+    save(obj, buf)
+    return lambda f: f.write(buf.getvalue())
+
+
+def write_failure(e: OSError, resume: str) -> str:
+    """A refused write as one line: the file, the cause, and what to do (writes are atomic: the last
+    checkpoint is whole)."""
+    where = f"cannot write {e.filename}" if e.filename else "cannot write"
+    if e.errno == errno.ENOSPC:
+        return f"{where}: no space left on device; free space there, then continue with: {resume}"
+    return f"{where} ({e.strerror or one_line(e)}); the last checkpoint is kept: {resume}"
 
 
 def load_file(path: str):

@@ -394,7 +394,7 @@ def save_models(agent: TD3, prefix: str) -> None:
     for name in ("actor", "critic"):
         weights = {k: v.detach().cpu().clone() for k, v in getattr(agent, name).p.items()}
         for obj, suffix in ((weights, ""), (getattr(agent, name + "_opt").state_dict(), "_optimizer")):
-            atomic_write(f"{prefix}_{name}{suffix}.pth", functools.partial(torch.save, obj))
+            atomic_write(f"{prefix}_{name}{suffix}.pth", plumbing.saved_by(torch.save, obj))
 
 
 def load_models(agent: TD3, prefix: str) -> None:
@@ -567,7 +567,7 @@ def save_checkpoint(run: Run, status: str = "running", reason: str = "") -> floa
         "replay": ((run.episode_starts, run.checkpoint_due) if run.episode_starts else run.replay)  # for a stop
         if status == "stopped" and run.t < run.cfg.max_timesteps else None,  # mid-episode, or before its replay
     } | {key: getattr(run, name) for key, name in RUN_STATE.items()}  # fmt: skip
-    atomic_write(paths.state, lambda f: torch.save(state, f))
+    atomic_write(paths.state, plumbing.saved_by(torch.save, state))
     run.saved_count, run.saved_step = buffer.count, run.t
     for name in set(os.listdir(paths.chunks)) - {os.path.basename(paths.chunk(*c)) for c in run.chunks}:
         os.unlink(os.path.join(paths.chunks, name))
@@ -723,8 +723,11 @@ class Run:
         if step is not None and self.pending and step > min(self.pending):
             return self.held_lines.append((step, text))
         print(text, flush=True)
-        self.log.write(text + "\n")
-        self.log.flush()
+        try:
+            self.log.write(text + "\n")
+            self.log.flush()
+        except OSError as e:  # a full disk: name the file
+            raise OSError(e.errno, e.strerror, self.paths.log) from None
 
     def log_episode(self) -> None:
         t, reward = self.t, self.episode_reward
@@ -845,9 +848,9 @@ def run_training(run: Run) -> int:
         done = run.t >= cfg.max_timesteps and not run.pending  # the last evaluation came in before the stop
         try:
             secs = save_checkpoint(run, "finished" if done else "stopped", "" if done else stopped)
-        except (ExitError, OSError) as failure:  # diverged since the last evaluation, or the disk is full
-            failed(run, str(failure))
-            raise
+        except (ExitError, OSError) as e:  # diverged since the last evaluation, or the disk is full
+            failed(run, str(failure := as_exit_error(e, cfg)))
+            raise failure from None
         run.say(f"# {stopped}; checkpoint saved in {secs:.2f} s. Continue with: {resume_command(cfg)}")
         return 128 + e.args[0]
     except EvalError as e:  # the traceback goes to the log, one line to stderr
@@ -856,9 +859,12 @@ def run_training(run: Run) -> int:
         kept = f"the last checkpoint is kept in {run.paths.ckpt_dir}: --resume runs the evaluation again"
         failed(run, f"{e}; {kept}")
         raise EvalError(f"{e}; {kept}") from None
-    except Exception as e:  # diverged, the disk refused a write, or the unforeseen
-        failed(run, str(e) if isinstance(e, ExitError | OSError) else one_line(e))
-        raise
+    except Exception as e:  # diverged, the disk refused a write, or the unforeseen (its traceback kept)
+        failure = as_exit_error(e, cfg)
+        failed(run, str(failure) if isinstance(failure, ExitError) else one_line(e))
+        if failure is e:
+            raise
+        raise failure from None
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -867,6 +873,11 @@ def run_training(run: Run) -> int:
         for closing in (run.env, run.tensorboard, run.log):
             if closing is not None:
                 closing.close()
+
+
+def as_exit_error(e: Exception, cfg: Config) -> Exception:
+    """A refused write (a full disk) as one line naming the file and what to do; others as they are."""
+    return ExitError(plumbing.write_failure(e, resume_command(cfg))) if isinstance(e, OSError) else e
 
 
 def failed(run: Run, reason: str) -> None:
@@ -957,7 +968,7 @@ def configure_torch(threads: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    command_line, argv = argv is None, sys.argv[1:] if argv is None else argv
+    command_line, argv, cfg = argv is None, sys.argv[1:] if argv is None else argv, None
     try:
         if any(a == "--verify" or a.startswith("--verify=") for a in argv):  # plumbing.verify_run
             return plumbing.verify_command(argv, os.path.abspath(__file__))
@@ -979,7 +990,8 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"td3_ant.py: {e.label}: {e}\n")
         return e.code
     except OSError as e:  # the disk refused a write: every write is atomic, so the last checkpoint is intact
-        sys.stderr.write(f"td3_ant.py: error: cannot write ({e}); the last checkpoint there is kept\n")
+        resume = resume_command(cfg) if cfg else "--resume"
+        sys.stderr.write(f"td3_ant.py: error: {plumbing.write_failure(e, resume)}\n")
         return 1
     finally:
         plumbing.release_locks()

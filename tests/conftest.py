@@ -204,3 +204,15 @@ def wait_for(condition, what, timeout=120):
     while not condition():
         assert time.monotonic() < deadline, what
         time.sleep(0.1)
+
+
+@pytest.fixture(scope="session")
+def pendulum_baseline(tmp_path_factory):
+    """One uninterrupted tiny Pendulum run (200-step episodes), evaluated in-process."""
+
+    def make(folder):
+        out = os.path.join(folder, "run")
+        assert run_cli(*PENDULUM, "--out", out).returncode == 0
+        return out
+
+    return made_once(tmp_path_factory, "pendulum_baseline", make)

@@ -223,18 +223,6 @@ def test_a_resume_with_another_threads_count_says_it_is_not_bit_identical(resume
     assert resumed[0].endswith("; to step 2000; saved with --threads 1, so not bit-identical")
 
 
-@pytest.fixture(scope="session")
-def pendulum_baseline(tmp_path_factory):
-    """One uninterrupted tiny Pendulum run (200-step episodes), evaluated in-process."""
-
-    def make(folder):
-        out = os.path.join(folder, "run")
-        assert run_cli(*PENDULUM, "--out", out).returncode == 0
-        return out
-
-    return made_once(tmp_path_factory, "pendulum_baseline", make)
-
-
 @pytest.mark.parametrize(
     "sig, code, step", [pytest.param("TERM", 143, 900, marks=pytest.mark.slow), ("INT", 130, 1000)]
 )
@@ -421,7 +409,12 @@ def test_a_disk_error_inside_a_checkpoint_save_keeps_the_previous_checkpoint(
     monkeypatch.setattr(td3_ant, "atomic_write", full_disk)
     code = td3_ant.main([*TINY[2:], "--max_timesteps", "2500", "--out", out, "--resume"])
     err = capsys.readouterr().err
-    assert code == 1 and "No space left on device" in err and "the last checkpoint there is kept" in err
+    assert (
+        code == 1
+        and err.count("\n") == 1
+        and f"cannot write {folder}/state.pt: no space left on device" in err
+    )
+    assert "free space there, then continue with: python td3_ant.py --out " in err
     assert rewards(out)[-1][0] == 2500  # the run got as far as its final save
     assert open(os.path.join(folder, "state.pt"), "rb").read() == before
     assert not [n for n in os.listdir(folder) if ".tmp" in n]  # the half-written temp file is gone
