@@ -283,7 +283,7 @@ def ant_readme_markdown(groups: dict[str, list[dict]]) -> str:
 
 
 def verified_markdown(path: str) -> str:
-    """README.md's line on where `--verify` found committed runs identical: results/verified.csv's rows, per
+    """README.md's line on where `verify.py` found committed runs identical: results/verified.csv's rows, per
     CPU model (its family and model number), each run with the step it was checked through."""
     with open(path) as f:
         rows = list(csv.DictReader(f))
@@ -296,7 +296,7 @@ def verified_markdown(path: str) -> str:
     said = lambda held: "; ".join(
         f"{cpu}: {', '.join(runs)}" for (h, cpu), runs in found.items() if h == held
     )
-    text = f"`--verify` found runs identical on {said(True) or 'no CPU yet'}"
+    text = f"`verify.py` found runs identical on {said(True) or 'no CPU yet'}"
     return text + (f"; and a difference on {said(False)}" if said(False) else "") + ".\n"
 
 

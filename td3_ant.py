@@ -3,7 +3,7 @@
 
     python td3_ant.py --seed 0              # the paper's experiment: 5e5 steps on AntBulletEnv-v0
     python td3_ant.py --seed 0 --resume     # continue it after a kill, exactly where it stopped
-    python td3_ant.py --verify results/runs/td3_seed0 --until 20000   # make a run again here and compare
+    python verify.py results/runs/td3_seed0 --until 20000   # make a recorded run again here and compare
 
 Start reading at `Config`; the algorithm reads top to bottom down to `train`, Algorithm 1. Below the line
 `# === machinery` is what makes a run robust and fast without changing what it computes."""
@@ -915,7 +915,7 @@ def config_from_args(argv: list[str]) -> tuple[Config, dict]:
     names the run and holds the runtime options; the rest comes from the checkpoint (`config_for_resume`)."""
     parser = plumbing.dataclass_parser(Config, __doc__.split("\n\n")[0], "td3_ant.py")
     parser.epilog = (
-        "td3_ant.py --verify DIR --until N: make the run recorded under DIR again here and compare"
+        "python verify.py DIR --until N (beside td3_ant.py): make a recorded run again here and compare"
     )
     given = vars(parser.parse_args(argv))
     if "hidden" in given:
@@ -970,8 +970,8 @@ def configure_torch(threads: int) -> None:
 def main(argv: list[str] | None = None) -> int:
     command_line, argv, cfg = argv is None, sys.argv[1:] if argv is None else argv, None
     try:
-        if any(a == "--verify" or a.startswith("--verify=") for a in argv):  # plumbing.verify_run
-            return plumbing.verify_command(argv, os.path.abspath(__file__))
+        if any(a == "--verify" or a.startswith("--verify=") for a in argv):
+            raise plumbing.Refusal("--verify is its own tool: python verify.py DIR --until N")
         cfg, given = config_from_args(argv)
         paths, saved = RunPaths(cfg), None
         if cfg.resume:

@@ -406,7 +406,7 @@ def test_the_readme_paper_table_and_verified_line(tmp_path):
         '2026-01-03,"AMD EPYC-Rome Processor (emulated: qemu-user 7.2.22, -cpu EPYC-Rome)",results/runs/td3_seed0,5000,identical through step 5000 (23 lines),2000\n'
     )
     assert plot_results.verified_markdown(str(verified)) == (
-        "`--verify` found runs identical on AMD EPYC family 26 model 2: td3_seed0 to step 20,000, x_seed1 to step "
+        "`verify.py` found runs identical on AMD EPYC family 26 model 2: td3_seed0 to step 20,000, x_seed1 to step "
         "500; AMD EPYC-Rome Processor (emulated: qemu-user 7.2.22, -cpu EPYC-Rome): td3_seed0 to step 5,000; "
         "and a difference on Intel Xeon family 6 model 143: runs_portable_v1/td3_seed0.\n"
     )

@@ -1,4 +1,4 @@
-"""td3_ant.py --verify DIR --until N: a recorded run made again here from scratch and compared line by line;
+"""verify.py DIR --until N: a recorded run made again here from scratch and compared line by line;
 a committed portable run made on another CPU model verifies on this one."""
 
 import csv
@@ -13,7 +13,10 @@ import sys
 import pytest
 
 import plumbing
-from conftest import PENDULUM, PENDULUM_NAME, ROOT, SCRIPT, run_cli, run_main
+import verify as verify_tool
+from conftest import PENDULUM, PENDULUM_NAME, ROOT, run_cli
+
+VERIFY = os.path.join(ROOT, "verify.py")
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +28,7 @@ def made(tmp_path_factory):
 
 
 def verify(*args, env=None):
-    return subprocess.run([sys.executable, SCRIPT, "--verify", *map(str, args)], capture_output=True,
+    return subprocess.run([sys.executable, VERIFY, *map(str, args)], capture_output=True,
                           text=True, cwd=ROOT, timeout=300, env=env)  # fmt: skip
 
 
@@ -57,15 +60,19 @@ def test_a_run_verifies_here_and_an_altered_one_names_its_first_difference(made,
     assert expected in differs.stdout.splitlines()
     assert "verify: the run was made on " in differs.stdout and "; this CPU is " in differs.stdout
     prefix = lambda folder: os.path.join(folder, "results", PENDULUM_NAME)
-    assert plumbing.comparable_lines(prefix(copy), 1500) == plumbing.comparable_lines(prefix(made), 1500)
-    assert plumbing.comparable_lines(prefix(copy), 2000) != plumbing.comparable_lines(prefix(made), 2000)
+    assert verify_tool.comparable_lines(prefix(copy), 1500) == verify_tool.comparable_lines(
+        prefix(made), 1500
+    )
+    assert verify_tool.comparable_lines(prefix(copy), 2000) != verify_tool.comparable_lines(
+        prefix(made), 2000
+    )
 
 
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["/no/such/folder", "--until", "5"], "--verify /no/such/folder is not a folder"),
-        (["{tmp}", "--until", "5"], "--verify {tmp}: no run record (results/<run>.json); give the --out folder of one recorded run"),
+        (["/no/such/folder", "--until", "5"], "/no/such/folder is not a folder"),
+        (["{tmp}", "--until", "5"], "{tmp}: no run record (results/<run>.json); give the --out folder of one recorded run"),
         (["{made}", "--until", "0"], "--until must be 1 to the run's 2000 steps, got 0"),
         (["{made}", "--until", "2001"], "--until must be 1 to the run's 2000 steps, got 2001"),
         (["{made}", "--until", "1e9x"], "argument --until: not a number: '1e9x'"),
@@ -76,13 +83,12 @@ def test_a_run_verifies_here_and_an_altered_one_names_its_first_difference(made,
 def test_bad_verify_input_is_one_line_and_exit_2(made, tmp_path, capsys, args, message):
     args = [a.format(tmp=tmp_path, made=made) for a in args]
     try:
-        said = run_main(capsys, "--verify", *args)
-        code, out, err = said.returncode, said.stdout, said.stderr
+        code = verify_tool.main(args)
     except SystemExit as e:  # argparse's refusal, as the command line exits with it
-        said = capsys.readouterr()
-        code, out, err = e.code, said.out, said.err
-    assert (code, out) == (2, "")
-    assert err == f"td3_ant.py: error: {message.format(tmp=tmp_path, made=made)}\n"
+        code = e.code
+    said = capsys.readouterr()
+    assert (code, said.out) == (2, "")
+    assert said.err == f"verify.py: error: {message.format(tmp=tmp_path, made=made)}\n"
 
 
 def test_a_committed_portable_run_made_on_another_cpu_model_verifies_here():
@@ -105,7 +111,7 @@ def test_a_committed_portable_run_made_on_another_cpu_model_verifies_here():
 
 def test_ctrl_c_stops_verify_cleanly(made, tmp_path):
     env = dict(os.environ, TMPDIR=str(tmp_path))
-    proc = subprocess.Popen([sys.executable, SCRIPT, "--verify", made, "--until", "2000"], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, VERIFY, made, "--until", "2000"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)  # fmt: skip
     for line in proc.stdout:  # by progress, never by time: the first Progress line is step 0's
         if line.startswith("verify: Progress:"):
@@ -143,56 +149,64 @@ def test_the_rerun_takes_every_setting_of_the_record_and_old_records_read_as_nat
     config = {"env": "AntBulletEnv-v0", "seed": 3, "start_timesteps": 1000, "max_timesteps": 5000,
               "twin": False, "async_eval": True, "hidden": [400, 300], "lr": 0.001, "threads": 1,
               "out": "/elsewhere", "resume": True, "load_model": "", "tensorboard": True, "save_model": True}  # fmt: skip
-    args = plumbing.rerun_args(config, "/tmp/x", 800)
+    args = verify_tool.rerun_args(config, "/tmp/x", 800)
     assert args[:5] == ["--out", "/tmp/x", "--no-save_model", "--numerics", "native"]  # no numerics: native
     pairs = " ".join(args[5:])
     assert pairs == ("--env AntBulletEnv-v0 --seed 3 --start_timesteps 800 --max_timesteps 800 --no-twin "
                      "--async_eval --hidden 400 300 --lr 0.001 --threads 1")  # fmt: skip
-    assert plumbing.rerun_args(config | {"numerics": "portable"}, "/tmp/x", 4000)[4:6] == [
+    assert verify_tool.rerun_args(config | {"numerics": "portable"}, "/tmp/x", 4000)[4:6] == [
         "portable-v1",  # a record saying portable ran portable-v1
         "--env",
     ]
-    assert plumbing.rerun_args(config | {"numerics": "portable-v2"}, "/tmp/x", 4000)[4] == "portable-v2"
+    assert verify_tool.rerun_args(config | {"numerics": "portable-v2"}, "/tmp/x", 4000)[4] == "portable-v2"
 
 
 def test_what_makes_a_match_unexpected():
     here = "AMD EPYC (AuthenticAMD family 26 model 2 stepping 1, avx2 fma)"
     libs = "torch 2.13.0+cpu, MKL 2024.2, numpy 2.4.6, glibc 2.36"
     made = {"config": {"numerics": "native"}, "machines": [{"from_step": 0, "cpu": here + "; torch CPU capability AVX2"}], "libraries": libs}  # fmt: skip
-    assert plumbing.cpus_of(made) == here and plumbing.match_expected(made, here, libs) == ""
+    assert verify_tool.cpus_of(made) == here and verify_tool.why_no_match(made, here, libs) == ""
     other = dict(made, machines=[{"from_step": 0, "cpu": "AMD EPYC; torch CPU capability AVX2"}])
-    assert plumbing.cpus_of(other) == "AMD EPYC (model unknown)"
-    assert plumbing.match_expected(other, here, libs).startswith(
+    assert verify_tool.cpus_of(other) == "AMD EPYC (model unknown)"
+    assert verify_tool.why_no_match(other, here, libs).startswith(
         "it was made with native numerics on AMD EPYC (model unknown)"
     )
     amd, intel = ({"vendor_id": v, "flags": "avx2 fma"} for v in ("AuthenticAMD", "GenuineIntel"))
     for numerics in ("portable-v2", "portable-v1", "portable"):  # any AVX2 CPU of the vendors it holds on
-        assert plumbing.match_expected(dict(other, config={"numerics": numerics}), here, libs, amd) == ""
-    assert plumbing.match_expected(dict(other, config={"numerics": "portable-v2"}), here, libs, intel) == ""
-    assert plumbing.match_expected(dict(other, config={"numerics": "portable"}), here, libs, intel) == (
+        assert verify_tool.why_no_match(dict(other, config={"numerics": numerics}), here, libs, amd) == ""
+    assert verify_tool.why_no_match(dict(other, config={"numerics": "portable-v2"}), here, libs, intel) == ""
+    assert verify_tool.why_no_match(dict(other, config={"numerics": "portable"}), here, libs, intel) == (
         "it was made with portable-v1 numerics, and this is a GenuineIntel CPU (portable-v1 agrees between "
         "AMD CPUs only)"
     )
-    assert plumbing.match_expected(dict(made, libraries="torch 2.12.0+cpu"), here, libs).startswith(
+    assert verify_tool.why_no_match(dict(made, libraries="torch 2.12.0+cpu"), here, libs).startswith(
         "it was made with torch 2.12.0+cpu"
     )
     resumed = dict(made, machines=[*made["machines"], {"from_step": 600, "cpu": "Intel Xeon (GenuineIntel family 6 model 143 stepping 8, avx2 fma)"}])  # fmt: skip
     assert (
-        plumbing.cpus_of(resumed)
+        verify_tool.cpus_of(resumed)
         == f"{here} from step 0, Intel Xeon (GenuineIntel family 6 model 143 stepping 8, avx2 fma) from step 600"
     )
 
 
 def test_emulate_names_the_emulated_cpu_or_refuses_in_one_line(monkeypatch):
     if shutil.which("qemu-x86_64"):
-        label, info = plumbing.emulated_cpu("Haswell")
+        label, info = verify_tool.emulated_cpu("Haswell")
         assert label.startswith("Intel Core Processor (Haswell) (emulated: qemu-user ")
         assert label.endswith(", -cpu Haswell)") and info["vendor_id"] == "GenuineIntel"
-        assert plumbing.emulated_cpu("EPYC-Rome")[1]["vendor_id"] == "AuthenticAMD"
+        assert verify_tool.emulated_cpu("EPYC-Rome")[1]["vendor_id"] == "AuthenticAMD"
         with pytest.raises(plumbing.Refusal, match="--emulate Nehalem9: qemu-x86_64 has no such CPU"):
-            plumbing.emulated_cpu("Nehalem9")
+            verify_tool.emulated_cpu("Nehalem9")
     monkeypatch.setattr(shutil, "which", lambda name: None)
     with pytest.raises(
         plumbing.Refusal, match=r"--emulate needs qemu-x86_64 \(Debian: apt-get install -y qemu-user\)"
     ):
-        plumbing.emulated_cpu("Haswell")
+        verify_tool.emulated_cpu("Haswell")
+
+
+def test_td3_ant_points_verify_to_its_own_tool(capsys):
+    from conftest import run_main
+
+    said = run_main(capsys, "--verify", "results/runs/td3_seed0", "--until", "5")
+    assert (said.returncode, said.stdout) == (2, "")
+    assert said.stderr == "td3_ant.py: error: --verify is its own tool: python verify.py DIR --until N\n"

@@ -1,0 +1,283 @@
+#!/usr/bin/env python3
+"""A recorded run made again here from scratch, and compared with what it logged, line by line.
+
+    python verify.py results/runs/td3_seed0 --until 20000
+    python verify.py results/runs/td3_seed0 --until 5000 --emulate EPYC-Rome   # on qemu-user's CPU model
+
+It reruns td3_ant.py (beside this file) with the run record's config, numerics and --threads, in a temporary
+folder, to step N, and compares its episode and evaluation lines and its CSV rows with the run's. Exit 0:
+identical, 1: they differ (the first difference is printed), 3: the rerun failed, 128 + n: stopped by
+signal n; bad input: one line on stderr, exit 2. --append_to results/verified.csv adds a row for the
+README's verified block. With --emulate MODEL the rerun runs under `qemu-x86_64 -cpu MODEL` (Debian's
+qemu-user), its evaluations in its own process (a child process would leave the emulator).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import datetime
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+from plumbing import (
+    STOPS,
+    Refusal,
+    cpu_info,
+    cpu_model,
+    library_versions,
+    number,
+    numerics_env,
+    numerics_of_config,
+    one_line_usage,
+    outside_guarantee,
+    read_record,
+    sha256_of,
+    signal_name,
+)
+
+SCRIPT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "td3_ant.py")
+
+EPISODE_LINE = re.compile(r"Total Timesteps: (\d+) Episode Num: ")
+RERUN_SKIPS = (
+    "out",
+    "resume",
+    "load_model",
+    "tensorboard",
+    "save_model",
+)  # where it goes, not what it computes
+
+
+def run_record(folder: str) -> tuple[str, dict]:
+    """(results prefix, record) of the one run under the --out folder `folder`; a Refusal says why not."""
+    results = os.path.join(folder, "results")
+    if not os.path.isdir(folder):
+        raise Refusal(f"{folder} is not a folder")
+    names = sorted(f[: -len(".json")] for f in os.listdir(results) if f.endswith(".json")) if os.path.isdir(results) else []  # fmt: skip
+    if len(names) != 1:
+        found = f"several runs ({', '.join(names)})" if names else "no run record (results/<run>.json)"
+        raise Refusal(f"{folder}: {found}; give the --out folder of one recorded run")
+    record = read_record(prefix := os.path.join(results, names[0]))
+    if record is None or not isinstance(record.get("config"), dict) or "steps" not in record:
+        raise Refusal(f"{prefix}.json is not a td3_ant.py run record")
+    for missing in (prefix + x for x in (".csv", "_train.csv", ".log") if not os.path.isfile(prefix + x)):
+        raise Refusal(f"{folder}: {missing} is missing: nothing to compare with")
+    if record["config"].get("load_model"):
+        raise Refusal(f"{folder}: the run started from --load_model weights, not from scratch")
+    return prefix, record
+
+
+def rerun_args(config: dict, out: str, until: int) -> list[str]:
+    """td3_ant.py's flags for the run of `config` made again under `out`, to step `until`; with fewer random
+    steps where `until` comes first (every step through it is the run's: learning would start after it, and
+    the config stays valid). Runs before --numerics were native."""
+    config = config | {"max_timesteps": until, "start_timesteps": min(until, config["start_timesteps"])}
+    args = ["--out", out, "--no-save_model", "--numerics", numerics_of_config(config)]
+    for key, value in ((k, v) for k, v in config.items() if k not in (*RERUN_SKIPS, "numerics")):
+        if isinstance(value, bool):
+            args.append(f"--{key}" if value else f"--no-{key}")
+        else:
+            args += [f"--{key}", *map(str, value if isinstance(value, list | tuple) else [value])]
+    return args
+
+
+def comparable_lines(prefix: str, until: int) -> list[tuple[int, str]]:
+    """(step, text) of what a run made again must repeat through step `until`, in the log's order: its
+    episode and evaluation lines, then its CSV rows and train CSV rows without their times and speeds."""
+    with open(prefix + ".csv") as f:
+        evals = [row for row in csv.DictReader(f) if int(row["timesteps"]) <= until]
+    with open(prefix + "_train.csv") as f:
+        trains = [row for row in csv.DictReader(f) if int(row["timesteps"]) <= until]
+    lines, averages = [], iter(evals)
+    with open(prefix + ".log") as f:
+        for text in f.read().splitlines():
+            if (episode := EPISODE_LINE.match(text)) and int(episode[1]) <= until:
+                lines.append((int(episode[1]), text))
+            elif text.startswith("Average Reward") and (row := next(averages, None)):
+                lines.append((int(row["timesteps"]), text))
+    lines += [(int(r["timesteps"]), f"csv {r['timesteps']},{r['avg_reward']}") for r in evals]
+    columns = ("timesteps", "critic_loss", "actor_loss", "q_mean")
+    return lines + [(int(r["timesteps"]), "train csv " + ",".join(r[c] for c in columns)) for r in trains]
+
+
+def first_difference(made: list, again: list) -> str | None:
+    """The first line where `again` is not `made`, both values; None if they are the same."""
+    for k in range(max(len(made), len(again))):
+        a, b = (x[k] if k < len(x) else (None, "(no line)") for x in (made, again))
+        if a != b:
+            return f"at step {(a[0] if a[0] is not None else b[0])}: the run has {a[1]!r}, here {b[1]!r}"
+    return None
+
+
+def cpus_of(record: dict) -> str:
+    """The CPU models that made the run (each with its first step if several); old records: as they say."""
+    stretches = record.get("machines") or [{"from_step": 0, "cpu": record.get("cpu")}]
+    models = [(m.get("from_step", 0), (m.get("cpu") or "unknown").split("; ")[0]) for m in stretches]
+    models = [m for k, m in enumerate(models) if k == 0 or m[1] != models[k - 1][1]]
+    named = [m if "family" in m else f"{m} (model unknown)" for _, m in models]
+    return (
+        named[0] if len(named) == 1 else ", ".join(f"{m} from step {s}" for (s, _), m in zip(models, named))
+    )
+
+
+def why_no_match(record: dict, here_cpu: str, here_libraries: str, here_info: dict | None = None) -> str:
+    """Why a rerun here (on `here_info`, default this CPU's) need not match the run ("" if it should)."""
+    numerics, made_on = numerics_of_config(record["config"]), cpus_of(record)
+    if numerics == "native" and made_on != here_cpu:
+        return f"it was made with native numerics on {made_on}, and this CPU is {here_cpu}"
+    if record.get("libraries", here_libraries) != here_libraries:
+        return f"it was made with {record['libraries']}, here {here_libraries}"
+    if numerics != "native" and (outside := outside_guarantee(here_info or cpu_info(), numerics)):
+        return f"it was made with {numerics} numerics, and this is {outside}"
+    return ""
+
+
+def emulated_cpu(model: str) -> tuple[str, dict]:
+    """(label, cpu_info-like facts) of qemu-user's CPU `model`, e.g. "Intel Core Processor (Haswell)
+    (emulated: qemu-user 7.2.22, -cpu Haswell)"; a Refusal where qemu-x86_64 or the model is missing."""
+    if not shutil.which("qemu-x86_64"):
+        raise Refusal("--emulate needs qemu-x86_64 (Debian: apt-get install -y qemu-user)")
+    run = lambda *a: subprocess.run(["qemu-x86_64", *a], capture_output=True, text=True).stdout
+    rows = [line.split(None, 2)[1:] for line in run("-cpu", "help").splitlines() if line.startswith("x86 ")]
+    models = {row[0]: row[1] if len(row) > 1 else row[0] for row in rows}
+    if model not in models:
+        raise Refusal(f"--emulate {model}: qemu-x86_64 has no such CPU (qemu-x86_64 -cpu help lists them)")
+    name = models[model]
+    for _ in range(3):  # "(alias of Haswell-v3)", or "(alias configured by machine type)": its -v1
+        if alias := re.fullmatch(r"\(alias of (\S+)\)", name):
+            name = models.get(alias[1], alias[1])
+        elif name.startswith("(alias"):
+            name = models.get(f"{model}-v1", model)
+    version = re.search(r"version ([\d.]+)", run("--version"))
+    vendor = {"Intel": "GenuineIntel", "AMD": "AuthenticAMD"}.get(name.split()[0], "unknown")
+    label = f"{name} (emulated: qemu-user {version[1] if version else '?'}, -cpu {model})"
+    return label, {"vendor_id": vendor, "flags": "avx2 fma"}  # a model without them stops the rerun
+
+
+def verify_run(folder: str, until: int, script: str, append_to: str = "", emulate: str = "") -> int:
+    """The run under `folder` made again from scratch in a temporary folder, with its
+    config, numerics and threads, to step `until`; its lines compared with the run's. 0: identical, 1: not,
+    3: the rerun failed (nothing compared), 128 + n: stopped by signal n. Bad input: a Refusal."""
+    prefix, record = run_record(folder)
+    if record.get("status") == "finished":
+        limit, what = record["steps"], f"the run's {record['steps']} steps"
+    else:  # its log is complete up to its last evaluation: later lines may wait behind a pending one
+        limit = (record.get("last_evaluation") or {}).get("timesteps", 0)
+        what = f"the unfinished run's last evaluation, step {limit}"
+    if not 0 < until <= limit:
+        raise Refusal(f"--until must be 1 to {what}, got {until}")
+    here, info, libraries, t0 = cpu_model(cpu_info()), cpu_info(), library_versions(), time.perf_counter()
+    if emulate:  # the rerun runs on the emulated CPU: its child processes would leave qemu, so it has none
+        here, info = emulated_cpu(emulate)
+    config, name = record["config"], os.path.basename(prefix)
+    numerics = numerics_of_config(config)
+    print(
+        f"verify: {name} of {folder}, made on {cpus_of(record)} ({numerics} numerics, --threads {config.get('threads', 1)})"
+    )
+    print(f"verify: this CPU is {here}; {libraries}")
+    if why := why_no_match(record, here, libraries, info):
+        print(f"verify: no match is expected here: {why}")
+    if (made_by := record.get("script_sha256")) and made_by != sha256_of(script):
+        print(f"verify: the run was made by td3_ant.py sha256:{made_by}, this is {sha256_of(script)}")
+    tmp = tempfile.mkdtemp(prefix="td3_ant-verify-")
+    if emulate:  # numerics_env sets the variables first, and the evaluations run in the rerun itself
+        config = config | {"async_eval": False}
+    cmd = [sys.executable, script, *rerun_args(config, tmp, until)]
+    cmd = ["qemu-x86_64", "-cpu", emulate, *cmd] if emulate else cmd
+    stop, child = [], None
+
+    def on_signal(number, _):
+        stop.append(number)
+        with contextlib.suppress(ProcessLookupError, AttributeError):  # AttributeError: not started yet
+            child.send_signal(signal.SIGTERM)  # it saves and exits; a Ctrl-C reached it already
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in STOPS}
+    try:
+        with tempfile.TemporaryFile("w+") as err:  # a file: a full pipe would block the rerun
+            env = numerics_env(numerics, os.environ)
+            child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, env=env)
+            if stop:  # a stop came while it started
+                child.send_signal(signal.SIGTERM)
+            for text in child.stdout:
+                if text.startswith("Progress:"):
+                    print("verify: " + text.rstrip(), flush=True)
+            code = child.wait()
+            err.seek(0)
+            error = (err.read().strip().splitlines() or ["no message"])[-1]
+        if stop:
+            print(f"verify: stopped by {signal_name(stop[0])}; nothing compared")
+            return 128 + stop[0]
+        if code == 2:
+            raise Refusal(f"the rerun refused to start: {error}")
+        if code != 0:
+            print(f"verify: the rerun failed (exit {code}): {error}; nothing compared")
+            return 3
+        made, again = (
+            comparable_lines(prefix, until),
+            comparable_lines(os.path.join(tmp, "results", name), until),
+        )
+        difference = first_difference(made, again)
+        result = f"identical through step {until} ({len(made)} lines)" if difference is None else "differs"
+        print(f"verify: {result}" if difference is None else f"verify: differs {difference}")
+        if difference is not None:
+            print(f"verify: the run was made on {cpus_of(record)}; this CPU is {here}")
+        if append_to:
+            append_verified(append_to, here, folder, until, result, time.perf_counter() - t0)
+        return 0 if difference is None else 1
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)  # before the handlers go: a Ctrl-C now still cleans up
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+VERIFIED_COLUMNS = ("date", "cpu", "run", "until", "result", "seconds")
+
+
+def append_verified(path: str, cpu: str, run: str, until: int, result: str, seconds: float) -> None:
+    """A row of results/verified.csv: where verify.py ran, on what, and what it found."""
+    new = not os.path.exists(path)
+    with open(path, "a", newline="") as f:
+        out = csv.writer(f)
+        if new:
+            out.writerow(VERIFIED_COLUMNS)
+        out.writerow([datetime.date.today().isoformat(), cpu, run, until, result, f"{seconds:.0f}"])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = one_line_usage(
+        argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False), "verify.py"
+    )
+    parser.add_argument("run", metavar="DIR", help="the --out folder of a recorded run")
+    parser.add_argument(
+        "--until",
+        required=True,
+        type=lambda t: number(t, True),
+        metavar="N",
+        help="compare through this step",
+    )
+    parser.add_argument(
+        "--append_to", default="", metavar="CSV", help="add a row to this (results/verified.csv)"
+    )
+    parser.add_argument(
+        "--emulate",
+        default="",
+        metavar="MODEL",
+        help="make it again under qemu-x86_64 -cpu MODEL (qemu-user)",
+    )
+    args = parser.parse_args(argv)
+    try:
+        return verify_run(args.run, args.until, SCRIPT, args.append_to, args.emulate)
+    except Refusal as e:
+        sys.stderr.write(f"verify.py: error: {e}\n")
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
