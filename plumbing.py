@@ -1,7 +1,7 @@
 """What td3_ant.py, sweep.py, watch.py, plot_results.py and the benchmarks share that is not reinforcement
 learning: one-line errors, durations, numbers on the command line, atomic writes, run locks, weights-only
-loads, run records, file-descriptor redirection, the numerics and facts about this CPU, an env replayed to
-where a run stopped, and the evaluation worker. Imports nothing heavy (sweep.py and the tests import it without torch)."""
+loads, run records, file-descriptor redirection, the numerics and facts about this CPU, and the evaluation
+worker. Imports nothing heavy (sweep.py and the tests import it without torch)."""
 
 from __future__ import annotations
 
@@ -505,29 +505,6 @@ def read_record(results_prefix: str) -> dict | None:
         "steps": steps, "max_timesteps": config.get("max_timesteps"), "evaluations": len(rows),
         "last_evaluation": evaluated, "steps_per_s": float(speed) if speed else None,
     }  # fmt: skip
-
-
-def replay_env(make, starts: dict, actions, next_obs):
-    """An env brought back to where a run left it: `make(starts[0])` builds it as the run did, then the
-    recorded actions are stepped, with `env.reset(seed=starts[k])` before the k-th where the run began an
-    episode there (k = len(actions): after the last). Returns (env, obs, the episode's return so far,
-    whether its last step ended it); a ValueError, the env closed, if an observation is not the recorded one."""
-    import numpy as np  # only here: the module imports nothing heavy
-
-    env, obs = make(starts[0])
-    total, ended = 0.0, False
-    for k in range(len(actions) + 1):
-        if k in starts and k > 0:
-            (obs, _), total, ended = env.reset(seed=starts[k]), 0.0, False
-        if k == len(actions):
-            return env, obs, total, ended
-        obs, reward, terminated, truncated, _ = env.step(actions[k])
-        total, ended = total + float(reward), terminated or truncated
-        if not np.array_equal(np.asarray(obs, dtype=np.float32), next_obs[k]):
-            env.close()
-            raise ValueError(
-                f"its observation after replayed step {k + 1} of {len(actions)} is not the recorded one"
-            )
 
 
 # ---------------------------------------------------------------------------- an evaluation worker

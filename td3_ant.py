@@ -353,10 +353,9 @@ def train(run: Run) -> None:
     """Algorithm 1. `run` holds agent, buffer, env, counters and RNG; its methods log, evaluate, save."""
     cfg, agent, buffer, rng = run.cfg, run.agent, run.buffer, run.rng
     low, high = run.low, run.high
-    if not run.continue_episode():  # a run stopped mid-episode goes on in that episode
-        run.new_episode(rebuild_env=True)
+    run.new_episode(rebuild_env=True)  # a run, or a resume, starts at an episode's start
     while run.t < cfg.max_timesteps:
-        run.stop_if_asked()
+        run.stop_if_asked(mid_episode=True)  # a stop ends the run at this episode's end (`next_episode`)
         # select an action: uniform at random for start_timesteps steps, then actor(s) + N(0, expl_noise)
         if run.t < cfg.start_timesteps:
             action = rng.uniform(low, high).astype(np.float32)
@@ -564,8 +563,7 @@ def save_checkpoint(run: Run, status: str = "running", reason: str = "") -> floa
         # plain tuples: a weights-only load refuses any class
         "history": [tuple(e) for e in run.history], "train_rows": [tuple(row) for row in run.train_rows],
         "pending": {step: (p.snapshot, p.wall, tuple(p.means)) for step, p in run.pending.items()},
-        "replay": ((run.episode_starts, run.checkpoint_due) if run.episode_starts else run.replay)  # for a stop
-        if status == "stopped" and run.t < run.cfg.max_timesteps else None,  # mid-episode, or before its replay
+        "env_reused": run.env_reused,  # stopped at an episode's end where the run goes on in its env
     } | {key: getattr(run, name) for key, name in RUN_STATE.items()}  # fmt: skip
     atomic_write(paths.state, plumbing.saved_by(torch.save, state))
     run.saved_count, run.saved_step = buffer.count, run.t
@@ -609,7 +607,8 @@ def restore(run: Run, saved: dict) -> None:
         run.pending = {step: Pending(x, wall, Means(*m)) for step, (x, wall, m) in saved["pending"].items()}
         run.tb_events = saved.get("tb_events", [])  # events not yet written (a checkpoint without: none)
         run.machines = saved.get("machines", [{"from_step": 0}])  # a checkpoint without: not recorded
-        run.replay = saved.get("replay")  # stopped mid-episode: train's continue_episode replays it
+        run.env_reused = saved.get("env_reused", False)  # a checkpoint without: made at an env's rebuild
+        run.mid_episode = bool(saved.get("replay"))  # stopped mid-episode by a td3_ant.py that replayed
         run.stats.sums.copy_(saved["stats"][0])
         run.stats.checked_to = saved["stats"][1]
         run.agent.updates, run.elapsed_before = saved["updates"], saved["elapsed"]
@@ -655,8 +654,8 @@ class Run:
         self.facts = plumbing.machine_facts(__file__)  # cpu, torch, script_sha256
         self.machines = [dict(from_step=0) | self.facts]  # what ran each stretch of steps; a resume adds one
         self.elapsed_before, self._t0 = 0.0, time.perf_counter()
-        self.log = self.evaluator = self.stop_signal = self.resumed = self.tensorboard = self.replay = None
-        self.episode_starts, self.checkpoint_due = [], False  # (buffer row, seed) since the env was built
+        self.log = self.evaluator = self.stop_signal = self.resumed = self.tensorboard = None
+        self.checkpoint_due = self.env_reused = self.mid_episode = False  # env_reused: see `new_episode`
         self.tb_events: list[tuple] = []  # (tag, value, step), written to TensorBoard at each checkpoint
 
     def elapsed(self) -> float:
@@ -664,52 +663,37 @@ class Run:
 
     def new_episode(self, rebuild_env: bool) -> None:
         """A reused pybullet env is not bit-identical to a fresh one after reset(seed): after a checkpoint the
-        env is rebuilt, so a resumed run starts from exactly the same env state."""
+        env is rebuilt, so a resumed run starts from exactly the same env state. A stop checkpoints at an
+        episode's end where the run goes on in its env (env_reused): the resume resets its fresh env twice,
+        as a fresh Bullet env's second reset(seed) is a reused one's (the first observation differs on the Ant)."""
         seed, self.episode_reward = int(self.rng.integers(2**31)), 0.0
         if rebuild_env and self.env is not None:
             self.env.close()
         if rebuild_env or self.env is None:
             self.env, self.obs = fresh_env(self.cfg.env, seed)
-            self.episode_starts = []
-        else:
+        if not rebuild_env or self.env_reused:
             self.obs, _ = self.env.reset(seed=seed)
-        self.episode_starts.append((self.buffer.count, seed))
+        if self.mid_episode:
+            self.say(
+                f"# step {self.t}: stopped mid-episode by an older td3_ant.py; a new episode starts: not bit-identical"
+            )
+        self.env_reused = self.mid_episode = False
 
     def next_episode(self) -> None:
-        """At an episode end: the checkpoint an evaluation asked for, then a new episode (in a rebuilt env)."""
+        """At an episode end: a stop asked for ends the run here; else the checkpoint an evaluation asked for,
+        then a new episode (in a rebuilt env)."""
+        self.env_reused = not self.checkpoint_due or self.t >= self.cfg.max_timesteps
+        self.stop_if_asked()
         saving = self.checkpoint_due and self.t < self.cfg.max_timesteps
         if saving:
             self.checkpoint()
             self.checkpoint_due = False
         self.new_episode(rebuild_env=saving)
 
-    def continue_episode(self) -> bool:
-        """After a stop mid-episode: the env built as the run built it, the actions since (buffer rows) replayed
-        and checked step by step, so the run goes on as if never stopped. False: none, or not replayable."""
-        if not self.replay or not self.replay[0]:
-            return False
-        (starts, self.checkpoint_due), self.replay = self.replay, None
-        first, count, buffer = starts[0][0], self.buffer.count, self.buffer
-        try:
-            if count - first > buffer.capacity:
-                raise ValueError(f"the replay buffer no longer holds the steps since step {first}")
-            rows = buffer.split(buffer.rows[torch.arange(first, count) % buffer.capacity].cpu())
-            self.env, self.obs, self.episode_reward, ended = plumbing.replay_env(
-                functools.partial(fresh_env, self.cfg.env), {row - first: seed for row, seed in starts},
-                rows.a.numpy(), rows.s2.numpy())  # fmt: skip
-        except ValueError as e:
-            self.say(
-                f"# step {self.t}: the episode is not replayed ({e}); a new one starts: not bit-identical"
-            )
-            return False
-        self.episode_starts = [tuple(x) for x in starts]
-        if ended:  # stopped after an episode's last step, before what follows it in `train`
-            self.collect_evals()
-            self.next_episode()
-        return True
-
-    def stop_if_asked(self) -> None:  # tests/hooked_td3_ant.py signals a run from here, by step
-        if self.stop_signal is not None:
+    def stop_if_asked(self, mid_episode: bool = False) -> None:  # tests/hooked_td3_ant.py signals from here
+        """A SIGINT or SIGTERM ends the run where a resume goes on exactly: at an episode's end (an episode is
+        finished first), in an evaluation in this process (the resume runs it again), or after the last step."""
+        if self.stop_signal is not None and not mid_episode:
             raise Interrupted(self.stop_signal)
 
     def finite_action(self, action: np.ndarray) -> np.ndarray:
@@ -737,7 +721,8 @@ class Run:
     def submit_eval(self, step: int, snapshot: torch.Tensor) -> None:
         cfg = self.cfg
         args = (snapshot, self.agent.actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes, cfg.precision)
-        self.evaluator.submit(step, args, self.stop_if_asked)
+        with contextlib.suppress(Interrupted):  # stopped inside it, here: it stays pending, for the resume
+            self.evaluator.submit(step, args, self.stop_if_asked)
 
     def launch_eval(self) -> None:
         snapshot = self.agent.actor.flat.detach().cpu().clone()
@@ -834,6 +819,7 @@ def run_training(run: Run) -> int:
             run.launch_eval()  # the untrained policy, as the reference does
             save_checkpoint(run)
         run.write_results()
+        run.stop_if_asked()  # asked in an evaluation before the first step: stop at once
         if run.t < cfg.max_timesteps:  # else a resume only runs the evaluations still pending
             train(run)
         while run.pending:

@@ -28,11 +28,11 @@ def fire(where: str, pid: int | None = None) -> None:
         os.kill(pid or os.getpid(), getattr(signal, "SIG" + NAME))
 
 
-def stop_if_asked(run, original=td3_ant.Run.stop_if_asked):
+def stop_if_asked(run, mid_episode=False, original=td3_ant.Run.stop_if_asked):
     fire(f"step:{run.t}")
     if run.evaluator.proc is not None:
         fire(f"worker:{run.t}", run.evaluator.proc.pid)
-    original(run)
+    original(run, mid_episode)
 
 
 def atomic_write(path, write, original=td3_ant.atomic_write):

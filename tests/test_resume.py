@@ -224,15 +224,17 @@ def test_a_resume_with_another_threads_count_says_it_is_not_bit_identical(resume
 
 
 @pytest.mark.parametrize(
-    "sig, code, step", [pytest.param("TERM", 143, 900, marks=pytest.mark.slow), ("INT", 130, 1000)]
+    "sig, code, at, step",
+    [pytest.param("TERM", 143, 650, 800, marks=pytest.mark.slow), ("INT", 130, 1000, 1000)],
 )
 def test_a_signal_checkpoints_and_the_printed_command_continues_bit_for_bit(
-    pendulum_baseline, tmp_path, sig, code, step
+    pendulum_baseline, tmp_path, sig, code, at, step
 ):
-    """TERM before step 901, mid-episode; INT inside the evaluation of step 1000, whose step also ended an
-    episode before the checkpoint due there. Both resumes replay the env to where it stopped."""
+    """TERM before step 651, mid-episode: the run finishes that episode (to step 800), then stops; INT inside
+    the evaluation of step 1000, whose step also ended an episode before the checkpoint due there: the
+    evaluation stays pending, for the resume."""
     out = str(tmp_path / "run")
-    r = run_cli(*PENDULUM, "--out", out, signal_at=f"{sig}@step:{step}")
+    r = run_cli(*PENDULUM, "--out", out, signal_at=f"{sig}@step:{at}")
     assert r.returncode == code, r.stderr
     assert (
         f"# stopped by SIG{sig} at step {step};" in r.stdout and checkpoint_step(out, PENDULUM_NAME) == step
@@ -262,7 +264,7 @@ def test_stops_before_any_episode_and_inside_a_resumed_evaluation_resume_bit_for
     pendulum_baseline, tmp_path
 ):
     """TERM inside the untrained policy's evaluation (no episode yet); then INT inside the evaluation of step
-    1000 and again inside its re-run by the resume, before that resume's replay; then the run to its end."""
+    1000 and again inside its re-run by the resume, before that resume's first step; then the run to its end."""
     out = str(tmp_path / "run")
     assert run_cli(*PENDULUM, "--out", out, signal_at="TERM@step:0").returncode == 143
     assert checkpoint_step(out, PENDULUM_NAME) == 0
@@ -275,33 +277,20 @@ def test_stops_before_any_episode_and_inside_a_resumed_evaluation_resume_bit_for
     assert same_run(out, pendulum_baseline, PENDULUM_NAME)
 
 
-def test_sigterm_mid_episode_then_resume_is_bit_identical_on_pybullet(baseline, tmp_path):
-    """A pybullet env replayed: stopped some steps after it was rebuilt at the checkpoint after step 1000."""
-    out = str(tmp_path / "run")
-    r = run_cli(*TINY, *ASYNC, "--out", out, signal_at="TERM@step:1500")
-    assert r.returncode == 143 and checkpoint_step(out) == 1500, r.stderr
-    rebuilt = [int(s) for s in re.findall(r"^# checkpoint at step (\d+) ", r.stdout, re.M)]
-    assert 1000 <= rebuilt[-1] < 1500  # so the resume replays the steps between
-    r = run_cli(*TINY, *ASYNC, "--out", out, "--resume")
-    assert r.returncode == 0, r.stderr
-    assert "# resumed at step 1500 from" in r.stdout and "not bit-identical" not in r.stdout
-    assert same_run(out, baseline)
-    assert same_record(record(out), record(baseline))
-
-
 @pytest.mark.slow
-def test_a_stop_whose_episode_the_buffer_no_longer_holds_says_so_and_goes_on(tmp_path):
-    """With a 100-row ring, the 300 steps since the env was built are partly overwritten: no replay."""
-    out, small = str(tmp_path / "run"), [*PENDULUM, "--buffer_size", "100"]
-    assert run_cli(*small, "--out", out, signal_at="TERM@step:900").returncode == 143
-    r = run_cli(*small, "--out", out, "--resume")
+def test_a_stop_mid_episode_on_pybullet_finishes_the_episode_and_resumes_bit_for_bit(tmp_path):
+    """The Ant's episode ends at step 2162, its env going on in the run (no evaluation since step 0): the
+    resume resets its fresh env twice, as a reused one. Without that the evaluation of step 2500 differs."""
+    flags = [*TINY, "--max_timesteps", "3500", "--start_timesteps", "1000", "--eval_freq", "2500"]
+    whole, out = str(tmp_path / "whole"), str(tmp_path / "run")
+    assert run_cli(*flags, "--out", whole).returncode == 0
+    r = run_cli(*flags, "--out", out, signal_at="TERM@step:1300")
+    assert r.returncode == 143 and "# stopped by SIGTERM at step 2162;" in r.stdout, r.stderr
+    assert "# checkpoint at step" not in r.stdout and checkpoint_step(out) == 2162
+    r = run_cli(*flags, "--out", out, "--resume")
     assert r.returncode == 0, r.stderr
-    assert (
-        "# step 900: the episode is not replayed (the replay buffer no longer holds the steps since step 600)"
-        in r.stdout
-    )
-    assert "a new one starts: not bit-identical" in r.stdout
-    assert [s for s, _ in rewards(out, PENDULUM_NAME)] == [0, 500, 1000, 1500, 2000]
+    assert "# resumed at step 2162 from" in r.stdout and "not bit-identical" not in r.stdout
+    assert same_run(out, whole)
 
 
 def test_resume_needs_only_the_run_name_and_out(baseline, tmp_path):
