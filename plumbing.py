@@ -26,8 +26,9 @@ import signal
 import sys
 
 
-class Refusal(ValueError):
-    """Bad input, refused before anything is written: one line on stderr, exit 2."""
+class UsageError(ValueError):
+    """Bad input, refused before anything is written: `<tool>: error: <message>` on stderr, exit 2; the one
+    type td3_ant.py, verify.py, sweep.py, watch.py and plot_results.py raise for it."""
 
 
 def one_line(e: BaseException) -> str:
@@ -327,7 +328,7 @@ def load_numerics(loaded: str, numerics: str, command_line: bool) -> None:
     if command_line:
         sys.stdout.flush()
         os.execve(sys.executable, sys.orig_argv, numerics_env(numerics, os.environ))
-    raise Refusal(
+    raise UsageError(
         f"--numerics {numerics}: numpy and torch were loaded with {loaded} numerics here; run td3_ant.py "
         "as a command (it sets them), or set plumbing.NUMERICS_SETS' variables before they load"
     )

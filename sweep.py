@@ -29,7 +29,16 @@ import tempfile
 import time
 import uuid
 
-from plumbing import c_output_silenced, fds_to, hms, one_line, one_line_usage, read_record, signal_name
+from plumbing import (
+    UsageError,
+    c_output_silenced,
+    fds_to,
+    hms,
+    one_line,
+    one_line_usage,
+    read_record,
+    signal_name,
+)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SCRIPT = os.path.join(HERE, "td3_ant.py")
@@ -48,10 +57,6 @@ VARIANTS = {  # name -> (td3_ant.py flags, title in the results tables)
 RUNTIME_ENV = {"env_vars": {"PYTHONPATH": HERE}}  # the workers import this file and td3_ant.py from here
 
 
-class GridError(Exception):
-    """Bad grid input: one line on stderr, exit 2, nothing started, nothing written."""
-
-
 class GridFailed(Exception):
     """Ray failed under the grid: one line on stderr, exit 1; the same command continues it."""
 
@@ -63,9 +68,9 @@ def parse_seeds(text: str) -> list[int]:
         else:
             first = last = int(text)
     except ValueError:
-        raise GridError(f"--seeds: not a seed or a range like 0-4: {text!r}") from None
+        raise UsageError(f"--seeds: not a seed or a range like 0-4: {text!r}") from None
     if first < 0 or last < first:
-        raise GridError(f"--seeds: {text!r} is an empty or negative range")
+        raise UsageError(f"--seeds: {text!r} is an empty or negative range")
     return list(range(first, last + 1))
 
 
@@ -87,7 +92,7 @@ class Job:
         except SystemExit:  # argparse said it on stderr
             refusal = "see the line above"
         if refusal:
-            raise GridError(f"{self.name}: td3_ant.py refuses {' '.join(extra) or 'the flags'}: {refusal}")
+            raise UsageError(f"{self.name}: td3_ant.py refuses {' '.join(extra) or 'the flags'}: {refusal}")
         self.paths, self.target = td3_ant.RunPaths(cfg), cfg.max_timesteps
 
     def record(self) -> dict:
@@ -245,7 +250,7 @@ def check_env(env_id: str) -> None:
         with c_output_silenced(1):
             td3_ant.make_env(env_id).close()
     except td3_ant.UsageError as e:
-        raise GridError(f"--envs: {e}") from None
+        raise UsageError(f"--envs: {e}") from None
 
 
 def reachable(address: str) -> None:
@@ -256,7 +261,7 @@ def reachable(address: str) -> None:
     try:
         socket.create_connection((host, int(port)), timeout=5).close()
     except (OSError, ValueError) as e:
-        raise GridError(f"--address {address}: cannot reach a Ray head there ({e})") from None
+        raise UsageError(f"--address {address}: cannot reach a Ray head there ({e})") from None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -279,13 +284,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         unknown = [v for v in args.variants if v not in VARIANTS]
         if unknown:
-            raise GridError(f"unknown variant {unknown[0]!r}; known: {', '.join(VARIANTS)}")
+            raise UsageError(f"unknown variant {unknown[0]!r}; known: {', '.join(VARIANTS)}")
         if args.num_cpus < 1:
-            raise GridError(f"--num_cpus must be positive, got {args.num_cpus}")
+            raise UsageError(f"--num_cpus must be positive, got {args.num_cpus}")
         for flag in ("--env", "--seed", "--threads", "--out", "--resume"):  # the sweep sets them per run
             if (flag != "--env" or args.envs) and any(x == flag or x.startswith(flag + "=") for x in extra):
                 better = {"--env": "--envs", "--seed": "--seeds", "--out": "--out before --"}.get(flag, "")
-                raise GridError(
+                raise UsageError(
                     f"{flag} after -- is set by the sweep for each run" + (better and f"; use {better}")
                 )
         for env in args.envs or []:
@@ -296,9 +301,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.address and args.address != "auto":
             reachable(args.address)
         return sweep(jobs, args, argv)
-    except (GridError, GridFailed) as e:
+    except (UsageError, GridFailed) as e:
         sys.stderr.write(f"sweep.py: error: {e}\n")
-        return 2 if isinstance(e, GridError) else 1
+        return 2 if isinstance(e, UsageError) else 1
 
 
 def sweep(jobs: list[Job], args, argv: list[str]) -> int:
@@ -362,11 +367,11 @@ def start_ray(args) -> None:
         except Exception as e:  # an unreachable address, a missing or wrong token, ...
             said.seek(0)
             if "token" in str(e).lower() or b"InvalidAuthToken" in said.read():
-                raise GridError(
+                raise UsageError(
                     f"--address {where}: the cluster refused this driver's authentication token; set "
                     "RAY_AUTH_TOKEN to the head's token, or RAY_AUTH_TOKEN_PATH to a copy of its ~/.ray/auth_token"
                 ) from None
-            raise GridError(f"--address {where}: Ray did not start ({one_line(e)})") from None
+            raise UsageError(f"--address {where}: Ray did not start ({one_line(e)})") from None
         said.seek(0)
         os.makedirs(args.out, exist_ok=True)
         with open(os.path.join(args.out, RAY_LOG), "ab") as f:

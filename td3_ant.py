@@ -34,7 +34,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
 
-from plumbing import atomic_write, c_output_silenced, hms, load_file, one_line, signal_name  # noqa: E402
+from plumbing import UsageError, atomic_write, c_output_silenced, hms, load_file, one_line, signal_name  # noqa: E402
 
 warnings.filterwarnings("ignore", module="gymnasium")  # its env checker's noise drowns the log
 import gymnasium as gym  # noqa: E402
@@ -52,10 +52,6 @@ PRESETS = {  # --policy: what policy_noise, policy_freq and twin are when not gi
 
 def _hp(default, doc, **kw):
     return dataclasses.field(default=default, metadata={"help": doc, **kw})
-
-
-class ConfigError(ValueError):
-    """A value outside its range; the command line says it as a usage error (exit 2)."""
 
 
 @dataclasses.dataclass
@@ -96,7 +92,7 @@ class Config:
 
     def __post_init__(self):
         if self.policy not in PRESETS:
-            raise ConfigError(f"--policy must be one of {', '.join(PRESETS)}, got {self.policy!r}")
+            raise UsageError(f"--policy must be one of {', '.join(PRESETS)}, got {self.policy!r}")
         for name, value in PRESETS[self.policy].items():
             if getattr(self, name) is None:
                 setattr(self, name, value)
@@ -105,7 +101,7 @@ class Config:
             self.numerics = "native" if self.precision == "bf16" else "portable"
         self.numerics = plumbing.numerics_named(self.numerics)  # recorded by version: portable-v2
         for message in (message for holds, message in RANGES if not holds(self)):
-            raise ConfigError(message.format(c=self))
+            raise UsageError(message.format(c=self))
 
 
 POSITIVE = (
@@ -877,10 +873,6 @@ class ExitError(Exception):  # ends the program: `td3_ant.py: <label>: <message>
     code, label = 1, "error"
 
 
-class UsageError(ExitError):  # bad input: nothing is written
-    code = 2
-
-
 class DivergedError(ExitError):  # a loss or an action went non-finite: the last good checkpoint is kept
     code, label = 3, "diverged"
 
@@ -906,12 +898,9 @@ def config_from_args(argv: list[str]) -> tuple[Config, dict]:
     given = vars(parser.parse_args(argv))
     if "hidden" in given:
         given["hidden"] = tuple(given["hidden"])
-    try:
-        if given.get("resume"):
-            return Config(**{k: v for k, v in given.items() if k in (*RUNTIME, *RUN_NAME)}), given
-        return Config(**given), given
-    except ConfigError as e:
-        raise UsageError(str(e)) from None
+    if given.get("resume"):
+        return Config(**{k: v for k, v in given.items() if k in (*RUNTIME, *RUN_NAME)}), given
+    return Config(**given), given
 
 
 RUN_NAME = ("policy", "env", "seed")  # with --out, they name the run (RunPaths)
@@ -924,7 +913,7 @@ def config_for_resume(cfg: Config, given: dict, saved_state: dict) -> Config:
         saved = dict(saved_state["config"], hidden=tuple(saved_state["config"]["hidden"]))
         saved["numerics"] = plumbing.numerics_of_config(saved)  # before --numerics: native; "portable": v1
         merged = Config(**(saved | {k: getattr(cfg, k) for k in RUNTIME}))
-    except (KeyError, TypeError, ValueError) as e:  # ConfigError among them
+    except (KeyError, TypeError, ValueError) as e:  # a UsageError among them
         raise UsageError(f"--resume: the checkpoint's config is damaged ({one_line(e)})") from None
     for name, value in given.items():
         value = plumbing.numerics_named(value) if name == "numerics" else value
@@ -933,10 +922,7 @@ def config_for_resume(cfg: Config, given: dict, saved_state: dict) -> Config:
     steps = given.get("max_timesteps", saved["max_timesteps"])
     if steps < saved["max_timesteps"]:
         raise UsageError(f"--resume: --max_timesteps {steps} is below the run's {saved['max_timesteps']}")
-    try:
-        return dataclasses.replace(merged, max_timesteps=steps)
-    except ConfigError as e:  # --start_timesteps above the new --max_timesteps, ...
-        raise UsageError(str(e)) from None
+    return dataclasses.replace(merged, max_timesteps=steps)  # a UsageError where it no longer fits
 
 
 MACHINE_CHECKS = [  # (holds, message): what a valid Config needs of this machine and its files
@@ -957,7 +943,7 @@ def main(argv: list[str] | None = None) -> int:
     command_line, argv, cfg = argv is None, sys.argv[1:] if argv is None else argv, None
     try:
         if any(a == "--verify" or a.startswith("--verify=") for a in argv):
-            raise plumbing.Refusal("--verify is its own tool: python verify.py DIR --until N")
+            raise UsageError("--verify is its own tool: python verify.py DIR --until N")
         cfg, given = config_from_args(argv)
         paths, saved = RunPaths(cfg), None
         if cfg.resume:
@@ -969,7 +955,7 @@ def main(argv: list[str] | None = None) -> int:
         plumbing.load_numerics(NUMERICS_LOADED, cfg.numerics, command_line)  # may start this process again
         configure_torch(cfg.threads)
         return start_or_resume(Run(cfg, torch.device("cpu")), saved)
-    except plumbing.Refusal as e:  # bad input, refused by plumbing: nothing is written
+    except UsageError as e:  # bad input: nothing is written
         sys.stderr.write(f"td3_ant.py: error: {e}\n")
         return 2
     except ExitError as e:

@@ -29,7 +29,7 @@ import time
 
 from plumbing import (
     STOPS,
-    Refusal,
+    UsageError,
     cpu_info,
     cpu_model,
     library_versions,
@@ -56,21 +56,21 @@ RERUN_SKIPS = (
 
 
 def run_record(folder: str) -> tuple[str, dict]:
-    """(results prefix, record) of the one run under the --out folder `folder`; a Refusal says why not."""
+    """(results prefix, record) of the one run under the --out folder `folder`; a UsageError says why not."""
     results = os.path.join(folder, "results")
     if not os.path.isdir(folder):
-        raise Refusal(f"{folder} is not a folder")
+        raise UsageError(f"{folder} is not a folder")
     names = sorted(f[: -len(".json")] for f in os.listdir(results) if f.endswith(".json")) if os.path.isdir(results) else []  # fmt: skip
     if len(names) != 1:
         found = f"several runs ({', '.join(names)})" if names else "no run record (results/<run>.json)"
-        raise Refusal(f"{folder}: {found}; give the --out folder of one recorded run")
+        raise UsageError(f"{folder}: {found}; give the --out folder of one recorded run")
     record = read_record(prefix := os.path.join(results, names[0]))
     if record is None or not isinstance(record.get("config"), dict) or "steps" not in record:
-        raise Refusal(f"{prefix}.json is not a td3_ant.py run record")
+        raise UsageError(f"{prefix}.json is not a td3_ant.py run record")
     for missing in (prefix + x for x in (".csv", "_train.csv", ".log") if not os.path.isfile(prefix + x)):
-        raise Refusal(f"{folder}: {missing} is missing: nothing to compare with")
+        raise UsageError(f"{folder}: {missing} is missing: nothing to compare with")
     if record["config"].get("load_model"):
-        raise Refusal(f"{folder}: the run started from --load_model weights, not from scratch")
+        raise UsageError(f"{folder}: the run started from --load_model weights, not from scratch")
     return prefix, record
 
 
@@ -141,14 +141,14 @@ def why_no_match(record: dict, here_cpu: str, here_libraries: str, here_info: di
 
 def emulated_cpu(model: str) -> tuple[str, dict]:
     """(label, cpu_info-like facts) of qemu-user's CPU `model`, e.g. "Intel Core Processor (Haswell)
-    (emulated: qemu-user 7.2.22, -cpu Haswell)"; a Refusal where qemu-x86_64 or the model is missing."""
+    (emulated: qemu-user 7.2.22, -cpu Haswell)"; a UsageError where qemu-x86_64 or the model is missing."""
     if not shutil.which("qemu-x86_64"):
-        raise Refusal("--emulate needs qemu-x86_64 (Debian: apt-get install -y qemu-user)")
+        raise UsageError("--emulate needs qemu-x86_64 (Debian: apt-get install -y qemu-user)")
     run = lambda *a: subprocess.run(["qemu-x86_64", *a], capture_output=True, text=True).stdout
     rows = [line.split(None, 2)[1:] for line in run("-cpu", "help").splitlines() if line.startswith("x86 ")]
     models = {row[0]: row[1] if len(row) > 1 else row[0] for row in rows}
     if model not in models:
-        raise Refusal(f"--emulate {model}: qemu-x86_64 has no such CPU (qemu-x86_64 -cpu help lists them)")
+        raise UsageError(f"--emulate {model}: qemu-x86_64 has no such CPU (qemu-x86_64 -cpu help lists them)")
     name = models[model]
     for _ in range(3):  # "(alias of Haswell-v3)", or "(alias configured by machine type)": its -v1
         if alias := re.fullmatch(r"\(alias of (\S+)\)", name):
@@ -164,7 +164,7 @@ def emulated_cpu(model: str) -> tuple[str, dict]:
 def verify_run(folder: str, until: int, script: str, append_to: str = "", emulate: str = "") -> int:
     """The run under `folder` made again from scratch in a temporary folder, with its
     config, numerics and threads, to step `until`; its lines compared with the run's. 0: identical, 1: not,
-    3: the rerun failed (nothing compared), 128 + n: stopped by signal n. Bad input: a Refusal."""
+    3: the rerun failed (nothing compared), 128 + n: stopped by signal n. Bad input: a UsageError."""
     prefix, record = run_record(folder)
     if record.get("status") == "finished":
         limit, what = record["steps"], f"the run's {record['steps']} steps"
@@ -172,7 +172,7 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "", emulat
         limit = (record.get("last_evaluation") or {}).get("timesteps", 0)
         what = f"the unfinished run's last evaluation, step {limit}"
     if not 0 < until <= limit:
-        raise Refusal(f"--until must be 1 to {what}, got {until}")
+        raise UsageError(f"--until must be 1 to {what}, got {until}")
     here, info, libraries, t0 = cpu_model(cpu_info()), cpu_info(), library_versions(), time.perf_counter()
     if emulate:  # the rerun runs on the emulated CPU: its child processes would leave qemu, so it has none
         here, info = emulated_cpu(emulate)
@@ -215,7 +215,7 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "", emulat
             print(f"verify: stopped by {signal_name(stop[0])}; nothing compared")
             return 128 + stop[0]
         if code == 2:
-            raise Refusal(f"the rerun refused to start: {error}")
+            raise UsageError(f"the rerun refused to start: {error}")
         if code != 0:
             print(f"verify: the rerun failed (exit {code}): {error}; nothing compared")
             return 3
@@ -274,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return verify_run(args.run, args.until, SCRIPT, args.append_to, args.emulate)
-    except Refusal as e:
+    except UsageError as e:
         sys.stderr.write(f"verify.py: error: {e}\n")
         return 2
 

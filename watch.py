@@ -21,11 +21,7 @@ LOADED = plumbing.numerics_of(os.environ)  # before numpy and torch load: main s
 import torch  # noqa: E402
 
 import td3_ant  # noqa: E402
-from plumbing import one_line, one_line_usage, read_record  # noqa: E402
-
-
-class BadInput(Exception):
-    pass
+from plumbing import UsageError, one_line, one_line_usage, read_record  # noqa: E402
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -74,17 +70,17 @@ def run_precision(actor: str) -> str:
 def load_actor(path: str, obs_dim: int, act_dim: int) -> tuple[torch.Tensor, dict]:
     """The actor's parameters as one flat tensor and their shapes; its hidden sizes are the file's."""
     if not os.path.isfile(path):
-        raise BadInput(f"no actor file {path}")
+        raise UsageError(f"no actor file {path}")
     try:
         tensors = td3_ant.load_file(path)
     except ValueError as e:
-        raise BadInput(str(e)) from None
+        raise UsageError(str(e)) from None
     names = [f"{layer}.{kind}" for layer in td3_ant.ACTOR for kind in ("weight", "bias")]
     if not isinstance(tensors, dict) or sorted(tensors) != sorted(names):
-        raise BadInput(f"{path} does not hold an actor's parameters ({', '.join(names)})")
+        raise UsageError(f"{path} does not hold an actor's parameters ({', '.join(names)})")
     first, _, last = (tuple(tensors[layer + ".weight"].shape) for layer in td3_ant.ACTOR)
     if first[1] != obs_dim or last[0] != act_dim:
-        raise BadInput(
+        raise UsageError(
             f"{path}: its actor takes {first[1]} inputs and gives {last[0]}; this env has {obs_dim} and {act_dim}"
         )
     shapes = {k: tuple(tensors[k].shape) for k in names}
@@ -92,7 +88,7 @@ def load_actor(path: str, obs_dim: int, act_dim: int) -> tuple[torch.Tensor, dic
     try:  # the layers must chain: one forward pass on a zero state
         td3_ant.actor_forward(td3_ant.views(flat, shapes), torch.zeros(1, obs_dim), *torch.ones(2, act_dim))
     except (RuntimeError, IndexError) as e:
-        raise BadInput(f"{path}: its layers do not fit together ({one_line(e)})") from None
+        raise UsageError(f"{path}: its layers do not fit together ({one_line(e)})") from None
     return flat, shapes
 
 
@@ -102,20 +98,20 @@ def main(argv: list[str] | None = None) -> int:
         cfg = td3_ant.Config(out=args.out, env=args.env, seed=args.seed, policy=args.policy)
         paths = td3_ant.RunPaths(cfg)
         if args.video and not args.video.endswith(".gif"):
-            raise BadInput(f"--video must name a .gif file, got {args.video!r}")
+            raise UsageError(f"--video must name a .gif file, got {args.video!r}")
         if args.video and not os.path.isdir(os.path.dirname(os.path.abspath(args.video))):
-            raise BadInput(f"--video: the folder of {args.video} does not exist")
+            raise UsageError(f"--video: the folder of {args.video} does not exist")
         for flag in ("eval_episodes", "video_steps"):
             if getattr(args, flag) < 1:
-                raise BadInput(f"--{flag} must be positive, got {getattr(args, flag)}")
+                raise UsageError(f"--{flag} must be positive, got {getattr(args, flag)}")
         if not 1 <= args.video_every <= 100:
-            raise BadInput(f"--video_every must be 1 to 100, got {args.video_every}")
+            raise UsageError(f"--video_every must be 1 to 100, got {args.video_every}")
         obs_dim, act_dim, _, _ = td3_ant.env_dims(args.env)
         actor = (args.load_model.removesuffix("_actor.pth") or paths.model_prefix) + "_actor.pth"
         flat, shapes = load_actor(actor, obs_dim, act_dim)
         numerics = args.numerics or plumbing.numerics_of_config(run_config(actor))
         plumbing.load_numerics(LOADED, numerics, command_line=argv is None)  # may start this process again
-    except (BadInput, td3_ant.UsageError, td3_ant.ConfigError, plumbing.Refusal) as e:
+    except UsageError as e:
         sys.stderr.write(f"watch.py: error: {e}\n")
         return 2
     td3_ant.configure_torch(1)  # as the run's evaluation worker computes

@@ -29,11 +29,11 @@ def test_the_default_config_is_table_1s_td3_and_ddpg_is_its_preset():
     (dict(policy="SAC"), "--policy must be one of TD3, DDPG, got 'SAC'"),
 ])  # fmt: skip
 def test_a_value_out_of_range_raises_at_construction_with_the_command_lines_message(change, message):
-    with pytest.raises(td3_ant.ConfigError) as raised:
+    with pytest.raises(td3_ant.UsageError) as raised:
         td3_ant.Config(**change)
     assert str(raised.value) == message
     cfg = td3_ant.Config()
-    with pytest.raises(td3_ant.ConfigError):
+    with pytest.raises(td3_ant.UsageError):
         dataclasses.replace(cfg, **change)  # replace() checks too
 
 

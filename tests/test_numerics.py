@@ -23,10 +23,10 @@ def test_portable_is_the_default_for_fp32_and_native_for_bf16():
     assert td3_ant.Config(numerics="portable-v1").numerics == "portable-v1"
     assert td3_ant.Config(precision="bf16").numerics == "native"
     assert td3_ant.Config(numerics="native").numerics == "native"
-    with pytest.raises(td3_ant.ConfigError, match="--numerics portable is for fp32"):
+    with pytest.raises(td3_ant.UsageError, match="--numerics portable is for fp32"):
         td3_ant.Config(precision="bf16", numerics="portable")
     with pytest.raises(
-        td3_ant.ConfigError, match="--numerics must be portable, portable-v2, portable-v1 or native"
+        td3_ant.UsageError, match="--numerics must be portable, portable-v2, portable-v1 or native"
     ):
         td3_ant.Config(numerics="exact")
 

@@ -195,11 +195,11 @@ def test_emulate_names_the_emulated_cpu_or_refuses_in_one_line(monkeypatch):
         assert label.startswith("Intel Core Processor (Haswell) (emulated: qemu-user ")
         assert label.endswith(", -cpu Haswell)") and info["vendor_id"] == "GenuineIntel"
         assert verify_tool.emulated_cpu("EPYC-Rome")[1]["vendor_id"] == "AuthenticAMD"
-        with pytest.raises(plumbing.Refusal, match="--emulate Nehalem9: qemu-x86_64 has no such CPU"):
+        with pytest.raises(plumbing.UsageError, match="--emulate Nehalem9: qemu-x86_64 has no such CPU"):
             verify_tool.emulated_cpu("Nehalem9")
     monkeypatch.setattr(shutil, "which", lambda name: None)
     with pytest.raises(
-        plumbing.Refusal, match=r"--emulate needs qemu-x86_64 \(Debian: apt-get install -y qemu-user\)"
+        plumbing.UsageError, match=r"--emulate needs qemu-x86_64 \(Debian: apt-get install -y qemu-user\)"
     ):
         verify_tool.emulated_cpu("Haswell")
 
