@@ -26,7 +26,7 @@ import sys
 
 import numpy as np
 
-from plumbing import hms, read_record
+from plumbing import cpu_label, hms, machine_of_prose, read_record
 from sweep import VARIANTS
 
 PAPER = {"max": 2364.48, "max_step": 450323, "final": 2271.71, "after_random": 139.58}
@@ -292,7 +292,8 @@ def verified_markdown(path: str) -> str:
         held = r["result"].startswith("identical")
         where = r["run"].rstrip("/").removeprefix("results/").removeprefix("runs/")  # runs_portable_v1/...
         run = where + (f" to step {int(r['until']):,}" if held else "")
-        found.setdefault((held, cpu_label(r["cpu"])), []).append(run)
+        cpu = machine_of_prose({"cpu": r["cpu"]})["cpu"]  # verified.csv names the CPU as verify.py said it
+        found.setdefault((held, cpu_label(cpu, short=True)), []).append(run)
     said = lambda held: "; ".join(
         f"{cpu}: {', '.join(runs)}" for (h, cpu), runs in found.items() if h == held
     )
@@ -438,23 +439,11 @@ def run_state(r: dict) -> str:
     )
 
 
-def cpu_label(cpu: str) -> str:
-    """ "AMD EPYC family 26 model 2 (AVX2)" of plumbing.cpu_facts' "AMD EPYC (AuthenticAMD family 26 model 2
-    stepping 1, avx2 fma ...); torch CPU capability AVX2; ...": the model, its family and model number where
-    recorded (virtual machines often name only the vendor's line), and the instructions torch uses."""
-    model, *rest = cpu.split("; ")
-    model = re.sub(r" \(\S+ (family \S+ model \S+) stepping [^)]*\)$", r" \1", model)
-    capability = next(
-        (x.removeprefix("torch CPU capability ") for x in rest if x.startswith("torch CPU")), ""
-    )
-    return f"{model} ({capability})" if capability else model
-
-
 def fmt_machines(r: dict) -> str:
     """The CPU the run ran on; if it ran on several, each with the step it ran from."""
     cpus = []
     for m in r["machines"]:
-        label = cpu_label(m["cpu"]) if "cpu" in m else "not recorded"
+        label = cpu_label(m["cpu"], short=True) if "cpu" in m else "not recorded"
         if not cpus or cpus[-1][1] != label:  # a stretch on the same CPU (another torch, script): one
             cpus.append((m["from_step"], label))
     if len(cpus) <= 1:

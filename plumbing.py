@@ -236,40 +236,56 @@ def cpu_info(path: str = "/proc/cpuinfo") -> dict:
     return info
 
 
-def cpu_model(info: dict) -> str:
-    """The CPU exactly: "AMD EPYC (AuthenticAMD family 26 model 2 stepping 1, avx2 fma avx512f avx512_bf16)",
-    with the flags of NUMBER_FLAGS it has; virtual machines often name only the vendor's line."""
-    if not info:
-        return f"unknown ({platform.machine() or 'unknown machine'})"
-    ids = " ".join(f"{k} {info.get(k, '?')}" for k in ("cpu family", "model", "stepping")).removeprefix(
-        "cpu "
-    )
-    flags = " ".join(f for f in NUMBER_FLAGS if f in info.get("flags", "").split()) or "none of " + "/".join(
-        NUMBER_FLAGS
-    )
-    return f"{info.get('model name', 'unknown')} ({info.get('vendor_id', '?')} {ids}, {flags})"
-
-
-def cpu_facts() -> str:
-    """The CPU model exactly, torch's CPU capability, and whether bfloat16 products are native."""
+def cpu_fields(info: dict | None = None) -> dict:
+    """The CPU as run records hold it (this one's, or `cpu_info`'s facts): vendor, model name, family, model,
+    stepping, the NUMBER_FLAGS it has, the machine, and the instructions torch's own kernels use here.
+    Virtual machines often name only the vendor's line: the ids are then None."""
     import torch
 
-    info = cpu_info()
-    native = sorted(set(info.get("flags", "").split()) & {"avx512_bf16", "amx_bf16"})
+    info = cpu_info() if info is None else info
+    number = lambda key: int(info[key]) if info.get(key, "").isdigit() else None
+    return {
+        "vendor": info.get("vendor_id", "unknown"), "model_name": info.get("model name", "unknown"),
+        "family": number("cpu family"), "model": number("model"), "stepping": number("stepping"),
+        "flags": [f for f in NUMBER_FLAGS if f in info.get("flags", "").split()],
+        "machine": platform.machine() or "unknown", "torch_capability": torch.backends.cpu.get_cpu_capability(),
+    }  # fmt: skip
+
+
+def cpu_label(cpu: dict, short: bool = False) -> str:
+    """The one description of a CPU (run records' fields): "AMD EPYC (AuthenticAMD family 26 model 2
+    stepping 1, avx2 fma avx512f)"; short, for tables: "AMD EPYC family 26 model 2 (AVX512)", with the
+    instructions torch used."""
+    known = cpu.get("family") is not None
+    if short:
+        name = cpu["model_name"] + (f" family {cpu['family']} model {cpu['model']}" if known else "")
+        return f"{name} ({cpu['torch_capability']})" if cpu.get("torch_capability") else name
+    if not known and not cpu.get("flags") and cpu.get("vendor", "unknown") == "unknown":
+        return f"{cpu['model_name']} (model unknown)"  # a record's prose that named no more
+    ids = (
+        f"family {cpu['family']} model {cpu['model']} stepping {cpu['stepping']}"
+        if known
+        else "model unknown"
+    )
+    flags = " ".join(cpu.get("flags", [])) or "none of " + "/".join(NUMBER_FLAGS)
+    return f"{cpu['model_name']} ({cpu.get('vendor', 'unknown')} {ids}, {flags})"
+
+
+def cpu_line(cpu: dict) -> str:
+    """The log's line on the CPU: the CPU exactly, torch's CPU capability, and whether bfloat16 products are native."""
+    native = sorted({"avx512_bf16", "amx_bf16"} & set(cpu["flags"]))
     bf16 = f"bf16 native ({', '.join(native)})" if native else "bf16 emulated (--precision bf16 is slower)"
-    capability = torch.backends.cpu.get_cpu_capability()
-    return f"{cpu_model(info)}; torch CPU capability {capability}; {bf16}"
+    return f"{cpu_label(cpu)}; torch CPU capability {cpu['torch_capability']}; {bf16}"
 
 
-def outside_guarantee(info: dict, numerics: str = "portable-v2") -> str:
-    """Why portable numerics promise nothing on this CPU ("" if they do): both sets need x86-64, AVX2 and
-    FMA; portable-v2 holds on Intel and AMD CPUs, portable-v1 between AMD CPUs only."""
-    if platform.machine() not in ("x86_64", "AMD64"):
-        return f"a {platform.machine() or 'non-x86'} CPU"
-    missing = [f for f in ("avx2", "fma") if f not in info.get("flags", "").split()]
-    if missing:
+def outside_guarantee(cpu: dict, numerics: str = "portable-v2") -> str:
+    """Why portable numerics promise nothing on this CPU (`cpu_fields`; "" if they do): both sets need
+    x86-64, AVX2 and FMA; portable-v2 holds on Intel and AMD CPUs, portable-v1 between AMD CPUs only."""
+    if (machine := cpu.get("machine", platform.machine())) not in ("x86_64", "AMD64"):
+        return f"a {machine or 'non-x86'} CPU"
+    if missing := [f for f in ("avx2", "fma") if f not in cpu.get("flags", [])]:
         return f"a CPU without {' and '.join(missing)}"
-    vendor = info.get("vendor_id", "unknown")
+    vendor = cpu.get("vendor", "unknown")
     if numerics == "portable-v1" and vendor != "AuthenticAMD":
         return f"a {vendor} CPU (portable-v1 agrees between AMD CPUs only)"
     if vendor not in ("GenuineIntel", "AuthenticAMD"):
@@ -277,14 +293,29 @@ def outside_guarantee(info: dict, numerics: str = "portable-v2") -> str:
     return ""
 
 
-def library_versions() -> str:
+def library_fields() -> dict:
     """torch, the MKL inside it, numpy and the C library: their kernels are part of what a log holds."""
     import numpy
     import torch
 
     mkl = re.search(r"Math Kernel Library Version ([\d.]+)", torch.__config__.show())
     libc = " ".join(platform.libc_ver()).strip() or "unknown libc"
-    return f"torch {torch.__version__}, MKL {mkl[1] if mkl else 'none'}, numpy {numpy.__version__}, {libc}"
+    return {
+        "torch": str(torch.__version__),
+        "mkl": mkl[1] if mkl else "none",
+        "numpy": numpy.__version__,
+        "libc": libc,
+    }
+
+
+def library_label(libraries: dict) -> str:
+    """ "torch 2.13.0+cpu, MKL 2024.2, numpy 2.4.6, glibc 2.36" of `library_fields`."""
+    return (
+        ", ".join(
+            f"{name} {libraries[k]}" for k, name in (("torch", "torch"), ("mkl", "MKL"), ("numpy", "numpy"))
+        )
+        + f", {libraries['libc']}"
+    )
 
 
 def openblas_core() -> str:
@@ -311,13 +342,13 @@ def numerics_note(numerics: str) -> str:
         variables = " ".join(f"{k}={v.replace(' ', ',')}" for k, v in held.items())
         products = "; products of one row or output by torch's kernels, others under 16 padded to 16"
         note = f"{numerics} ({variables}{products if numerics == 'portable-v2' else ''})"
-        if outside := outside_guarantee(cpu_info(), numerics):
+        if outside := outside_guarantee(cpu_fields(), numerics):
             note += f"; outside its guarantee on {outside}"
     elif numerics == "mixed":
         note = "mixed (some of the portable variables set, not all: no guarantee)"
     else:
         note = "native (each library's own kernels for this CPU)"
-    return f"{note}; {library_versions()}; numpy's OpenBLAS core {openblas_core()}"
+    return f"{note}; {library_label(library_fields())}; numpy's OpenBLAS core {openblas_core()}"
 
 
 def load_numerics(loaded: str, numerics: str, command_line: bool) -> None:
@@ -336,21 +367,17 @@ def load_numerics(loaded: str, numerics: str, command_line: bool) -> None:
 
 def machine_facts(script: str) -> dict:
     """What a run's numbers depend on besides its config and thread count: the CPU, the libraries, the script."""
-    import torch
-
-    return dict(
-        cpu=cpu_facts(),
-        libraries=library_versions(),
-        torch=str(torch.__version__),
-        script_sha256=sha256_of(script),
-    )
+    return {"cpu": cpu_fields(), "libraries": library_fields(), "script_sha256": sha256_of(script)}
 
 
 def changed_facts(was: dict, now: dict) -> str:
     """The facts of `now` that differ from `was` (a checkpoint's), as "key 'was' -> 'now'"; "" if none.
     A fact the checkpoint does not hold is 'not recorded'."""
+    said = lambda k, v: cpu_label(v) if k == "cpu" else library_label(v) if k == "libraries" else v
     return ", ".join(
-        f"{k} {was.get(k, 'not recorded')!r} -> {v!r}" for k, v in now.items() if was.get(k) != v
+        f"{k} {said(k, was[k]) if k in was else 'not recorded'!r} -> {said(k, v)!r}"
+        for k, v in now.items()
+        if was.get(k) != v
     )
 
 
@@ -473,13 +500,42 @@ def release_locks() -> None:
         os.close(_held_locks.pop())
 
 
+CPU_PROSE = re.compile(
+    r"(.*?)(?: \((\S+) family (\d+) model (\d+) stepping (\d+), ([^)]*)\))?(?:; torch CPU capability (\w+))?(?:;.*)?"
+)
+LIBRARIES_PROSE = re.compile(r"torch (\S+), MKL (\S+), numpy (\S+), (.*)")
+
+
+def machine_of_prose(facts: dict) -> dict:
+    """A record or checkpoint stretch made before the CPU and libraries were fields (td3_ant-run-v1: the
+    log's lines), as fields; the torch version is among the libraries. Fields pass as they are."""
+    facts = dict(facts)
+    if isinstance(cpu := facts.get("cpu"), str):
+        name, vendor, family, model, stepping, flags, capability = CPU_PROSE.fullmatch(cpu).groups()
+        ids = dict(family=family, model=model, stepping=stepping)
+        facts["cpu"] = {"vendor": vendor or "unknown", "model_name": name} | {
+            k: int(v) if v else None for k, v in ids.items()
+        }
+        facts["cpu"] |= {
+            "flags": flags.split() if flags and not flags.startswith("none of") else [],
+            "torch_capability": capability,
+        }
+    if isinstance(libraries := facts.get("libraries"), str) and (
+        found := LIBRARIES_PROSE.fullmatch(libraries)
+    ):
+        facts["libraries"] = dict(zip(("torch", "mkl", "numpy", "libc"), found.groups()))
+    facts.pop("torch", None)
+    return facts
+
+
 def read_record(results_prefix: str) -> dict | None:
     """The run record <results_prefix>.json that td3_ant.py writes; for a run made before records, the
     same fields from its CSVs and its log's config line (`legacy`: True; the config's values that are not
     whole numbers stay strings); None if neither is there."""
     try:
         with open(results_prefix + ".json") as f:
-            return json.load(f)
+            record = machine_of_prose(json.load(f))
+        return record | {"machines": [machine_of_prose(m) for m in record.get("machines", [])]}
     except FileNotFoundError:
         pass
     except (OSError, ValueError):  # half a file cannot be (atomic writes); an unreadable one is no record

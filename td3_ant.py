@@ -509,7 +509,7 @@ class TrainStats:
 
 
 # ---------------------------------------------------------------------------- a run's folder and checkpoint
-CHECKPOINT_FORMAT, RECORD_FORMAT = "td3_ant-checkpoint-v3", "td3_ant-run-v1"
+CHECKPOINT_FORMAT, RECORD_FORMAT = "td3_ant-checkpoint-v3", "td3_ant-run-v2"  # v2: the CPU as fields
 NETS = ("actor", "critic", "actor_target", "critic_target")  # each a FlatParams of the agent
 RUN_STATE = {"t": "t", "episode_num": "episode_num", "chunks": "chunks", "held": "held_lines"}  # key: Run's
 
@@ -602,7 +602,9 @@ def restore(run: Run, saved: dict) -> None:
         run.train_rows = [TrainRow(*row) for row in saved["train_rows"]]
         run.pending = {step: Pending(x, wall, Means(*m)) for step, (x, wall, m) in saved["pending"].items()}
         run.tb_events = saved.get("tb_events", [])  # events not yet written (a checkpoint without: none)
-        run.machines = saved.get("machines", [{"from_step": 0}])  # a checkpoint without: not recorded
+        run.machines = [
+            plumbing.machine_of_prose(m) for m in saved.get("machines", [{"from_step": 0}])
+        ]  # none: not recorded
         run.env_reused = saved.get("env_reused", False)  # a checkpoint without: made at an env's rebuild
         run.mid_episode = bool(saved.get("replay"))  # stopped mid-episode by a td3_ant.py that replayed
         run.stats.sums.copy_(saved["stats"][0])
@@ -647,7 +649,7 @@ class Run:
         self.held_lines: list[tuple] = []  # (step, line) of log lines held behind a pending evaluation
         self.saved_count, self.chunks = 0, []  # buffer rows already in chunk files, and those files
         self.saved_step = None  # of the last checkpoint
-        self.facts = plumbing.machine_facts(__file__)  # cpu, torch, script_sha256
+        self.facts = plumbing.machine_facts(__file__)  # cpu, libraries, script_sha256
         self.machines = [dict(from_step=0) | self.facts]  # what ran each stretch of steps; a resume adds one
         self.elapsed_before, self._t0 = 0.0, time.perf_counter()
         self.log = self.evaluator = self.stop_signal = self.resumed = self.tensorboard = None
@@ -807,7 +809,7 @@ def run_training(run: Run) -> int:
         else:
             script, name = run.facts["script_sha256"], run.paths.name
             run.say(f"# td3_ant.py sha256:{script} {name}: torch {torch.__version__}")
-            run.say(f"# cpu: {run.facts['cpu']}")
+            run.say(f"# cpu: {plumbing.cpu_line(run.facts['cpu'])}")
             run.say(
                 f"# numerics: {plumbing.numerics_note(NUMERICS_LOADED)}"
             )  # as loaded: main makes it cfg's

@@ -30,9 +30,10 @@ import time
 from plumbing import (
     STOPS,
     UsageError,
-    cpu_info,
-    cpu_model,
-    library_versions,
+    cpu_fields,
+    cpu_label,
+    library_fields,
+    library_label,
     number,
     numerics_env,
     numerics_of_config,
@@ -117,30 +118,32 @@ def first_difference(made: list, again: list) -> str | None:
 
 
 def cpus_of(record: dict) -> str:
-    """The CPU models that made the run (each with its first step if several); old records: as they say."""
+    """The CPUs that made the run (`read_record`'s fields), each with its first step if several."""
     stretches = record.get("machines") or [{"from_step": 0, "cpu": record.get("cpu")}]
-    models = [(m.get("from_step", 0), (m.get("cpu") or "unknown").split("; ")[0]) for m in stretches]
+    models = [(m.get("from_step", 0), cpu_label(m["cpu"]) if m.get("cpu") else "unknown") for m in stretches]
     models = [m for k, m in enumerate(models) if k == 0 or m[1] != models[k - 1][1]]
-    named = [m if "family" in m else f"{m} (model unknown)" for _, m in models]
-    return (
-        named[0] if len(named) == 1 else ", ".join(f"{m} from step {s}" for (s, _), m in zip(models, named))
+    return models[0][1] if len(models) == 1 else ", ".join(f"{m} from step {s}" for s, m in models)
+
+
+def why_no_match(record: dict, here_cpu: dict, here_libraries: dict, here_label: str = "") -> str:
+    """Why a rerun on `here_cpu` (fields; `here_label` if it is not this machine's) with `here_libraries`
+    need not match the run ("" if it should)."""
+    numerics, made_on, here = (
+        numerics_of_config(record["config"]),
+        cpus_of(record),
+        here_label or cpu_label(here_cpu),
     )
-
-
-def why_no_match(record: dict, here_cpu: str, here_libraries: str, here_info: dict | None = None) -> str:
-    """Why a rerun here (on `here_info`, default this CPU's) need not match the run ("" if it should)."""
-    numerics, made_on = numerics_of_config(record["config"]), cpus_of(record)
-    if numerics == "native" and made_on != here_cpu:
-        return f"it was made with native numerics on {made_on}, and this CPU is {here_cpu}"
-    if record.get("libraries", here_libraries) != here_libraries:
-        return f"it was made with {record['libraries']}, here {here_libraries}"
-    if numerics != "native" and (outside := outside_guarantee(here_info or cpu_info(), numerics)):
+    if numerics == "native" and made_on != here:
+        return f"it was made with native numerics on {made_on}, and this CPU is {here}"
+    if (made_with := record.get("libraries", here_libraries)) != here_libraries:
+        return f"it was made with {library_label(made_with)}, here {library_label(here_libraries)}"
+    if numerics != "native" and (outside := outside_guarantee(here_cpu, numerics)):
         return f"it was made with {numerics} numerics, and this is {outside}"
     return ""
 
 
 def emulated_cpu(model: str) -> tuple[str, dict]:
-    """(label, cpu_info-like facts) of qemu-user's CPU `model`, e.g. "Intel Core Processor (Haswell)
+    """(label, facts as `cpu_fields`' that portable numerics need) of qemu-user's CPU `model`, e.g. "Intel Core Processor (Haswell)
     (emulated: qemu-user 7.2.22, -cpu Haswell)"; a UsageError where qemu-x86_64 or the model is missing."""
     if not shutil.which("qemu-x86_64"):
         raise UsageError("--emulate needs qemu-x86_64 (Debian: apt-get install -y qemu-user)")
@@ -158,7 +161,7 @@ def emulated_cpu(model: str) -> tuple[str, dict]:
     version = re.search(r"version ([\d.]+)", run("--version"))
     vendor = {"Intel": "GenuineIntel", "AMD": "AuthenticAMD"}.get(name.split()[0], "unknown")
     label = f"{name} (emulated: qemu-user {version[1] if version else '?'}, -cpu {model})"
-    return label, {"vendor_id": vendor, "flags": "avx2 fma"}  # a model without them stops the rerun
+    return label, {"vendor": vendor, "flags": ["avx2", "fma"], "machine": "x86_64"}  # without them it stops
 
 
 def verify_run(folder: str, until: int, script: str, append_to: str = "", emulate: str = "") -> int:
@@ -173,7 +176,8 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "", emulat
         what = f"the unfinished run's last evaluation, step {limit}"
     if not 0 < until <= limit:
         raise UsageError(f"--until must be 1 to {what}, got {until}")
-    here, info, libraries, t0 = cpu_model(cpu_info()), cpu_info(), library_versions(), time.perf_counter()
+    info, libraries, t0 = cpu_fields(), library_fields(), time.perf_counter()
+    here = cpu_label(info)
     if emulate:  # the rerun runs on the emulated CPU: its child processes would leave qemu, so it has none
         here, info = emulated_cpu(emulate)
     config, name = record["config"], os.path.basename(prefix)
@@ -181,8 +185,8 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "", emulat
     print(
         f"verify: {name} of {folder}, made on {cpus_of(record)} ({numerics} numerics, --threads {config.get('threads', 1)})"
     )
-    print(f"verify: this CPU is {here}; {libraries}")
-    if why := why_no_match(record, here, libraries, info):
+    print(f"verify: this CPU is {here}; {library_label(libraries)}")
+    if why := why_no_match(record, info, libraries, here):
         print(f"verify: no match is expected here: {why}")
     if (made_by := record.get("script_sha256")) and made_by != sha256_of(script):
         print(f"verify: the run was made by td3_ant.py sha256:{made_by}, this is {sha256_of(script)}")

@@ -29,7 +29,7 @@ import torch  # noqa: E402
 
 import td3_ant  # noqa: E402
 from plain_td3 import NumpyBuffer, PlainTD3  # noqa: E402
-from plumbing import cpu_facts  # noqa: E402
+from plumbing import cpu_fields, cpu_line  # noqa: E402
 
 OBS, ACT, BATCH, FILLED = 28, 8, 100, 100_000  # AntBulletEnv-v0's sizes, Table 1's batch
 
@@ -161,7 +161,7 @@ def precision_line(updates: int, rounds: int, emulated_too: bool = False) -> str
     """--precision fp32 against bf16 on one thread: the update, its products, and the learning phase end to
     end without evaluations (one 1-episode evaluation in the timed interval, in the worker). Skipped, with
     why, where bf16 would not run on this CPU's own bfloat16 instructions (unless emulated_too)."""
-    if "bf16 emulated" in cpu_facts() and not emulated_too:
+    if "bf16 emulated" in cpu_line(cpu_fields()) and not emulated_too:
         return (
             "1 thread: fp32 against bf16 skipped: this CPU emulates bfloat16 (bf16 runs are several times "
             "slower; --emulated_bf16 times it anyway)"
@@ -188,7 +188,7 @@ def profile_updates(n=100):
     """Where one update's time goes, fp32 and bf16, 1 thread: the torch profiler's top operators."""
     from torch.profiler import profile
 
-    print(cpu_facts())
+    print(cpu_line(cpu_fields()))
     for precision in ("fp32", "bf16"):
         fn = project_update(precision)
         ms_per_call(fn, 30)
@@ -235,7 +235,7 @@ def bench():
         td3_ant.configure_torch(1)
         return profile_updates()
     print(
-        f"{cpu_facts()}; {LOADED} numerics; torch {torch.__version__}, {os.cpu_count()} CPUs; batch {BATCH}, 400-300, Ant sizes"
+        f"{cpu_line(cpu_fields())}; {LOADED} numerics; torch {torch.__version__}, {os.cpu_count()} CPUs; batch {BATCH}, 400-300, Ant sizes"
     )
     print(f"env only: AntBulletEnv-v0 {env_steps_per_s():.0f} steps/s (random actions)")
     for threads in map(int, args.threads.split(",")):

@@ -167,7 +167,7 @@ def main() -> int:
     chosen = {1, *(args.only or range(1, len(CONTENDERS) + 1))}
     contenders = {name: flags for k, (name, flags) in enumerate(CONTENDERS.items(), 1) if k in chosen}
     print(
-        f"{plumbing.cpu_model(plumbing.cpu_info())}; {args.reps} reps of {args.steps} learning steps, one thread"
+        f"{plumbing.cpu_label(plumbing.cpu_fields())}; {args.reps} reps of {args.steps} learning steps, one thread"
     )
     rates = {name: [] for name in contenders}
     try:

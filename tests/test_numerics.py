@@ -56,7 +56,7 @@ def test_a_command_started_without_the_variables_starts_again_with_them(tmp_path
     assert any(line.startswith(f"# numerics: portable-v2 ({held}; ") for line in lines)
     assert "torch CPU capability AVX2" in next(line for line in lines if line.startswith("# cpu: "))
     made = record(out, PENDULUM_NAME)
-    assert made["config"]["numerics"] == "portable-v2" and "MKL " in made["libraries"]
+    assert made["config"]["numerics"] == "portable-v2" and made["libraries"]["mkl"] != "none"
 
 
 def test_a_native_run_names_its_cpu_exactly_and_its_resume_keeps_its_numerics(tmp_path):
@@ -67,18 +67,24 @@ def test_a_native_run_names_its_cpu_exactly_and_its_resume_keeps_its_numerics(tm
     out = str(tmp_path / "run")
     first = [*PENDULUM, "--max_timesteps", "1000", "--out", out]
     assert run_cli(*first, "--numerics", "native").returncode == 0
-    info = plumbing.cpu_info()
+    info, made = plumbing.cpu_info(), record(out, PENDULUM_NAME)
+    cpu = made["cpu"]  # fields, as /proc/cpuinfo has them
+    assert made["config"]["numerics"] == "native" and (cpu["vendor"], cpu["model_name"]) == (
+        info["vendor_id"],
+        info["model name"],
+    )
+    assert [cpu[k] for k in ("family", "model", "stepping")] == [
+        int(info[k]) for k in ("cpu family", "model", "stepping")
+    ]
+    assert cpu["flags"] == [f for f in plumbing.NUMBER_FLAGS if f in info["flags"].split()]
     exact = (
         f"{info['vendor_id']} family {info['cpu family']} model {info['model']} stepping {info['stepping']}"
     )
-    made = record(out, PENDULUM_NAME)
-    assert made["config"]["numerics"] == "native" and made["cpu"].startswith(
-        f"{info['model name']} ({exact}, "
+    assert (
+        f"# cpu: {info['model name']} ({exact}, {' '.join(cpu['flags'])}); torch CPU capability "
+        in "\n".join(header(out))
     )
-    flags = made["cpu"].split(", ", 1)[1].split(")")[0].split()
-    assert flags == [f for f in plumbing.NUMBER_FLAGS if f in info["flags"].split()]
-    assert f"# cpu: {made['cpu']}" in header(out)
-    native = f"# numerics: native (each library's own kernels for this CPU); {made['libraries']}; numpy's OpenBLAS core "
+    native = f"# numerics: native (each library's own kernels for this CPU); {plumbing.library_label(made['libraries'])}; numpy's OpenBLAS core "
     assert any(line.startswith(native) for line in header(out))
     refused = run_cli(*first, "--max_timesteps", "1500", "--resume", "--numerics", "portable")
     assert refused.returncode == 2 and refused.stdout == ""
@@ -122,14 +128,16 @@ def test_a_checkpoint_recorded_as_portable_resumes_under_portable_v1(tmp_path):
 
 
 def test_outside_the_guarantee_is_named():
-    assert plumbing.outside_guarantee({"flags": "sse2 avx"}) == "a CPU without avx2 and fma"
-    intel, amd = ({"vendor_id": v, "flags": "avx2 fma"} for v in ("GenuineIntel", "AuthenticAMD"))
+    assert plumbing.outside_guarantee({"flags": ["sse2", "avx"]}) == "a CPU without avx2 and fma"
+    assert plumbing.outside_guarantee({"machine": "aarch64", "flags": []}) == "a aarch64 CPU"
+    intel, amd = ({"vendor": v, "flags": ["avx2", "fma"]} for v in ("GenuineIntel", "AuthenticAMD"))
     assert plumbing.outside_guarantee(intel) == plumbing.outside_guarantee(amd) == ""
     assert plumbing.outside_guarantee(amd, "portable-v1") == ""
     assert plumbing.outside_guarantee(intel, "portable-v1") == (
         "a GenuineIntel CPU (portable-v1 agrees between AMD CPUs only)"
     )
-    assert plumbing.outside_guarantee({"vendor_id": "HygonGenuine", "flags": "avx2 fma"}) == (
+    assert plumbing.outside_guarantee({"vendor": "HygonGenuine", "flags": ["avx2", "fma"]}) == (
         "a HygonGenuine CPU (portable-v2 is made for Intel and AMD CPUs)"
     )
-    assert plumbing.cpu_model({}).startswith("unknown (")
+    unknown = plumbing.cpu_fields({})  # no /proc/cpuinfo
+    assert plumbing.cpu_label(unknown) == "unknown (model unknown)" and unknown["flags"] == []

@@ -30,7 +30,7 @@ def test_the_tools_read_the_record_not_the_log(tmp_path, capsys):
     assert (run["target"], run["done"], run["final"]) == (400, True, made["last_evaluation"]["avg_reward"])
     info = plumbing.cpu_info()
     family = f"family {info['cpu family']} model {info['model']}"
-    capability = made["cpu"].split("torch CPU capability ")[1].split(";")[0]  # native here: its own
+    capability = made["cpu"]["torch_capability"]  # native here: its own
     assert plot_results.fmt_machines(run) == f"{info['model name']} {family} ({capability})"
     job = sweep.Job("bf16", 0, str(tmp_path), RUN)
     assert job.state() == "finished" and job.steps_done() == 400
@@ -70,20 +70,21 @@ def test_the_record_names_the_machine_of_each_stretch_and_a_resume_elsewhere_say
 
     assert td3_ant.main([*RUN, "--out", out]) == 0
     made = record(out, NAME)
-    here = {k: made[k] for k in ("cpu", "libraries", "torch", "script_sha256")}
-    assert made["machines"] == [{"from_step": 0, **here}] and made["cpu"] == plumbing.cpu_facts()
+    here = {k: made[k] for k in ("cpu", "libraries", "script_sha256")}
+    assert made["machines"] == [{"from_step": 0, **here}] and made["cpu"] == plumbing.cpu_fields()
+    label = plumbing.cpu_label(here["cpu"])
     machines, line = resume_to(600)  # the same machine: one stretch
     assert machines == [{"from_step": 0, **here}] and "since the checkpoint" not in line
     machines, line = resume_to(800, lambda saved: saved.pop("machines"))  # a checkpoint that does not say
     assert machines == [{"from_step": 0}, {"from_step": 600, **here}]
-    assert f"; cpu 'not recorded' -> {here['cpu']!r}, libraries 'not recorded' -> " in line
+    assert f"; cpu 'not recorded' -> {label!r}, libraries 'not recorded' -> " in line
     assert line.endswith(" since the checkpoint, so not necessarily bit-identical")
-    machines, line = resume_to(
+    machines, line = resume_to(  # a checkpoint of a td3_ant.py that said its CPU in prose, as its log
         1000, lambda saved: saved["machines"][-1].update(cpu="Another CPU; torch CPU capability X")
     )
     assert [m["from_step"] for m in machines] == [0, 600, 800] and machines[-1] == {"from_step": 800, **here}
     assert line.endswith(
-        f"; cpu 'Another CPU; torch CPU capability X' -> {here['cpu']!r} since the checkpoint, so not necessarily bit-identical"
+        f"; cpu 'Another CPU (model unknown)' -> {label!r} since the checkpoint, so not necessarily bit-identical"
     )
-    expected = f"not recorded from step 0, Another CPU (X) from step 600, {plot_results.cpu_label(here['cpu'])} from step 800"
+    expected = f"not recorded from step 0, Another CPU (X) from step 600, {plumbing.cpu_label(here['cpu'], short=True)} from step 800"
     assert plot_results.fmt_machines(plot_results.read_run(out)) == expected

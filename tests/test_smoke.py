@@ -7,6 +7,7 @@ import re
 import numpy as np
 import torch
 
+import plumbing
 import td3_ant
 from conftest import csv_rows, record, run_cli
 
@@ -41,7 +42,7 @@ def test_smoke_run_prints_the_papers_lines_and_writes_its_files(out):
     np.testing.assert_array_equal(npy, [float(x["avg_reward"]) for x in rows])
     run = record(out)  # what the tools read
     assert (run["format"], run["status"], run["steps"], run["evaluations"]) == (
-        "td3_ant-run-v1",
+        "td3_ant-run-v2",
         "finished",
         2000,
         3,
@@ -53,7 +54,8 @@ def test_smoke_run_prints_the_papers_lines_and_writes_its_files(out):
         td3_ant.Config(max_timesteps=2000, start_timesteps=1000, eval_freq=1000, eval_episodes=1, out=out)
     )
     assert run["config"] == {k: list(v) if k == "hidden" else v for k, v in cfg.items() if k != "resume"}
-    assert run["torch"] == torch.__version__ and run["cpu"] in r.stdout and run["checkpoint"] == 2000
+    assert run["libraries"]["torch"] == torch.__version__ and run["checkpoint"] == 2000
+    assert f"# cpu: {plumbing.cpu_line(run['cpu'])}" in r.stdout
     with open(os.path.join(out, "results", "TD3_AntBulletEnv-v0_0.log")) as f:
         assert f.read().count("Average Reward over the Evaluation Step") == 3
     prefix = os.path.join(out, "models", "TD3_AntBulletEnv-v0_0")

@@ -95,13 +95,10 @@ def test_a_committed_portable_run_made_on_another_cpu_model_verifies_here():
     """results/verify/<cpu>/ holds short portable runs (Ant, Table 1's networks, 500 updates), one per CPU
     model that made one. Those made elsewhere are rerun here (this model's own where it is the only one),
     and must be identical to the last line."""
-    here = plumbing.cpu_model(plumbing.cpu_info())
+    here = plumbing.cpu_label(plumbing.cpu_fields())
     folders = sorted(glob.glob(os.path.join(ROOT, "results", "verify", "*")))
     assert folders
-    made_on = {
-        f: json.load(open(glob.glob(os.path.join(f, "results", "*.json"))[0]))["cpu"].split("; ")[0]
-        for f in folders
-    }
+    made_on = {f: verify_tool.cpus_of(verify_tool.run_record(f)[1]) for f in folders}
     others = [f for f in folders if made_on[f] != here] or folders
     for folder in others:
         done = verify(folder, "--until", 1500)
@@ -162,30 +159,41 @@ def test_the_rerun_takes_every_setting_of_the_record_and_old_records_read_as_nat
 
 
 def test_what_makes_a_match_unexpected():
-    here = "AMD EPYC (AuthenticAMD family 26 model 2 stepping 1, avx2 fma)"
-    libs = "torch 2.13.0+cpu, MKL 2024.2, numpy 2.4.6, glibc 2.36"
-    made = {"config": {"numerics": "native"}, "machines": [{"from_step": 0, "cpu": here + "; torch CPU capability AVX2"}], "libraries": libs}  # fmt: skip
-    assert verify_tool.cpus_of(made) == here and verify_tool.why_no_match(made, here, libs) == ""
-    other = dict(made, machines=[{"from_step": 0, "cpu": "AMD EPYC; torch CPU capability AVX2"}])
+    here = {"vendor": "AuthenticAMD", "model_name": "AMD EPYC", "family": 26, "model": 2, "stepping": 1,
+            "flags": ["avx2", "fma"], "machine": "x86_64", "torch_capability": "AVX2"}  # fmt: skip
+    label = "AMD EPYC (AuthenticAMD family 26 model 2 stepping 1, avx2 fma)"
+    libs = {"torch": "2.13.0+cpu", "mkl": "2024.2", "numpy": "2.4.6", "libc": "glibc 2.36"}
+    made = {"config": {"numerics": "native"}, "machines": [{"from_step": 0, "cpu": here}], "libraries": libs}
+    assert verify_tool.cpus_of(made) == label and verify_tool.why_no_match(made, here, libs) == ""
+    vm = plumbing.machine_of_prose({"cpu": "AMD EPYC; torch CPU capability AVX2"})  # a record's prose
+    other = dict(made, machines=[{"from_step": 0, **vm}])
     assert verify_tool.cpus_of(other) == "AMD EPYC (model unknown)"
     assert verify_tool.why_no_match(other, here, libs).startswith(
         "it was made with native numerics on AMD EPYC (model unknown)"
     )
-    amd, intel = ({"vendor_id": v, "flags": "avx2 fma"} for v in ("AuthenticAMD", "GenuineIntel"))
+    amd, intel = ({"vendor": v, "flags": ["avx2", "fma"]} for v in ("AuthenticAMD", "GenuineIntel"))
     for numerics in ("portable-v2", "portable-v1", "portable"):  # any AVX2 CPU of the vendors it holds on
-        assert verify_tool.why_no_match(dict(other, config={"numerics": numerics}), here, libs, amd) == ""
-    assert verify_tool.why_no_match(dict(other, config={"numerics": "portable-v2"}), here, libs, intel) == ""
-    assert verify_tool.why_no_match(dict(other, config={"numerics": "portable"}), here, libs, intel) == (
+        assert verify_tool.why_no_match(dict(other, config={"numerics": numerics}), amd, libs, "AMD") == ""
+    assert (
+        verify_tool.why_no_match(dict(other, config={"numerics": "portable-v2"}), intel, libs, "Intel") == ""
+    )
+    assert verify_tool.why_no_match(dict(other, config={"numerics": "portable"}), intel, libs, "Intel") == (
         "it was made with portable-v1 numerics, and this is a GenuineIntel CPU (portable-v1 agrees between "
         "AMD CPUs only)"
     )
-    assert verify_tool.why_no_match(dict(made, libraries="torch 2.12.0+cpu"), here, libs).startswith(
-        "it was made with torch 2.12.0+cpu"
-    )
-    resumed = dict(made, machines=[*made["machines"], {"from_step": 600, "cpu": "Intel Xeon (GenuineIntel family 6 model 143 stepping 8, avx2 fma)"}])  # fmt: skip
-    assert (
-        verify_tool.cpus_of(resumed)
-        == f"{here} from step 0, Intel Xeon (GenuineIntel family 6 model 143 stepping 8, avx2 fma) from step 600"
+    assert verify_tool.why_no_match(
+        dict(made, libraries=libs | {"torch": "2.12.0+cpu"}), here, libs
+    ).startswith("it was made with torch 2.12.0+cpu, MKL 2024.2")
+    xeon = here | {
+        "vendor": "GenuineIntel",
+        "model_name": "Intel Xeon",
+        "family": 6,
+        "model": 143,
+        "stepping": 8,
+    }
+    resumed = dict(made, machines=[*made["machines"], {"from_step": 600, "cpu": xeon}])
+    assert verify_tool.cpus_of(resumed) == (
+        f"{label} from step 0, Intel Xeon (GenuineIntel family 6 model 143 stepping 8, avx2 fma) from step 600"
     )
 
 
@@ -193,8 +201,8 @@ def test_emulate_names_the_emulated_cpu_or_refuses_in_one_line(monkeypatch):
     if shutil.which("qemu-x86_64"):
         label, info = verify_tool.emulated_cpu("Haswell")
         assert label.startswith("Intel Core Processor (Haswell) (emulated: qemu-user ")
-        assert label.endswith(", -cpu Haswell)") and info["vendor_id"] == "GenuineIntel"
-        assert verify_tool.emulated_cpu("EPYC-Rome")[1]["vendor_id"] == "AuthenticAMD"
+        assert label.endswith(", -cpu Haswell)") and info["vendor"] == "GenuineIntel"
+        assert verify_tool.emulated_cpu("EPYC-Rome")[1]["vendor"] == "AuthenticAMD"
         with pytest.raises(plumbing.UsageError, match="--emulate Nehalem9: qemu-x86_64 has no such CPU"):
             verify_tool.emulated_cpu("Nehalem9")
     monkeypatch.setattr(shutil, "which", lambda name: None)
