@@ -26,7 +26,7 @@ import sys
 
 import numpy as np
 
-from plumbing import cpu_label, hms, machine_of_prose, read_record
+from plumbing import cpu_label, hms, machine_of_prose, read_csvs, read_record
 from sweep import VARIANTS
 
 PAPER = {"max": 2364.48, "max_step": 450323, "final": 2271.71, "after_random": 139.58}
@@ -76,10 +76,8 @@ def read_run(folder: str) -> dict | None:
     if (path := run_csv(folder)) is None:
         return None
     csvs = [path]
-    with open(csvs[0]) as f:
-        rows = [
-            (int(r["timesteps"]), float(r["avg_reward"]), float(r["wall_seconds"])) for r in csv.DictReader(f)
-        ]
+    evaluations, train = read_csvs(path[:-4])
+    rows = [(r["timesteps"], r["avg_reward"], r["wall_seconds"]) for r in evaluations]
     if not rows:
         return None
     record = read_record(csvs[0][:-4]) or {}
@@ -110,20 +108,16 @@ def read_run(folder: str) -> dict | None:
         "wall": walls[-1],
         "done": int(steps[-1]) >= target,
         "machines": record.get("machines", []),  # (from_step, cpu, ...) of each stretch; none: not recorded
-        "train": read_train(csvs[0][:-4] + "_train.csv"),
+        "train": train_stats(train),
     }
 
 
-def read_train(path: str) -> dict:
-    """A run's training statistics per evaluation interval with updates (its train CSV; none: empty)."""
-    rows = []
-    if os.path.exists(path):
-        with open(path) as f:
-            rows = [r for r in csv.DictReader(f) if r["critic_loss"]]
+def train_stats(rows: list[dict]) -> dict:
+    """A run's training statistics per evaluation interval with updates (its train CSV's rows)."""
+    rows = [r for r in rows if r["critic_loss"] is not None]
     return {
-        "steps": np.array([int(r["timesteps"]) for r in rows]),
-        "critic_loss": np.array([float(r["critic_loss"]) for r in rows]),
-        "q_mean": np.array([float(r["q_mean"]) for r in rows]),
+        "steps": np.array([r["timesteps"] for r in rows]),
+        **{k: np.array([r[k] for r in rows]) for k in ("critic_loss", "q_mean")},
     }
 
 
@@ -151,7 +145,7 @@ def run_table(runs: list[dict]) -> list[str]:
     return out
 
 
-def counted(runs: list[dict]) -> list[dict]:
+def finished_or_all(runs: list[dict]) -> list[dict]:
     """Group statistics use the finished runs; a group with none finished uses what there is."""
     return [r for r in runs if r["done"]] or runs
 
@@ -160,12 +154,12 @@ def group_line(title: str, runs: list[dict]) -> str:
     running = len(runs) - sum(r["done"] for r in runs)
     seeds = f"{len(runs) - running}" + (
         f" (+{running} unfinished, not counted)"
-        if running and len(counted(runs)) < len(runs)
+        if running and len(finished_or_all(runs)) < len(runs)
         else " (all unfinished)"
         if running
         else ""
     )
-    runs = counted(runs)
+    runs = finished_or_all(runs)
 
     so_far = " so far" if running and not any(r["done"] for r in runs) else ""
 
@@ -204,7 +198,7 @@ def summary_markdown(groups: dict[str, list[dict]]) -> str:
         lines.append(group_line(GROUP_TITLES.get(g, g), groups[g]))
     lines += ["", "Per run:", ""]
     lines += run_table([r for g in order for r in groups[g]])
-    td3 = counted(groups.get("td3", []))
+    td3 = finished_or_all(groups.get("td3", []))
     if len(td3) > 1:
         mean, std, step = mean_curve_max(td3)
         lines += [
@@ -255,7 +249,7 @@ def ant_readme_markdown(groups: dict[str, list[dict]]) -> str:
     """README.md's paper table: the paper's maximum and final beside td3_ant.py's seeds (finished ones; while
     none is, those under way, marked so far)."""
     td3 = groups.get("td3", [])
-    runs, under_way = counted(td3), sum(not r["done"] for r in td3)
+    runs, under_way = finished_or_all(td3), sum(not r["done"] for r in td3)
     steps = min((r["final_step"] for r in runs), default=0)
     so_far = "" if any(r["done"] for r in runs) else f" so far (at {steps:,}+ steps)"
     seeds = f"{len(runs)} seed{'s' * (len(runs) != 1)}" + (
@@ -343,7 +337,7 @@ def save(plt, fig, path: str) -> None:
 def plot_td3(groups: dict[str, list[dict]], path: str) -> None:
     """The paper's experiment over seeds, seed 0 (the paper's seed) on its own."""
     plt, fig, ax = new_figure(figsize=(8, 4.8))
-    runs = counted(groups.get("td3", []))
+    runs = finished_or_all(groups.get("td3", []))
     if runs:
         draw_group(ax, runs, "C0", short_title("td3"))
         zero = [r for r in runs if r["seed"] == 0]
@@ -365,14 +359,14 @@ def plot_ablations(groups: dict[str, list[dict]], path: str) -> None:
     plt, fig, axes = new_figure(
         nrows=rows, ncols=cols, figsize=(4.4 * cols, 3.4 * rows), sharex=True, sharey=True, squeeze=False
     )
-    td3 = counted(groups.get("td3", []))
+    td3 = finished_or_all(groups.get("td3", []))
     for i, ax in enumerate(axes.flat):
         if i >= len(names):
             ax.axis("off")
             continue
         if td3:
             draw_group(ax, td3, "C0", "TD3")
-        draw_group(ax, counted(groups[names[i]]), "C3", short_title(names[i]))
+        draw_group(ax, finished_or_all(groups[names[i]]), "C3", short_title(names[i]))
         finish_axes(ax, 7)
         ax.set_title(short_title(names[i]), fontsize=10)
         if i % cols == 0:
@@ -661,7 +655,7 @@ def draw_env(ax, env: str, runs: list[dict]) -> None:
     faint = {"color": "C0", "linewidth": 0.6, "alpha": 0.3}
     for i, r in enumerate(runs):  # one legend entry for them all ("_" is left out of it)
         ax.plot(r["steps"], r["rewards"], **faint, label="each seed" if i == 0 else "_")
-    draw_group(ax, counted(runs), "C0", "TD3")
+    draw_group(ax, finished_or_all(runs), "C0", "TD3")
     top = max(BUDGETS)
     ref = REFERENCES.get(env, {}).get("fujimoto", {}).get(top)
     if ref:
@@ -767,17 +761,13 @@ def plot_run(folder: str) -> int:
     if not csvs:
         sys.stderr.write(f"plot_results.py: error: no run CSV under {folder}/results\n")
         return 2
-    with open(csvs[0]) as f:
-        evals = [(int(r["timesteps"]), float(r["avg_reward"])) for r in csv.DictReader(f)]
-    train = []
-    if os.path.exists(csvs[0][:-4] + "_train.csv"):
-        with open(csvs[0][:-4] + "_train.csv") as f:
-            train = [r for r in csv.DictReader(f) if r["critic_loss"]]
+    evaluations, rows = read_csvs(csvs[0][:-4])
+    evals, train = [(r["timesteps"], r["avg_reward"]) for r in evaluations], train_stats(rows)
     plt, fig, axes = new_figure(nrows=3, figsize=(8, 7.5), sharex=True)
     for ax, (label, xs, ys) in zip(axes, (
         ("average evaluation reward", *zip(*evals)),
-        ("critic loss (mean per interval)", [int(r["timesteps"]) for r in train], [float(r["critic_loss"]) for r in train]),
-        ("mean Q1(s, a)", [int(r["timesteps"]) for r in train], [float(r["q_mean"]) for r in train]),
+        ("critic loss (mean per interval)", train["steps"], train["critic_loss"]),
+        ("mean Q1(s, a)", train["steps"], train["q_mean"]),
     )):  # fmt: skip
         ax.plot(xs, ys, color="C0", linewidth=1.2)
         ax.set_ylabel(label, fontsize=9)

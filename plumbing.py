@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import csv
 import ctypes
 import dataclasses
 import errno
@@ -31,7 +30,7 @@ class UsageError(ValueError):
     type td3_ant.py, verify.py, sweep.py, watch.py and plot_results.py raise for it."""
 
 
-def one_line(e: BaseException) -> str:
+def error_line(e: BaseException) -> str:
     """An exception as one line: its type and the first line of its message."""
     text = str(e).strip().splitlines()
     return f"{type(e).__name__}: {text[0][:200]}" if text else type(e).__name__
@@ -43,11 +42,15 @@ def hms(seconds: float) -> str:
     return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
 
 
+def eta(remaining: float, rate: float | None) -> str:
+    """ "ETA h:mm:ss" for `remaining` at `rate` per second, "ETA ?" without a rate: td3_ant.py's and sweep.py's."""
+    return f"ETA {hms(remaining / rate)}" if rate else "ETA ?"
+
+
 def progress_line(step: int, total: int, wall: float, rate: float | None, means: tuple) -> str:
     """td3_ant.py's line after each evaluation: steps, wall time, speed, ETA and the means given."""
-    eta = hms((total - step) / rate) if rate else "?"
     line = f"Progress: {step}/{total} steps ({100 * step / total:.1f}%) | elapsed {hms(wall)}"
-    line += f" | {rate or 0:.0f} steps/s | ETA {eta}"
+    line += f" | {rate or 0:.0f} steps/s | {eta(total - step, rate)}"
     names = ("critic loss", "actor loss", "Q")
     return line + "".join(f" | {k} {v:.2f}" for k, v in zip(names, means) if v is not None)
 
@@ -59,21 +62,34 @@ def signal_name(number: int) -> str:
         return f"signal {number}"
 
 
-def one_line_usage(parser: argparse.ArgumentParser, prog: str) -> argparse.ArgumentParser:
+def usage_in_one_line(parser: argparse.ArgumentParser, prog: str) -> argparse.ArgumentParser:
     """argparse's usage errors as one line on stderr and exit 2, without the usage text."""
     parser.error = lambda message: (sys.stderr.write(f"{prog}: error: {message}\n"), sys.exit(2))
     return parser
 
 
-def dataclass_parser(cls, description: str, prog: str) -> argparse.ArgumentParser:
-    """A flag per field of the dataclass `cls`: its metadata's help, choices and metavar, its default shown;
-    bools as --x/--no-x, tuples as that many whole numbers, ints and floats read by `number`. A flag not given
+def config_flags(config: dict) -> list[str]:
+    """The command-line flags that give these Config values (`config_parser`'s): a resume's, a rerun's."""
+    flags = []
+    for key, value in config.items():
+        if isinstance(value, bool):
+            flags.append(f"--{key}" if value else f"--no-{key}")
+        else:
+            flags += [f"--{key}", *map(str, value if isinstance(value, list | tuple) else [value])]
+    return flags
+
+
+def config_parser(cls, description: str, prog: str, only: dict | None = None) -> argparse.ArgumentParser:
+    """A flag per field of the dataclass `cls` (td3_ant.Config), or per field named in `only` with the help
+    given there (None: the field's own): its help, choices and metavar, its default shown; bools as
+    --x/--no-x, tuples as that many whole numbers, ints and floats read by `parse_number`. A flag not given
     is absent from the parsed namespace, so the caller knows which were given."""
-    parser = one_line_usage(argparse.ArgumentParser(description=description, allow_abbrev=False), prog)
-    whole, real = (lambda t: number(t, True)), (lambda t: number(t, False))
-    for f in dataclasses.fields(cls):
+    parser = usage_in_one_line(argparse.ArgumentParser(description=description, allow_abbrev=False), prog)
+    whole, real = (lambda t: parse_number(t, True)), (lambda t: parse_number(t, False))
+    for f in (f for f in dataclasses.fields(cls) if only is None or f.name in only):
         shown = " ".join(map(str, f.default)) if isinstance(f.default, tuple) else f.default
         kw = {"help": f.metadata["help"] + ("" if f.default is None else f" (default: {shown})")}
+        kw["help"] = (only or {}).get(f.name) or kw["help"]
         if f.type == "bool":
             kw["action"] = argparse.BooleanOptionalAction
         elif isinstance(f.default, tuple):
@@ -85,7 +101,7 @@ def dataclass_parser(cls, description: str, prog: str) -> argparse.ArgumentParse
 
 
 @contextlib.contextmanager
-def fds_to(target: int, fds: tuple[int, ...]):
+def fds_redirected(target: int, fds: tuple[int, ...]):
     """Meanwhile, what this process (its C libraries included) writes on `fds` goes to the fd `target`."""
     sys.stdout.flush()
     sys.stderr.flush()
@@ -105,8 +121,17 @@ def fds_to(target: int, fds: tuple[int, ...]):
 @contextlib.contextmanager
 def c_output_silenced(fd: int):
     """pybullet's C code prints to fd 1 and 2 (on each connect, on import): keep it out of log and errors."""
-    with open(os.devnull, "w") as devnull, fds_to(devnull.fileno(), (fd,)):
+    with open(os.devnull, "w") as devnull, fds_redirected(devnull.fileno(), (fd,)):
         yield
+
+
+def killed_with_parent():
+    """A function after which the calling process gets SIGKILL when its parent dies (Linux's prctl
+    PR_SET_PDEATHSIG; None elsewhere), looked up now: a forked child (Popen's preexec_fn) only calls it."""
+    if sys.platform != "linux":
+        return None
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+    return lambda: prctl(1, signal.SIGKILL)
 
 
 def usable_cpus() -> int:
@@ -351,7 +376,7 @@ def numerics_note(numerics: str) -> str:
     return f"{note}; {library_label(library_fields())}; numpy's OpenBLAS core {openblas_core()}"
 
 
-def load_numerics(loaded: str, numerics: str, command_line: bool) -> None:
+def restart_with_numerics(loaded: str, numerics: str, command_line: bool) -> None:
     """numpy and torch read the numerics' variables when they load (`loaded`: what they read here): a command
     whose process loaded others starts again with them set (its evaluation worker inherits them)."""
     if loaded == numerics_named(numerics):
@@ -381,7 +406,7 @@ def changed_facts(was: dict, now: dict) -> str:
     )
 
 
-def number(text: str, whole: bool):
+def parse_number(text: str, whole: bool):
     """argparse's type for a finite number; a whole one for counts, in the paper's notation too (5e5, 100)."""
     try:
         value = float(text)
@@ -428,7 +453,7 @@ def write_failure(e: OSError, resume: str) -> str:
     where = f"cannot write {e.filename}" if e.filename else "cannot write"
     if e.errno == errno.ENOSPC:
         return f"{where}: no space left on device; free space there, then continue with: {resume}"
-    return f"{where} ({e.strerror or one_line(e)}); the last checkpoint is kept: {resume}"
+    return f"{where} ({e.strerror or error_line(e)}); the last checkpoint is kept: {resume}"
 
 
 def load_file(path: str):
@@ -440,7 +465,7 @@ def load_file(path: str):
     except Exception as e:  # truncated, corrupted, not a torch file, or a pickle that would call code
         if isinstance(e, pickle.UnpicklingError) and "GLOBAL" in str(e):
             raise ValueError(f"{path} is not a weights-only file (loading it would run code)") from None
-        raise ValueError(f"cannot read {path} ({one_line(e)[:160]})") from None
+        raise ValueError(f"cannot read {path} ({error_line(e)[:160]})") from None
 
 
 def load_tensors(path: str, shapes: dict):
@@ -500,6 +525,38 @@ def release_locks() -> None:
         os.close(_held_locks.pop())
 
 
+EVALUATION_COLUMNS = {"timesteps": int, "avg_reward": float, "wall_seconds": float}  # a run's CSV
+TRAIN_COLUMNS = {
+    "timesteps": int,
+    "critic_loss": float,
+    "actor_loss": float,
+    "q_mean": float,
+    "steps_per_s": float,
+}
+
+
+def read_csvs(results_prefix: str) -> tuple[list[dict], list[dict]]:
+    """The one reader of a run's CSVs: its evaluations (<prefix>.csv) and its training rows per interval
+    (_train.csv; missing: none), each cell as its column's type, an empty one None (no update in it).
+    An OSError if the evaluations CSV is missing, a ValueError if it is not one td3_ant.py wrote."""
+    tables = []
+    for suffix, columns in ((".csv", EVALUATION_COLUMNS), ("_train.csv", TRAIN_COLUMNS)):
+        if suffix == "_train.csv" and not os.path.exists(results_prefix + suffix):
+            tables.append([])
+            continue
+        with open(results_prefix + suffix) as f:
+            header, *lines = f.read().splitlines()
+        if header.split(",") != list(columns):
+            raise ValueError(
+                f"{results_prefix}{suffix} has the columns {header!r}, not {','.join(columns)!r}"
+            )
+        kinds = list(columns.items())
+        tables.append(
+            [{k: kind(x) if x else None for (k, kind), x in zip(kinds, s.split(","))} for s in lines]
+        )
+    return tables[0], tables[1]
+
+
 CPU_PROSE = re.compile(
     r"(.*?)(?: \((\S+) family (\d+) model (\d+) stepping (\d+), ([^)]*)\))?(?:; torch CPU capability (\w+))?(?:;.*)?"
 )
@@ -541,16 +598,10 @@ def read_record(results_prefix: str) -> dict | None:
     except (OSError, ValueError):  # half a file cannot be (atomic writes); an unreadable one is no record
         return None
     try:
-        with open(results_prefix + ".csv") as f:
-            rows = list(csv.DictReader(f))
-        speed = None
-        with contextlib.suppress(OSError), open(results_prefix + "_train.csv") as f:
-            speed = ([None] + [row["steps_per_s"] for row in csv.DictReader(f)])[-1]
-        last = rows[-1] if rows else None
-        evaluated = last and {"timesteps": int(last["timesteps"]), "avg_reward": float(last["avg_reward"]),
-                              "wall_seconds": float(last["wall_seconds"])}  # fmt: skip
-    except (OSError, KeyError, ValueError, TypeError):  # no CSV yet, or not one td3_ant.py wrote
+        rows, train = read_csvs(results_prefix)
+    except (OSError, ValueError):  # no CSV yet, or not one td3_ant.py wrote
         return None
+    evaluated, speed = rows[-1] if rows else None, train[-1]["steps_per_s"] if train else None
     config = {}
     with contextlib.suppress(OSError), open(results_prefix + ".log") as f:
         line = next((x for x in f if x.startswith("# ") and " max_timesteps=" in x), "")
@@ -560,7 +611,7 @@ def read_record(results_prefix: str) -> dict | None:
         "format": "legacy", "legacy": True, "name": os.path.basename(results_prefix), "config": config,
         "status": "finished" if steps >= config.get("max_timesteps", math.inf) else "unknown",
         "steps": steps, "max_timesteps": config.get("max_timesteps"), "evaluations": len(rows),
-        "last_evaluation": evaluated, "steps_per_s": float(speed) if speed else None,
+        "last_evaluation": evaluated, "steps_per_s": speed,
     }  # fmt: skip
 
 
@@ -572,8 +623,8 @@ def _worker_main(inbox, outbox, parent: int, job, init) -> None:
     for sig in STOPS:  # Ctrl-C reaches the group: the parent saves, then stops us
         signal.signal(sig, signal.SIG_IGN)  # a stop held blocked since the spawn is dropped here
     signal.pthread_sigmask(signal.SIG_UNBLOCK, STOPS)
-    _ = sys.platform == "linux" and ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG: end with
-    # a SIGKILLed parent at once, mid-evaluation too; the loop's test covers a parent gone before this
+    _ = (die := killed_with_parent()) and die()  # a SIGKILLed parent ends us at once, mid-evaluation too;
+    # the loop's test covers a parent gone before this
     _ = init and init()  # td3_ant.py's: torch as the parent computes, so inline and worker agree
     while os.getppid() == parent and (args := inbox.get()) is not None:
         outbox.put(job(*args))

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import fcntl
 import functools
 import json
 import os
@@ -32,12 +31,16 @@ import uuid
 from plumbing import (
     UsageError,
     c_output_silenced,
-    fds_to,
+    error_line,
+    eta,
+    fds_redirected,
     hms,
-    one_line,
-    one_line_usage,
+    hold_lock,
+    killed_with_parent,
     read_record,
+    release_locks,
     signal_name,
+    usage_in_one_line,
 )
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -118,9 +121,8 @@ class Job:
         steps, rate = record.get("steps", 0), record.get("steps_per_s")
         last = record.get("last_evaluation")
         avg = f"{last['avg_reward']:.6f}" if last else "-"
-        speed = (
-            f"{rate:.0f} steps/s | ETA {hms((self.target - steps) / rate)}" if rate else "- steps/s | ETA ?"
-        )
+        speed = f"{rate:.0f} steps/s" if rate else "- steps/s"
+        speed += f" | {eta(self.target - steps, rate)}"
         return f"{self.name:>20}: {steps:>7}/{self.target} steps | last evaluation {avg} | {speed}"
 
 
@@ -146,6 +148,8 @@ def run_task(flags: list[str], lock: str, stop_file: str, script: str, sweep_id:
     cfg, _ = td3_ant.config_from_args(flags)
     resume = ["--resume"] if os.path.exists(td3_ant.RunPaths(cfg).state) else []
     with tempfile.TemporaryFile() as err:
+        # SIGKILL when this Ray worker dies (its node or driver lost): the run ends at once and frees its lock
+        # for the retry, which resumes from the last checkpoint, bit for bit
         proc = subprocess.Popen([sys.executable, script, *flags, *resume], stdout=subprocess.DEVNULL,
                                 stderr=err, preexec_fn=killed_with_parent())  # fmt: skip
         code, stopped = None, False
@@ -171,29 +175,12 @@ def run_task(flags: list[str], lock: str, stop_file: str, script: str, sweep_id:
 
 def wait_for_lock(lock: str, stop_file: str) -> bool:
     """Wait while a td3_ant.py of this run is alive (it holds the lock); False if the sweep is stopped."""
-    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        while not os.path.exists(stop_file):
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                return True  # closing the fd lets it go again: td3_ant.py takes it itself
-            except BlockingIOError:
-                time.sleep(1.0)
-        return False
-    finally:
-        os.close(fd)
-
-
-def killed_with_parent():
-    """For Popen's preexec_fn: a run gets SIGKILL when its Ray worker dies (its node or driver lost), by
-    Linux's prctl, looked up here so that the forked child only calls it. SIGKILL, not SIGTERM: the run ends
-    at once and frees its lock for the retry, which resumes from the last checkpoint, bit for bit."""
-    if sys.platform != "linux":
-        return None
-    import ctypes
-
-    prctl = ctypes.CDLL(None, use_errno=True).prctl
-    return lambda: prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    while not os.path.exists(stop_file):
+        if hold_lock(lock) is None:
+            release_locks()  # let it go again: td3_ant.py takes it itself
+            return True
+        time.sleep(1.0)
+    return False
 
 
 ATTEMPTS = ".sweep-attempts"  # in a run's folder: one JSON line per task attempt and per process death
@@ -279,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--script", default=SCRIPT, help="the td3_ant.py to run (default: the one beside sweep.py)"
     )
-    one_line_usage(parser, "sweep.py")
+    usage_in_one_line(parser, "sweep.py")
     args = parser.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
     try:
         unknown = [v for v in args.variants if v not in VARIANTS]
@@ -339,7 +326,7 @@ def sweep(jobs: list[Job], args, argv: list[str]) -> int:
 def ray_output_to(fd: int):
     """Ray writes on fds 1 and 2 (its C++ logs) and prints through sys.stdout (the raylet's task and node
     messages): meanwhile all of it goes to `fd`. Yields the real stdout, for the sweep's own lines."""
-    with os.fdopen(os.dup(1), "w", buffering=1) as mine, fds_to(fd, (1, 2)):
+    with os.fdopen(os.dup(1), "w", buffering=1) as mine, fds_redirected(fd, (1, 2)):
         yield mine
 
 
@@ -371,7 +358,7 @@ def start_ray(args) -> None:
                     f"--address {where}: the cluster refused this driver's authentication token; set "
                     "RAY_AUTH_TOKEN to the head's token, or RAY_AUTH_TOKEN_PATH to a copy of its ~/.ray/auth_token"
                 ) from None
-            raise UsageError(f"--address {where}: Ray did not start ({one_line(e)})") from None
+            raise UsageError(f"--address {where}: Ray did not start ({error_line(e)})") from None
         said.seek(0)
         os.makedirs(args.out, exist_ok=True)
         with open(os.path.join(args.out, RAY_LOG), "ab") as f:
@@ -387,7 +374,7 @@ def launch(todo: list[Job], args, argv: list[str]) -> int:
         try:
             return watch_grid(todo, args, argv, show)
         except Exception as e:  # Ray itself failed (its head lost, ...): every run's checkpoint stays
-            failure = one_line(e)
+            failure = error_line(e)
     raise GridFailed(
         f"Ray failed ({failure}); the same command continues the grid (Ray's log: {ray_log.name})"
     )
@@ -518,8 +505,8 @@ def grid_eta(todo: list[Job], start: float, before: int) -> str:
     done = sum(min(job.steps_done(), job.target) for job in todo)
     total = sum(job.target for job in todo)
     elapsed = time.monotonic() - start
-    eta = hms(elapsed * (total - done) / (done - before)) if done > before else "?"
-    return f"grid: {done}/{total} evaluated steps | elapsed {hms(elapsed)} | ETA {eta}"
+    rate = (done - before) / elapsed if done > before and elapsed > 0 else None
+    return f"grid: {done}/{total} evaluated steps | elapsed {hms(elapsed)} | {eta(total - done, rate)}"
 
 
 if __name__ == "__main__":

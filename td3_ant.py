@@ -34,7 +34,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
 
-from plumbing import UsageError, atomic_write, c_output_silenced, hms, load_file, one_line, signal_name  # noqa: E402
+from plumbing import UsageError, atomic_write, c_output_silenced, error_line, hms, load_file, signal_name  # noqa: E402
 
 warnings.filterwarnings("ignore", module="gymnasium")  # its env checker's noise drowns the log
 import gymnasium as gym  # noqa: E402
@@ -50,7 +50,8 @@ PRESETS = {  # --policy: what policy_noise, policy_freq and twin are when not gi
 }
 
 
-def _hp(default, doc, **kw):
+def flag(default, doc, **kw):
+    """A Config field and its command-line flag: `doc` is its --help (`plumbing.config_parser`)."""
     return dataclasses.field(default=default, metadata={"help": doc, **kw})
 
 
@@ -59,36 +60,36 @@ class Config:
     """Every knob of a run, valid as made: `Config()` is the paper's Table 1 TD3 (TD3's paper where Table 1
     is silent), `Config(policy="DDPG")` the DDPG-style preset; explicit values win over the preset."""
 
-    env: str = _hp("AntBulletEnv-v0", "gymnasium id of the environment (any Box action space)")
-    seed: int = _hp(0, "random seed of torch, numpy and the environments, 0 to 2**31 - 1")
-    start_timesteps: int = _hp(10_000, "steps of uniform random actions before learning starts")
-    eval_freq: int = _hp(5_000, "evaluate the deterministic policy every this many steps")
-    max_timesteps: int = _hp(500_000, "total environment steps of the run")
-    save_model: bool = _hp(True, "write the actor/critic weights under models/ at every evaluation")
-    expl_noise: float = _hp(0.1, "std of the Gaussian exploration noise, times max_action")
-    batch_size: int = _hp(100, "transitions per update")
-    discount: float = _hp(0.99, "discount factor gamma")
-    tau: float = _hp(0.005, "target network update rate (Polyak averaging)")
-    policy_noise: float = _hp(None, "std of the target policy smoothing noise, times max_action (TD3: 0.2)")
-    noise_clip: float = _hp(0.5, "clip of the target policy smoothing noise, times max_action")
-    policy_freq: int = _hp(None, "delayed policy updates: actor and targets every this many critic updates")
-    twin: bool = _hp(None, "twin critics, the target takes their minimum (TD3: on; --no-twin: one critic)")
-    buffer_size: int = _hp(1_000_000, "replay buffer capacity (the paper's STEP 1 says 20000, TD3 1e6)")
-    lr: float = _hp(1e-3, "Adam learning rate of actor and critics")
-    eval_episodes: int = _hp(10, "episodes per evaluation")
-    policy: str = _hp("TD3", "TD3, or DDPG (one critic, policy_noise 0, policy_freq 1)", choices=PRESETS)
-    hidden: tuple = _hp((400, 300), "hidden layer sizes of actor and critics", metavar=("H1", "H2"))
-    precision: str = _hp("fp32", "fp32, or bf16 for the middle layers' products", choices=["fp32", "bf16"])
-    numerics: str = _hp(None, "portable (portable-v2): the same log on Intel and AMD x86-64 CPUs with AVX2 and "
+    env: str = flag("AntBulletEnv-v0", "gymnasium id of the environment (any Box action space)")
+    seed: int = flag(0, "random seed of torch, numpy and the environments, 0 to 2**31 - 1")
+    start_timesteps: int = flag(10_000, "steps of uniform random actions before learning starts")
+    eval_freq: int = flag(5_000, "evaluate the deterministic policy every this many steps")
+    max_timesteps: int = flag(500_000, "total environment steps of the run")
+    save_model: bool = flag(True, "write the actor/critic weights under models/ at every evaluation")
+    expl_noise: float = flag(0.1, "std of the Gaussian exploration noise, times max_action")
+    batch_size: int = flag(100, "transitions per update")
+    discount: float = flag(0.99, "discount factor gamma")
+    tau: float = flag(0.005, "target network update rate (Polyak averaging)")
+    policy_noise: float = flag(None, "std of the target policy smoothing noise, times max_action (TD3: 0.2)")
+    noise_clip: float = flag(0.5, "clip of the target policy smoothing noise, times max_action")
+    policy_freq: int = flag(None, "delayed policy updates: actor and targets every this many critic updates")
+    twin: bool = flag(None, "twin critics, the target takes their minimum (TD3: on; --no-twin: one critic)")
+    buffer_size: int = flag(1_000_000, "replay buffer capacity (the paper's STEP 1 says 20000, TD3 1e6)")
+    lr: float = flag(1e-3, "Adam learning rate of actor and critics")
+    eval_episodes: int = flag(10, "episodes per evaluation")
+    policy: str = flag("TD3", "TD3, or DDPG (one critic, policy_noise 0, policy_freq 1)", choices=PRESETS)
+    hidden: tuple = flag((400, 300), "hidden layer sizes of actor and critics", metavar=("H1", "H2"))
+    precision: str = flag("fp32", "fp32, or bf16 for the middle layers' products", choices=["fp32", "bf16"])
+    numerics: str = flag(None, "portable (portable-v2): the same log on Intel and AMD x86-64 CPUs with AVX2 and "
                         "FMA; portable-v1 (runs recorded as portable): the same between AMD CPUs; native: each "
                         "CPU's own kernels (default: portable; native for bf16)", choices=NUMERICS)  # fmt: skip
     # runtime options: they change where and how fast a run goes, never what it computes
-    out: str = _hp(".", "folder of the run: results/, models/ and checkpoints/ go under it", runtime=True)
-    resume: bool = _hp(False, "continue the run under --out from its latest checkpoint", runtime=True)
-    threads: int = _hp(1, "torch CPU threads, 1 to the CPU count (a log repeats per count)", runtime=True)
-    async_eval: bool = _hp(True, "evaluate in a worker process while training goes on", runtime=True)
-    load_model: str = _hp("", "start from saved weights: a models/ file prefix, or 'default'", runtime=True)
-    tensorboard: bool = _hp(False, "also write TensorBoard events under <out>/tensorboard/", runtime=True)
+    out: str = flag(".", "folder of the run: results/, models/ and checkpoints/ go under it", runtime=True)
+    resume: bool = flag(False, "continue the run under --out from its latest checkpoint", runtime=True)
+    threads: int = flag(1, "torch CPU threads, 1 to the CPU count (a log repeats per count)", runtime=True)
+    async_eval: bool = flag(True, "evaluate in a worker process while training goes on", runtime=True)
+    load_model: str = flag("", "start from saved weights: a models/ file prefix, or 'default'", runtime=True)
+    tensorboard: bool = flag(False, "also write TensorBoard events under <out>/tensorboard/", runtime=True)
 
     def __post_init__(self):
         if self.policy not in PRESETS:
@@ -405,7 +406,7 @@ def load_models(agent: TD3, prefix: str) -> None:
             try:
                 getattr(agent, name + "_opt").load_state_dict(load_file(path))
             except (KeyError, RuntimeError) as e:
-                raise ValueError(f"{path} does not fit ({one_line(e)})") from None
+                raise ValueError(f"{path} does not fit ({error_line(e)})") from None
     agent.actor_target.flat.copy_(agent.actor.flat)
     agent.critic_target.flat.copy_(agent.critic.flat)
 
@@ -419,7 +420,7 @@ def make_env(env_id: str, render_mode: str | None = None) -> gym.Env:
     try:
         env = gym.make(env_id, **({"render_mode": render_mode} if render_mode else {}))
     except gym.error.Error as e:  # registered, but its package is missing (MuJoCo's Hopper-v5, Box2D's)
-        raise UsageError(f"--env {env_id}: {one_line(e)}") from None
+        raise UsageError(f"--env {env_id}: {error_line(e)}") from None
     if not isinstance(space := env.action_space, gym.spaces.Box):
         env.close()
         raise UsageError(f"--env {env_id}: needs a continuous (Box) action space, not {type(space).__name__}")
@@ -469,7 +470,7 @@ def evaluation_result(step: int, args: tuple, interrupt=None) -> tuple:
     try:
         return step, evaluate(*args, stop=interrupt), None
     except Exception as e:  # given to the parent, which stops the run cleanly with it
-        return step, None, (one_line(e), traceback.format_exc())
+        return step, None, (error_line(e), traceback.format_exc())
 
 
 # ---------------------------------------------------------------------------- what a run reports
@@ -585,8 +586,11 @@ def write_record(run: Run, status: str, reason: str = "") -> None:
 
 
 def resume_command(cfg: Config) -> str:
-    policy = "" if cfg.policy == "TD3" else f" --policy {cfg.policy}"
-    return f"python td3_ant.py --out {cfg.out} --env {cfg.env} --seed {cfg.seed}{policy} --resume"
+    """The command that continues the run: its folder and its name (--policy only where not TD3)."""
+    named = {
+        k: getattr(cfg, k) for k in ("out", "env", "seed", "policy") if k != "policy" or cfg.policy != "TD3"
+    }
+    return " ".join(["python td3_ant.py", *plumbing.config_flags(named), "--resume"])
 
 
 def restore(run: Run, saved: dict) -> None:
@@ -624,7 +628,7 @@ def restore(run: Run, saved: dict) -> None:
             offset=saved["log_offset"], steps=saved["config"]["max_timesteps"], threads=saved["threads"]
         )
     except Exception as e:
-        raise UsageError(f"--resume: {run.paths.state} is damaged or incomplete ({one_line(e)})") from None
+        raise UsageError(f"--resume: {run.paths.state} is damaged or incomplete ({error_line(e)})") from None
 
 
 # ---------------------------------------------------------------------------- the run
@@ -672,7 +676,7 @@ class Run:
         if not rebuild_env or self.env_reused:
             self.obs, _ = self.env.reset(seed=seed)
         if self.mid_episode:
-            self.say(
+            self.log_line(
                 f"# step {self.t}: stopped mid-episode by an older td3_ant.py; a new episode starts: not bit-identical"
             )
         self.env_reused = self.mid_episode = False
@@ -700,7 +704,7 @@ class Run:
             raise DivergedError(f"non-finite action at step {self.t + 1}{self.stats.kept_note}")
         return action
 
-    def say(self, text: str, step: int | None = None) -> None:
+    def log_line(self, text: str, step: int | None = None) -> None:
         """Print and log a line in step order: one for a step after a pending evaluation waits for it."""
         if step is not None and self.pending and step > min(self.pending):
             return self.held_lines.append((step, text))
@@ -713,7 +717,7 @@ class Run:
 
     def log_episode(self) -> None:
         t, reward = self.t, self.episode_reward
-        self.say(f"Total Timesteps: {t} Episode Num: {self.episode_num} Reward: {reward:.6f}", t)
+        self.log_line(f"Total Timesteps: {t} Episode Num: {self.episode_num} Reward: {reward:.6f}", t)
         self.tb_events.append(("train/episode_return", reward, t))
 
     def submit_eval(self, step: int, snapshot: torch.Tensor) -> None:
@@ -742,11 +746,11 @@ class Run:
             self.write_results()
             progress = plumbing.progress_line(step, self.cfg.max_timesteps, wall, rate, means)
             for text in ("-" * 39, f"Average Reward over the Evaluation Step: {avg:.6f}", "-" * 39, progress):
-                self.say(text)
+                self.log_line(text)
             ready = [h for h in self.held_lines if not self.pending or h[0] <= min(self.pending)]
             self.held_lines = self.held_lines[len(ready) :]
             for _, text in ready:
-                self.say(text)
+                self.log_line(text)
             values = zip(TB_TAGS, (avg, *means, rate))
             self.tb_events += [(tag, v, step) for tag, v in values if v is not None]
 
@@ -759,7 +763,7 @@ class Run:
         atomic_write(self.paths.npy, lambda f: np.save(f, np.array([r for _, r, _ in self.history])))
 
     def checkpoint(self) -> None:
-        self.say(f"# checkpoint at step {self.t} saved in {save_checkpoint(self):.3f} s", self.t)
+        self.log_line(f"# checkpoint at step {self.t} saved in {save_checkpoint(self):.3f} s", self.t)
 
     def flush_tensorboard(self) -> None:
         upto = min(self.pending, default=self.t + 1)  # a resume purges from there, then writes what is kept
@@ -802,18 +806,22 @@ def run_training(run: Run) -> int:
             if changed := plumbing.changed_facts(run.machines[-1], run.facts):
                 more += f"; {changed} since the checkpoint, so not necessarily bit-identical"
                 run.machines.append(dict(from_step=run.t) | run.facts)
-            run.say(f"# resumed at step {run.t} from {run.paths.state}; to step {cfg.max_timesteps}{more}")
+            run.log_line(
+                f"# resumed at step {run.t} from {run.paths.state}; to step {cfg.max_timesteps}{more}"
+            )
             for step, pending in sorted(run.pending.items()):
                 run.submit_eval(step, pending.snapshot)
             write_record(run, "running")
         else:
             script, name = run.facts["script_sha256"], run.paths.name
-            run.say(f"# td3_ant.py sha256:{script} {name}: torch {torch.__version__}")
-            run.say(f"# cpu: {plumbing.cpu_line(run.facts['cpu'])}")
-            run.say(
+            run.log_line(f"# td3_ant.py sha256:{script} {name}: torch {torch.__version__}")
+            run.log_line(f"# cpu: {plumbing.cpu_line(run.facts['cpu'])}")
+            run.log_line(
                 f"# numerics: {plumbing.numerics_note(NUMERICS_LOADED)}"
             )  # as loaded: main makes it cfg's
-            run.say("# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items() if k != "resume"))
+            run.log_line(
+                "# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items() if k != "resume")
+            )
             run.launch_eval()  # the untrained policy, as the reference does
             save_checkpoint(run)
         run.write_results()
@@ -823,7 +831,7 @@ def run_training(run: Run) -> int:
         while run.pending:
             run.collect_evals(block=True)
         secs = save_checkpoint(run, "finished")
-        run.say(f"# finished {run.t} steps in {hms(run.elapsed())}; checkpoint saved in {secs:.2f} s")
+        run.log_line(f"# finished {run.t} steps in {hms(run.elapsed())}; checkpoint saved in {secs:.2f} s")
         return 0
     except Interrupted as e:
         with contextlib.suppress(EvalError):  # a failed evaluation is run again by the resume
@@ -833,19 +841,19 @@ def run_training(run: Run) -> int:
         try:
             secs = save_checkpoint(run, "finished" if done else "stopped", "" if done else stopped)
         except (ExitError, OSError) as e:  # diverged since the last evaluation, or the disk is full
-            failed(run, str(failure := as_exit_error(e, cfg)))
+            record_failure(run, str(failure := as_exit_error(e, cfg)))
             raise failure from None
-        run.say(f"# {stopped}; checkpoint saved in {secs:.2f} s. Continue with: {resume_command(cfg)}")
+        run.log_line(f"# {stopped}; checkpoint saved in {secs:.2f} s. Continue with: {resume_command(cfg)}")
         return 128 + e.args[0]
     except EvalError as e:  # the traceback goes to the log, one line to stderr
         for line in e.trace.splitlines():
-            run.say("# " + line)
+            run.log_line("# " + line)
         kept = f"the last checkpoint is kept in {run.paths.ckpt_dir}: --resume runs the evaluation again"
-        failed(run, f"{e}; {kept}")
+        record_failure(run, f"{e}; {kept}")
         raise EvalError(f"{e}; {kept}") from None
     except Exception as e:  # diverged, the disk refused a write, or the unforeseen (its traceback kept)
         failure = as_exit_error(e, cfg)
-        failed(run, str(failure) if isinstance(failure, ExitError) else one_line(e))
+        record_failure(run, str(failure) if isinstance(failure, ExitError) else error_line(e))
         if failure is e:
             raise
         raise failure from None
@@ -864,7 +872,7 @@ def as_exit_error(e: Exception, cfg: Config) -> Exception:
     return ExitError(plumbing.write_failure(e, resume_command(cfg))) if isinstance(e, OSError) else e
 
 
-def failed(run: Run, reason: str) -> None:
+def record_failure(run: Run, reason: str) -> None:
     """The record says the run failed and why (unless the disk refuses that too)."""
     with contextlib.suppress(OSError):
         write_record(run, "failed", reason)
@@ -893,7 +901,7 @@ class Interrupted(BaseException):  # a BaseException: an evaluation's `except Ex
 def config_from_args(argv: list[str]) -> tuple[Config, dict]:
     """The config, and the options the user gave explicitly (name -> value). With --resume, the config
     names the run and holds the runtime options; the rest comes from the checkpoint (`config_for_resume`)."""
-    parser = plumbing.dataclass_parser(Config, __doc__.split("\n\n")[0], "td3_ant.py")
+    parser = plumbing.config_parser(Config, __doc__.split("\n\n")[0], "td3_ant.py")
     parser.epilog = (
         "python verify.py DIR --until N (beside td3_ant.py): make a recorded run again here and compare"
     )
@@ -916,7 +924,7 @@ def config_for_resume(cfg: Config, given: dict, saved_state: dict) -> Config:
         saved["numerics"] = plumbing.numerics_of_config(saved)  # before --numerics: native; "portable": v1
         merged = Config(**(saved | {k: getattr(cfg, k) for k in RUNTIME}))
     except (KeyError, TypeError, ValueError) as e:  # a UsageError among them
-        raise UsageError(f"--resume: the checkpoint's config is damaged ({one_line(e)})") from None
+        raise UsageError(f"--resume: the checkpoint's config is damaged ({error_line(e)})") from None
     for name, value in given.items():
         value = plumbing.numerics_named(value) if name == "numerics" else value
         if name not in (*RUNTIME, "max_timesteps") and value != saved[name]:
@@ -954,7 +962,9 @@ def main(argv: list[str] | None = None) -> int:
             cfg = config_for_resume(cfg, given, saved := read_checkpoint(paths.state))
         for message in (message for holds, message in MACHINE_CHECKS if not holds(cfg)):
             raise UsageError(message.format(c=cfg))
-        plumbing.load_numerics(NUMERICS_LOADED, cfg.numerics, command_line)  # may start this process again
+        plumbing.restart_with_numerics(
+            NUMERICS_LOADED, cfg.numerics, command_line
+        )  # may start this process again
         configure_torch(cfg.threads)
         return start_or_resume(Run(cfg, torch.device("cpu")), saved)
     except UsageError as e:  # bad input: nothing is written
@@ -983,7 +993,7 @@ def start_or_resume(run: Run, saved: dict | None) -> int:
     try:
         os.makedirs(cfg.out, exist_ok=True)
     except OSError as e:
-        raise UsageError(f"--out {cfg.out} cannot be created ({one_line(e)})") from None
+        raise UsageError(f"--out {cfg.out} cannot be created ({error_line(e)})") from None
     take_lock(paths)
     if saved is None and (found := paths.existing()):
         raise UsageError(f"a run already exists ({found[0]}): --resume it, or choose another --out")

@@ -30,18 +30,20 @@ import time
 from plumbing import (
     STOPS,
     UsageError,
+    config_flags,
     cpu_fields,
     cpu_label,
     library_fields,
     library_label,
-    number,
     numerics_env,
     numerics_of_config,
-    one_line_usage,
     outside_guarantee,
+    parse_number,
+    read_csvs,
     read_record,
     sha256_of,
     signal_name,
+    usage_in_one_line,
 )
 
 SCRIPT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "td3_ant.py")
@@ -80,32 +82,26 @@ def rerun_args(config: dict, out: str, until: int) -> list[str]:
     steps where `until` comes first (every step through it is the run's: learning would start after it, and
     the config stays valid). Runs before --numerics were native."""
     config = config | {"max_timesteps": until, "start_timesteps": min(until, config["start_timesteps"])}
-    args = ["--out", out, "--no-save_model", "--numerics", numerics_of_config(config)]
-    for key, value in ((k, v) for k, v in config.items() if k not in (*RERUN_SKIPS, "numerics")):
-        if isinstance(value, bool):
-            args.append(f"--{key}" if value else f"--no-{key}")
-        else:
-            args += [f"--{key}", *map(str, value if isinstance(value, list | tuple) else [value])]
-    return args
+    kept = {k: v for k, v in config.items() if k not in (*RERUN_SKIPS, "numerics")}
+    return ["--out", out, "--no-save_model", "--numerics", numerics_of_config(config), *config_flags(kept)]
 
 
 def comparable_lines(prefix: str, until: int) -> list[tuple[int, str]]:
     """(step, text) of what a run made again must repeat through step `until`, in the log's order: its
     episode and evaluation lines, then its CSV rows and train CSV rows without their times and speeds."""
-    with open(prefix + ".csv") as f:
-        evals = [row for row in csv.DictReader(f) if int(row["timesteps"]) <= until]
-    with open(prefix + "_train.csv") as f:
-        trains = [row for row in csv.DictReader(f) if int(row["timesteps"]) <= until]
+    evaluations, train = read_csvs(prefix)
+    evals, trains = ([r for r in rows if r["timesteps"] <= until] for rows in (evaluations, train))
+    cell = lambda v: "" if v is None else repr(v)
     lines, averages = [], iter(evals)
     with open(prefix + ".log") as f:
         for text in f.read().splitlines():
             if (episode := EPISODE_LINE.match(text)) and int(episode[1]) <= until:
                 lines.append((int(episode[1]), text))
             elif text.startswith("Average Reward") and (row := next(averages, None)):
-                lines.append((int(row["timesteps"]), text))
-    lines += [(int(r["timesteps"]), f"csv {r['timesteps']},{r['avg_reward']}") for r in evals]
+                lines.append((row["timesteps"], text))
+    lines += [(r["timesteps"], f"csv {r['timesteps']},{cell(r['avg_reward'])}") for r in evals]
     columns = ("timesteps", "critic_loss", "actor_loss", "q_mean")
-    return lines + [(int(r["timesteps"]), "train csv " + ",".join(r[c] for c in columns)) for r in trains]
+    return lines + [(r["timesteps"], "train csv " + ",".join(cell(r[c]) for c in columns)) for r in trains]
 
 
 def first_difference(made: list, again: list) -> str | None:
@@ -255,14 +251,14 @@ def append_verified(path: str, cpu: str, run: str, until: int, result: str, seco
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = one_line_usage(
+    parser = usage_in_one_line(
         argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False), "verify.py"
     )
     parser.add_argument("run", metavar="DIR", help="the --out folder of a recorded run")
     parser.add_argument(
         "--until",
         required=True,
-        type=lambda t: number(t, True),
+        type=lambda t: parse_number(t, True),
         metavar="N",
         help="compare through this step",
     )

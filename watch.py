@@ -21,25 +21,22 @@ LOADED = plumbing.numerics_of(os.environ)  # before numpy and torch load: main s
 import torch  # noqa: E402
 
 import td3_ant  # noqa: E402
-from plumbing import UsageError, one_line, one_line_usage, read_record  # noqa: E402
+from plumbing import UsageError, config_parser, error_line, read_record  # noqa: E402
+
+WATCHED = {  # td3_ant.Config's flags that watch.py takes, with their help here (None: Config's own)
+    "out": "the run's folder (its models/ are read; default: .)",
+    "env": None,
+    "seed": "the run's seed: evaluation envs are seeded seed + 100 (default: 0)",
+    "policy": "the run's --policy (default: TD3)",
+    "load_model": "an actor file or its prefix, instead of the run's",
+    "eval_episodes": "episodes to average (default: 10)",
+    "precision": "as the run trained (default: its run record's)",
+    "numerics": "as the run trained (default: its run record's)",
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
-    parser.add_argument("--out", default=".", help="the run's folder (its models/ are read)")
-    parser.add_argument("--env", default="AntBulletEnv-v0", help="gymnasium id of the environment")
-    parser.add_argument(
-        "--seed", type=int, default=0, help="the run's seed: evaluation envs are seeded seed + 100"
-    )
-    parser.add_argument("--policy", default="TD3", choices=td3_ant.PRESETS, help="the run's --policy")
-    parser.add_argument("--load_model", default="", help="an actor file or its prefix, instead of the run's")
-    parser.add_argument("--eval_episodes", type=int, default=10, help="episodes to average (default: 10)")
-    parser.add_argument(
-        "--precision", choices=("fp32", "bf16"), help="as the run trained (default: its run record's)"
-    )
-    parser.add_argument(
-        "--numerics", choices=td3_ant.NUMERICS, help="as the run trained (default: its run record's)"
-    )
+    parser = config_parser(td3_ant.Config, __doc__.split("\n\n")[0], "watch.py", WATCHED)
     parser.add_argument("--video", default="", help="render one episode to this .gif instead")
     parser.add_argument("--video_steps", type=int, default=1000, help="with --video: at most this many steps")
     parser.add_argument(
@@ -48,7 +45,6 @@ def build_parser() -> argparse.ArgumentParser:
         default=3,
         help="with --video: keep every Nth step's frame (shown for N steps' time)",
     )
-    one_line_usage(parser, "watch.py")
     return parser
 
 
@@ -88,37 +84,39 @@ def load_actor(path: str, obs_dim: int, act_dim: int) -> tuple[torch.Tensor, dic
     try:  # the layers must chain: one forward pass on a zero state
         td3_ant.actor_forward(td3_ant.views(flat, shapes), torch.zeros(1, obs_dim), *torch.ones(2, act_dim))
     except (RuntimeError, IndexError) as e:
-        raise UsageError(f"{path}: its layers do not fit together ({one_line(e)})") from None
+        raise UsageError(f"{path}: its layers do not fit together ({error_line(e)})") from None
     return flat, shapes
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    given = {k: v for k, v in vars(args).items() if k in WATCHED}
     try:
-        cfg = td3_ant.Config(out=args.out, env=args.env, seed=args.seed, policy=args.policy)
+        cfg = td3_ant.Config(**given)  # Config's checks: a seed in range, a positive --eval_episodes, ...
         paths = td3_ant.RunPaths(cfg)
         if args.video and not args.video.endswith(".gif"):
             raise UsageError(f"--video must name a .gif file, got {args.video!r}")
         if args.video and not os.path.isdir(os.path.dirname(os.path.abspath(args.video))):
             raise UsageError(f"--video: the folder of {args.video} does not exist")
-        for flag in ("eval_episodes", "video_steps"):
-            if getattr(args, flag) < 1:
-                raise UsageError(f"--{flag} must be positive, got {getattr(args, flag)}")
+        if args.video_steps < 1:
+            raise UsageError(f"--video_steps must be positive, got {args.video_steps}")
         if not 1 <= args.video_every <= 100:
             raise UsageError(f"--video_every must be 1 to 100, got {args.video_every}")
-        obs_dim, act_dim, _, _ = td3_ant.env_dims(args.env)
-        actor = (args.load_model.removesuffix("_actor.pth") or paths.model_prefix) + "_actor.pth"
+        obs_dim, act_dim, _, _ = td3_ant.env_dims(cfg.env)
+        actor = (cfg.load_model.removesuffix("_actor.pth") or paths.model_prefix) + "_actor.pth"
         flat, shapes = load_actor(actor, obs_dim, act_dim)
-        numerics = args.numerics or plumbing.numerics_of_config(run_config(actor))
-        plumbing.load_numerics(LOADED, numerics, command_line=argv is None)  # may start this process again
+        numerics = given.get("numerics") or plumbing.numerics_of_config(run_config(actor))
+        plumbing.restart_with_numerics(
+            LOADED, numerics, command_line=argv is None
+        )  # may start this process again
     except UsageError as e:
         sys.stderr.write(f"watch.py: error: {e}\n")
         return 2
     td3_ant.configure_torch(1)  # as the run's evaluation worker computes
-    precision = args.precision or run_precision(actor)
+    precision = given.get("precision") or run_precision(actor)
     if not args.video:
-        avg = td3_ant.evaluate(flat, shapes, args.env, args.seed, args.eval_episodes, precision)
-        print(f"Average Reward over the Evaluation Step: {avg:.6f} ({args.eval_episodes} episodes)")
+        avg = td3_ant.evaluate(flat, shapes, cfg.env, cfg.seed, cfg.eval_episodes, precision)
+        print(f"Average Reward over the Evaluation Step: {avg:.6f} ({cfg.eval_episodes} episodes)")
         return 0
     frames, taken, step_ms = [], 0, 0.0
 
@@ -132,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         taken += 1  # the step is taken
         return False
 
-    ret = td3_ant.evaluate(flat, shapes, args.env, args.seed, 1, precision, on_step=draw)
+    ret = td3_ant.evaluate(flat, shapes, cfg.env, cfg.seed, 1, precision, on_step=draw)
     from PIL import Image
 
     first, *rest = (Image.fromarray(f) for f in frames)

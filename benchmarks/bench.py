@@ -230,7 +230,9 @@ def bench():
         "--numerics", default="portable", choices=td3_ant.NUMERICS, help="as td3_ant.py's (default: portable)"
     )
     args = parser.parse_args()
-    plumbing.load_numerics(LOADED, args.numerics, command_line=True)  # this process, started again if need be
+    plumbing.restart_with_numerics(
+        LOADED, args.numerics, command_line=True
+    )  # this process, started again if need be
     if args.profile:
         td3_ant.configure_torch(1)
         return profile_updates()

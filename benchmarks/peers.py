@@ -151,12 +151,14 @@ def timed(flags, steps: int) -> float:
 
 
 def main() -> int:
-    parser = plumbing.one_line_usage(
+    parser = plumbing.usage_in_one_line(
         argparse.ArgumentParser(description=__doc__.split("\n\n")[0]), "peers.py"
     )
-    parser.add_argument("--steps", type=lambda t: plumbing.number(t, True), default=3000,
+    parser.add_argument("--steps", type=lambda t: plumbing.parse_number(t, True), default=3000,
                         help="random steps, then as many timed learning steps (default: 3000)")  # fmt: skip
-    parser.add_argument("--reps", type=lambda t: plumbing.number(t, True), default=3, help="interleaved reps")
+    parser.add_argument(
+        "--reps", type=lambda t: plumbing.parse_number(t, True), default=3, help="interleaved reps"
+    )
     parser.add_argument("--only", nargs="+", choices=range(1, len(CONTENDERS) + 1), type=int, metavar="K",
                         help="time only these contenders, by number: " + ", ".join(
                             f"{k} {name}" for k, name in enumerate(CONTENDERS, 1)) + " (1 is always timed)")  # fmt: skip

@@ -182,7 +182,7 @@ def call_main_until_training(out, argv):
     with (
         contextlib.redirect_stderr(err),
         mock.patch.object(td3_ant, "run_training", lambda run: reached.append(run) or 0),
-        mock.patch.object(td3_ant.plumbing, "load_numerics", lambda *args: None),
+        mock.patch.object(td3_ant.plumbing, "restart_with_numerics", lambda *args: None),
     ):
         try:
             code = td3_ant.main(["--out", str(out), *argv])
