@@ -2,10 +2,8 @@
 """Summarize the committed runs: tables and plots made from their CSVs and logs alone.
 
     python plot_results.py --run DIR       # one run's evaluations, critic loss and Q: DIR/results/<run>.png
-    python plot_results.py --references DIR   # the georgesung/TD3 numbers, from its learning_curves/ DIR
-    python plot_results.py                 # reads results/runs/*, writes results/summary.md, the PNGs,
-                                           # the tables between the summary and suite markers of
-                                           # docs/results.md and the suite-readme block of README.md
+    python plot_results.py                 # reads results/runs/*, writes results/summary.md and the PNGs
+    python plot_results.py --readme docs/results.md --readme_main README.md   # and fills their tables
 
 A run is a folder results/runs/<group>_seed<k>/ written by `td3_ant.py --out`; its group is the folder
 name without `_seed<k>` ("td3" is the paper's experiment, the others are ablations). A folder
@@ -725,35 +723,6 @@ def replace_between_markers(path: str, text: str, start: str = MARK_START, end: 
         f.write(head + start + "\n" + text + end + tail)
 
 
-def print_references(folder: str) -> int:
-    """The georgesung/TD3 column from its curves (TD3_<env>_<seed>.npy, seeds 0-9: an evaluation at step 0,
-    one at the first episode end after every 5e3 steps, one at the end): mean +- sample std over seeds of the
-    final evaluation, of the one near 5e5, and of the mean of the last 10 up to each, beside REFERENCES'."""
-    print(
-        f"env | seeds | final: mean +- std (quoted) | last {LAST}: mean +- std (quoted) | near 5e5: mean +- std"
-        f" (quoted) | last {LAST} to 5e5: mean +- std (quoted) | lowest final (seed)"
-    )
-    for env in SUITE_ORDER:
-        paths = [os.path.join(folder, f"TD3_{env}_{seed}.npy") for seed in range(10)]
-        if not all(os.path.exists(p) for p in paths):
-            sys.stderr.write(f"plot_results.py: error: {folder} lacks TD3_{env}_<0-9>.npy\n")
-            return 2
-        curves = [np.load(p) for p in paths]
-        cells = []
-        for budget, index in ((1_000_000, len(curves[0]) - 1), (500_000, 500_000 // 5000)):
-            at = [c[index] for c in curves]
-            last = [c[index + 1 - LAST : index + 1].mean() for c in curves]  # the last 10 up to that one
-            for key, values in (("fujimoto", at), ("fujimoto_last10", last)):
-                v = np.array(values)
-                cells.append(
-                    f"{v.mean():.0f} +- {v.std(ddof=1):.0f} ({fmt_ref(REFERENCES[env][key][budget])})"
-                )
-        finals = [c[-1] for c in curves]
-        low = int(np.argmin(finals))
-        print(f"{env} | {len(curves)} | {' | '.join(cells)} | {finals[low]:.1f} ({low})")
-    return 0
-
-
 def plot_run(folder: str) -> int:
     """One run, finished or still going: its evaluation curve, critic loss and mean Q over steps, into
     <folder>/results/<run>.png."""
@@ -785,30 +754,24 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--run", default="", help="plot this one run folder (evaluations, critic loss, Q) instead"
     )
-    parser.add_argument(
-        "--references",
-        default="",
-        help="recompute the georgesung/TD3 reference from its learning_curves/ folder",
-    )
     parser.add_argument("--runs", default="results/runs", help="folder of run folders")
     parser.add_argument("--out", default="results", help="where summary.md and the PNGs go")
     parser.add_argument(
-        "--readme", default="docs/results.md", help="file whose summary and suite sections are rewritten"
+        "--readme",
+        default="none",
+        help="a file whose summary and suite sections are rewritten (docs/results.md)",
     )
     parser.add_argument(
         "--readme_main",
-        default=None,
-        help="file whose suite-readme section is rewritten (default README.md, none with --readme none)",
+        default="none",
+        help="a file whose ant, suite and verified blocks are rewritten (README.md)",
     )
     args = parser.parse_args(argv)
     if args.run:
         return plot_run(args.run)
-    if args.references:
-        return print_references(args.references)
-    if (
-        args.readme_main is None
-    ):  # runs outside results/ (sweep.py passes --readme none) leave README.md alone
-        args.readme_main = "none" if args.readme == "none" else "README.md"
+    for named in (f for f in (args.readme, args.readme_main) if f != "none" and not os.path.isfile(f)):
+        sys.stderr.write(f"plot_results.py: error: {named} is not a file (--readme, --readme_main)\n")
+        return 2
     found = [r for r in (read_run(d) for d in sorted(glob.glob(os.path.join(args.runs, "*")))) if r]
     if not found:
         sys.stderr.write(f"plot_results.py: error: no run CSVs under {args.runs}\n")
@@ -833,9 +796,9 @@ def write_ant(runs: list[dict], args) -> None:
         f.write("# Results\n\n" + text)
     plot_td3(groups, os.path.join(args.out, "ant_td3.png"))
     plot_ablations(groups, os.path.join(args.out, "ablations.png"))
-    if os.path.exists(args.readme):
+    if args.readme != "none":  # only the files the caller names are rewritten
         replace_between_markers(args.readme, text)
-    if os.path.exists(args.readme_main):
+    if args.readme_main != "none":
         replace_between_markers(args.readme_main, ant_readme_markdown(groups), ANT_START, ANT_END)
         verified = os.path.join(os.path.dirname(os.path.abspath(args.runs)), "verified.csv")
         if os.path.exists(verified):
@@ -851,9 +814,9 @@ def write_suite(by_env: dict[str, list[dict]], args) -> None:
     text = suite_markdown(by_env)
     plot_suite(by_env, os.path.join(args.out, "suite.png"))
     plot_suite_training(by_env, os.path.join(args.out, "suite_training.png"))
-    if os.path.exists(args.readme):
+    if args.readme != "none":
         replace_between_markers(args.readme, text, SUITE_START, SUITE_END)
-    if os.path.exists(args.readme_main):
+    if args.readme_main != "none":
         replace_between_markers(args.readme_main, readme_markdown(by_env), README_START, README_END)
     print("\n" + text, end="")
 

@@ -6,6 +6,7 @@ import os
 import numpy as np
 
 import plot_results
+from benchmarks import references
 
 
 def write_run(root, name, rows, max_timesteps=20, env="AntBulletEnv-v0", seed=0):
@@ -355,7 +356,7 @@ def test_the_georgesung_reference_is_recomputed_from_its_curves(tmp_path, capsys
             curve = np.zeros(201)
             curve[100], curve[-1] = 10.0 * seed, 100.0 * seed
             np.save(tmp_path / f"TD3_{env}_{seed}.npy", curve)
-    assert plot_results.main(["--references", str(tmp_path)]) == 0
+    assert references.main([str(tmp_path)]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert (
         lines[1]
@@ -364,7 +365,7 @@ def test_the_georgesung_reference_is_recomputed_from_its_curves(tmp_path, capsys
     )
     assert len(lines) == 5 and lines[4].startswith("AntBulletEnv-v0 | 10 | 450 +- 303 (2712 +- 222)")
     os.unlink(tmp_path / "TD3_AntBulletEnv-v0_9.npy")
-    assert plot_results.main(["--references", str(tmp_path)]) == 2
+    assert references.main([str(tmp_path)]) == 2
     assert "lacks TD3_AntBulletEnv-v0_<0-9>.npy" in capsys.readouterr().err
 
 
@@ -425,3 +426,22 @@ def test_bf16_against_fp32_compares_the_finished_seeds_of_both_groups_with_welch
     ]
     groups["td3"][1]["done"] = False  # one finished fp32 seed: no spread, no comparison
     assert plot_results.bf16_against_fp32(groups) == []
+
+
+def test_plot_results_run_from_a_checkout_changes_no_tracked_file(tmp_path, monkeypatch):
+    """As the tests run it, from the checkout: its defaults write under --out only, never README.md or docs/."""
+    import hashlib
+    import subprocess
+
+    from conftest import ROOT
+
+    monkeypatch.chdir(ROOT)
+    tracked = subprocess.run(["git", "ls-files", "-z"], capture_output=True).stdout.decode().split("\0")
+    outputs = [p for p in tracked if p and not p.startswith("results/runs")]  # the runs are its input
+    digest = lambda: {
+        p: hashlib.sha256(open(p, "rb").read()).hexdigest() for p in outputs if os.path.isfile(p)
+    }
+    before = digest()
+    assert plot_results.main(["--runs", "results/runs", "--out", str(tmp_path / "out")]) == 0
+    assert digest() == before
+    assert {"summary.md", "ant_td3.png", "suite.png"} <= set(os.listdir(tmp_path / "out"))
