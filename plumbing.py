@@ -586,33 +586,15 @@ def machine_of_prose(facts: dict) -> dict:
 
 
 def read_record(results_prefix: str) -> dict | None:
-    """The run record <results_prefix>.json that td3_ant.py writes; for a run made before records, the
-    same fields from its CSVs and its log's config line (`legacy`: True; the config's values that are not
-    whole numbers stay strings); None if neither is there."""
+    """The run record <results_prefix>.json: what the tools read of a run (its log is for people). Every
+    committed run has one; those made before td3_ant.py wrote them were derived from their CSVs and logs
+    (benchmarks/derive_records.py, marked `derived`). None if there is none or it is unreadable."""
     try:
         with open(results_prefix + ".json") as f:
             record = machine_of_prose(json.load(f))
         return record | {"machines": [machine_of_prose(m) for m in record.get("machines", [])]}
-    except FileNotFoundError:
-        pass
-    except (OSError, ValueError):  # half a file cannot be (atomic writes); an unreadable one is no record
+    except (OSError, ValueError, AttributeError):  # half a file cannot be (atomic writes): none, or not ours
         return None
-    try:
-        rows, train = read_csvs(results_prefix)
-    except (OSError, ValueError):  # no CSV yet, or not one td3_ant.py wrote
-        return None
-    evaluated, speed = rows[-1] if rows else None, train[-1]["steps_per_s"] if train else None
-    config = {}
-    with contextlib.suppress(OSError), open(results_prefix + ".log") as f:
-        line = next((x for x in f if x.startswith("# ") and " max_timesteps=" in x), "")
-        config = {k: v if re.search(r"[^\d]", v) else int(v) for k, v in re.findall(r"(\w+)=([^\s(]+)", line)}
-    steps = evaluated["timesteps"] if evaluated else 0
-    return {
-        "format": "legacy", "legacy": True, "name": os.path.basename(results_prefix), "config": config,
-        "status": "finished" if steps >= config.get("max_timesteps", math.inf) else "unknown",
-        "steps": steps, "max_timesteps": config.get("max_timesteps"), "evaluations": len(rows),
-        "last_evaluation": evaluated, "steps_per_s": speed,
-    }  # fmt: skip
 
 
 # ---------------------------------------------------------------------------- an evaluation worker

@@ -1,5 +1,5 @@
-"""The run record results/<run>.json: the tools (sweep.py, plot_results.py, watch.py) read it and not the log,
-and a run made before records (the committed 5e5 runs) still reads from its CSV and log."""
+"""The run record results/<run>.json: the tools (sweep.py, plot_results.py, watch.py) read it and not the log;
+the committed runs made before records have one derived from their CSVs and logs."""
 
 import os
 import shutil
@@ -39,15 +39,36 @@ def test_the_tools_read_the_record_not_the_log(tmp_path, capsys):
     assert longer.state() == "resume"  # finished at 400, extended to 600: its checkpoint continues
 
 
-def test_a_run_made_before_records_reads_from_its_csv_and_log(tmp_path):
+def test_every_committed_run_has_a_record_and_a_derived_one_says_what_it_came_from(tmp_path):
+    """The runs made before td3_ant.py wrote records have one derived from their CSVs and logs, once
+    (benchmarks/derive_records.py): made again from the same files, it is the same, byte for byte."""
+    import glob
+    import subprocess
+    import sys
+
+    csvs = [
+        p
+        for p in glob.glob(os.path.join(ROOT, "results", "runs*", "*", "results", "*.csv"))
+        if not p.endswith("_train.csv")
+    ]
+    assert csvs and all(os.path.exists(p[: -len(".csv")] + ".json") for p in csvs)
     committed = os.path.join(ROOT, "results", "runs", "bf16_seed0")
-    legacy = read_record(os.path.join(committed, "results", "TD3_AntBulletEnv-v0_0"))
-    assert legacy["legacy"] and legacy["config"]["precision"] == "bf16" and legacy["status"] == "finished"
-    assert legacy["steps"] == legacy["max_timesteps"] == 500_000
+    derived = read_record(os.path.join(committed, "results", "TD3_AntBulletEnv-v0_0"))
+    assert derived["derived"]["by"] == "benchmarks/derive_records.py" and derived["status"] == "finished"
+    assert derived["derived"]["script"].startswith(
+        f"td3_ant.py sha256:{derived['script_sha256']}, as its log"
+    )
+    assert (
+        derived["config"]["precision"] == "bf16" and derived["steps"] == derived["max_timesteps"] == 500_000
+    )
     copy = tmp_path / "bf16_seed0"
     shutil.copytree(os.path.join(committed, "results"), copy / "results")
+    made = copy / "results" / "TD3_AntBulletEnv-v0_0.json"
+    os.unlink(made)
+    tool = os.path.join(ROOT, "benchmarks", "derive_records.py")
+    assert subprocess.run([sys.executable, tool, str(copy)], capture_output=True).returncode == 0
+    assert made.read_bytes() == open(os.path.join(committed, "results", made.name), "rb").read()
     assert plot_results.read_run(str(copy))["target"] == 500_000
-    assert plot_results.fmt_machines(plot_results.read_run(str(copy))) == "not recorded"
     assert watch.run_precision(str(copy / "models" / "TD3_AntBulletEnv-v0_0_actor.pth")) == "bf16"
     job = sweep.Job("bf16", 0, str(tmp_path), [])
     assert job.state() == "finished" and job.steps_done() == 500_000

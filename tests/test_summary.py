@@ -15,8 +15,8 @@ def write_run(root, name, rows, max_timesteps=20, env="AntBulletEnv-v0", seed=0)
     prefix = os.path.join(folder, f"TD3_{env}_{seed}")
     with open(prefix + ".csv", "w") as f:
         f.write("timesteps,avg_reward,wall_seconds\n" + "".join(f"{s},{r},{w}\n" for s, r, w in rows))
-    with open(prefix + ".log", "w") as f:
-        f.write(f"# td3_ant.py ...\n# env={env} seed={seed} max_timesteps={max_timesteps}\n")
+    with open(prefix + ".json", "w") as f:  # the record the tools read (no CPU: not recorded)
+        json.dump({"config": {"env": env, "seed": seed, "max_timesteps": max_timesteps}, "machines": []}, f)
 
 
 def write_suite_run(root, env, seed, reward, last=1_000_000, variant="td3"):
@@ -36,7 +36,7 @@ def suite_grid(runs):
     write_suite_run(runs, "AntBulletEnv-v0", 0, lambda s: 7.0)  # the suite's Ant: not the Ant experiment's
     one, two = [{"from_step": 0, "cpu": "CPU A; avx2"}], [{"from_step": 400_000, "cpu": "CPU B; avx512"}]
     again = [{"from_step": 200_000, "cpu": "CPU A; avx2", "script_sha256": "edited"}]  # the same CPU: one
-    write_record(runs, hopper, 0, one + again)  # seed 2 has no record: its CPU is not recorded
+    write_record(runs, hopper, 0, one + again)  # seed 2's record names no CPU: not recorded
     write_record(runs, hopper, 1, one + two)  # continued on another CPU model at step 400,000
     write_train(
         runs,
