@@ -17,7 +17,7 @@ import types
 
 import pytest
 
-from conftest import HOOKED, ROOT, TINY, gone, process_state, rewards, run_cli, wait_for
+from conftest import HOOKED, ROOT, TINY, gone, process_state, record, rewards, run_cli, wait_for
 
 pytestmark = [
     pytest.mark.xdist_group("cluster"),
@@ -77,6 +77,14 @@ def last_step(run_folder):
         return rewards(run_folder, f"TD3_{ENV}_0")[-1][0]
     except (FileNotFoundError, IndexError):
         return 0
+
+
+def finished(run_folder):
+    """Its record says so: its last evaluation is in and its final checkpoint saved."""
+    try:
+        return record(run_folder, f"TD3_{ENV}_0")["status"] == "finished"
+    except (FileNotFoundError, ValueError):
+        return False
 
 
 def free_port():
@@ -219,7 +227,7 @@ def test_a_driver_killed_mid_grid_on_a_cluster_continues_with_the_same_command(h
     try:
         pid, name = stopped_run(out, names, driver)  # one run stopped itself at step 600 ...
         other = next(n for n in names if n != name)
-        wait_for(lambda: last_step(os.path.join(out, other)) == 1200, "the other run ended")
+        wait_for(lambda: finished(os.path.join(out, other)), "the other run ended")
     finally:
         driver.kill()  # ... the other has finished: the driver dies mid-grid
         driver.wait()
