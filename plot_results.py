@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Summarize the committed runs: tables and plots made from their CSVs and logs alone.
+"""Summarize the committed runs: tables and plots made from their run records and CSVs alone.
 
     python plot_results.py --run DIR       # one run's evaluations, critic loss and Q: DIR/results/<run>.png
     python plot_results.py                 # reads results/runs/*, writes results/summary.md and the PNGs
@@ -9,8 +9,8 @@ A run is a folder results/runs/<group>_seed<k>/ written by `td3_ant.py --out`; i
 name without `_seed<k>` ("td3" is the paper's experiment, the others are ablations). A folder
 <env>_<variant>_seed<k>/ (`sweep.py --envs`) is a run of the Bullet locomotion suite: its TD3 runs make
 results/suite.png, results/suite_training.png (each seed's evaluations, critic loss and Q) and the suite
-tables, at 5e5 and 1e6 steps, beside published results. Re-running this on the same files reproduces the
-same outputs byte for byte.
+tables, at 5e5 and 1e6 steps, beside published results. What the tables mean is said in docs/results.md.
+Re-running this on the same files reproduces the same outputs byte for byte.
 """
 
 from __future__ import annotations
@@ -30,84 +30,33 @@ from sweep import VARIANTS
 PAPER = {"max": 2364.48, "max_step": 450323, "final": 2271.71, "after_random": 139.58}
 GROUP_TITLES = {name: title for name, (_, title) in VARIANTS.items()}  # sweep.py's variant table
 LAST = 10  # evaluations averaged for the "last 10" column: one evaluation alone is noisy (see buffer20k)
-MARK_START, MARK_END = "<!-- summary:start -->", "<!-- summary:end -->"
-SUITE_START, SUITE_END = "<!-- suite:start -->", "<!-- suite:end -->"  # docs/results.md's suite tables
-README_START, README_END = "<!-- suite-readme:start -->", "<!-- suite-readme:end -->"  # README.md's
-ANT_START, ANT_END = "<!-- ant-readme:start -->", "<!-- ant-readme:end -->"  # README.md's paper table
-VERIFIED_START, VERIFIED_END = (
-    "<!-- verified:start -->",
-    "<!-- verified:end -->",
-)  # README.md's, of verified.csv
+BLOCKS = {  # the marked blocks this fills: name -> (start, end); --readme has the first two, --readme_main the rest
+    name: (f"<!-- {name}:start -->", f"<!-- {name}:end -->")
+    for name in ("summary", "suite", "ant-readme", "verified", "suite-readme")
+}
 SUITE_ORDER = ("HalfCheetahBulletEnv-v0", "HopperBulletEnv-v0", "Walker2DBulletEnv-v0", "AntBulletEnv-v0")
 BUDGETS = {500_000: "5e5", 1_000_000: "1e6"}  # the suite's tables at each: the run's CSV cut there
 QUARTER = 250_000  # the quarter tables' width: the evaluations at steps in (k * QUARTER, (k + 1) * QUARTER]
-# Published TD3 results on the suite, the final evaluation at 1e6 steps, (mean, std) or (value, None):
-# - fujimoto: the TD3 author's code (sfujim/TD3) with its defaults, run on pybullet by the fork
-#   github.com/georgesung/TD3 (learning_curves/*.npy, 10 seeds: mean +- sample std), also at 5e5 steps;
-#   fujimoto_last10: the same seeds' mean of their last 10 evaluations (up to 1e6, and up to 5e5);
-# - sb3: the stable-baselines3 documentation's TD3 results (stable-baselines3.readthedocs.io, TD3 page:
-#   3 seeds, tuned hyperparameters; its +- is the standard error over the seeds);
-# - zoo: rl-baselines3-zoo's benchmark (github.com/DLR-RM/rl-baselines3-zoo, benchmark.md: 1 trained agent).
+# The TD3 author's code (sfujim/TD3) with its defaults, run on pybullet by the fork github.com/georgesung/TD3
+# (learning_curves/*.npy, 10 seeds): mean +- sample std of the final evaluation (fujimoto) and of the last 10
+# (fujimoto_last10), at 5e5 and 1e6 steps (benchmarks/references.py); other published results: docs/results.md.
 REFERENCES = {
-    "AntBulletEnv-v0": {"fujimoto": {500_000: (1975, 597), 1_000_000: (2712, 222)}, "fujimoto_last10": {500_000: (1838, 640), 1_000_000: (2704, 237)}, "sb3": (3305, 43), "zoo": (3300, None)},
-    "HalfCheetahBulletEnv-v0": {"fujimoto": {500_000: (1755, 592), 1_000_000: (2165, 528)}, "fujimoto_last10": {500_000: (1733, 581), 1_000_000: (2143, 543)}, "sb3": (2774, 35), "zoo": (2822, None)},
-    "HopperBulletEnv-v0": {"fujimoto": {500_000: (2121, 309), 1_000_000: (2431, 249)}, "fujimoto_last10": {500_000: (2126, 307), 1_000_000: (2348, 244)}, "sb3": (2429, 126), "zoo": (2682, None)},
-    "Walker2DBulletEnv-v0": {"fujimoto": {500_000: (1394, 459), 1_000_000: (1392, 643)}, "fujimoto_last10": {500_000: (1419, 363), 1_000_000: (1556, 409)}, "sb3": (2063, 185), "zoo": (2214, None)},
+    "AntBulletEnv-v0": {"fujimoto": {500_000: (1975, 597), 1_000_000: (2712, 222)}, "fujimoto_last10": {500_000: (1838, 640), 1_000_000: (2704, 237)}},
+    "HalfCheetahBulletEnv-v0": {"fujimoto": {500_000: (1755, 592), 1_000_000: (2165, 528)}, "fujimoto_last10": {500_000: (1733, 581), 1_000_000: (2143, 543)}},
+    "HopperBulletEnv-v0": {"fujimoto": {500_000: (2121, 309), 1_000_000: (2431, 249)}, "fujimoto_last10": {500_000: (2126, 307), 1_000_000: (2348, 244)}},
+    "Walker2DBulletEnv-v0": {"fujimoto": {500_000: (1394, 459), 1_000_000: (1392, 643)}, "fujimoto_last10": {500_000: (1419, 363), 1_000_000: (1556, 409)}},
 }  # fmt: skip
 REFERENCE_SEEDS = 10  # georgesung/TD3's seeds, of which REFERENCES' fujimoto entries are mean and std
-REFERENCE_TITLES = {
-    "fujimoto": "TD3 author's code on pybullet (georgesung/TD3, 10 seeds)",
-    "sb3": "stable-baselines3 docs (3 seeds, tuned; +- is the standard error)",
-    "zoo": "rl-baselines3-zoo (1 agent)",
-}
+FUJIMOTO = "TD3 author's code on pybullet (georgesung/TD3, 10 seeds)"
 
 
+# ---------------------------------------------------------------------------- reading the runs
 def run_csv(folder: str) -> str | None:
     """The evaluation CSV of the run in `folder` (results/<policy>_<env>_<seed>.csv), if it has one."""
     csvs = sorted(
         p for p in glob.glob(os.path.join(folder, "results", "*.csv")) if not p.endswith("_train.csv")
     )
     return csvs[0] if csvs else None
-
-
-def read_run(folder: str) -> dict | None:
-    if (path := run_csv(folder)) is None:
-        return None
-    csvs = [path]
-    evaluations, train = read_csvs(path[:-4])
-    rows = [(r["timesteps"], r["avg_reward"], r["wall_seconds"]) for r in evaluations]
-    if not rows:
-        return None
-    record = read_record(csvs[0][:-4]) or {}
-    config = record.get("config", {})
-    name = os.path.basename(folder.rstrip("/"))
-    m = re.fullmatch(r"(.+)_seed(\d+)", name)
-    env = os.path.basename(csvs[0])[:-4].split("_", 1)[1].rsplit("_", 1)[0]  # <policy>_<env>_<seed>.csv
-    group = m.group(1) if m else name
-    steps, rewards, walls = (np.array(x) for x in zip(*rows))
-    best = int(np.argmax(rewards))
-    reach = np.nonzero(rewards >= 2000)[0]
-    target = int(config.get("max_timesteps", steps[-1]))
-    return {
-        "name": name,
-        "env": env,
-        "suite": group.startswith(env + "_"),  # sweep.py --envs names its folders <env>_<variant>_seed<k>
-        "group": group.removeprefix(env + "_"),
-        "seed": int(m.group(2)) if m else 0,
-        "steps": steps,
-        "rewards": rewards,
-        "max": rewards[best],
-        "max_step": int(steps[best]),
-        "final": rewards[-1],
-        "final_step": int(steps[-1]),
-        "target": target,
-        "last_mean": float(rewards[-LAST:].mean()),
-        "reach2000": int(steps[reach[0]]) if len(reach) else None,
-        "wall": walls[-1],
-        "done": int(steps[-1]) >= target,
-        "machines": record.get("machines", []),  # (from_step, cpu, ...) of each stretch; none: not recorded
-        "train": train_stats(train),
-    }
 
 
 def train_stats(rows: list[dict]) -> dict:
@@ -119,28 +68,37 @@ def train_stats(rows: list[dict]) -> dict:
     }
 
 
+def read_run(folder: str) -> dict | None:
+    """A run's evaluations and statistics, from its CSVs and its record (None without evaluations)."""
+    if (path := run_csv(folder)) is None or not (evaluations := read_csvs(path[:-4]))[0]:
+        return None
+    (rows, train), record = evaluations, read_record(path[:-4]) or {}
+    name, env = (
+        os.path.basename(folder.rstrip("/")),
+        os.path.basename(path)[:-4].split("_", 1)[1].rsplit("_", 1)[0],
+    )
+    m = re.fullmatch(r"(.+)_seed(\d+)", name)
+    group = m.group(1) if m else name
+    steps, rewards, walls = (
+        np.array([r[k] for r in rows]) for k in ("timesteps", "avg_reward", "wall_seconds")
+    )
+    best, reach = int(np.argmax(rewards)), np.nonzero(rewards >= 2000)[0]
+    target = int(record.get("config", {}).get("max_timesteps", steps[-1]))
+    return {
+        "name": name, "env": env, "suite": group.startswith(env + "_"),  # sweep.py --envs: <env>_<variant>_seed<k>
+        "group": group.removeprefix(env + "_"), "seed": int(m.group(2)) if m else 0, "steps": steps,
+        "rewards": rewards, "max": rewards[best], "max_step": int(steps[best]), "final": rewards[-1],
+        "final_step": int(steps[-1]), "target": target, "last_mean": float(rewards[-LAST:].mean()),
+        "reach2000": int(steps[reach[0]]) if len(reach) else None, "wall": walls[-1], "done": int(steps[-1]) >= target,
+        "machines": record.get("machines", []),  # (from_step, cpu, ...) of each stretch; none: not recorded
+        "train": train_stats(train),
+    }  # fmt: skip
+
+
 def ordered(names, known) -> list[str]:
     """`names` in the order of `known`, then the unknown ones sorted."""
     known = list(known)
     return sorted(names, key=lambda n: (known.index(n) if n in known else len(known), n))
-
-
-def fmt_steps(x) -> str:
-    return "-" if x is None else f"{x:,}"
-
-
-def run_table(runs: list[dict]) -> list[str]:
-    out = [
-        "| run | steps | max avg reward (step) | final avg reward | last 10 evaluations | first step >= 2000 | wall time |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for r in runs:
-        state = "" if r["done"] else f" (unfinished, of {r['target']:,})"
-        out.append(
-            f"| {r['name']} | {r['final_step']:,}{state} | {r['max']:.2f} ({r['max_step']:,}) | "
-            f"{r['final']:.2f} | {r['last_mean']:.2f} | {fmt_steps(r['reach2000'])} | {r['wall'] / 60:.1f} min |"
-        )
-    return out
 
 
 def finished_or_all(runs: list[dict]) -> list[dict]:
@@ -148,24 +106,47 @@ def finished_or_all(runs: list[dict]) -> list[dict]:
     return [r for r in runs if r["done"]] or runs
 
 
-def group_line(title: str, runs: list[dict]) -> str:
+# ---------------------------------------------------------------------------- markdown: one table, one cell
+def table(head: list, rows: list[list]) -> list[str]:
+    """The one table writer: a markdown table's header, its rule and a line per row (an empty cell: "| |")."""
+    line = lambda cells: ("| " + " | ".join(map(str, cells)) + " |").replace("|  |", "| |")
+    return [line(head), "|---" * len(head) + "|", *map(line, rows)]
+
+
+def mean_std(values, more: str = "") -> str:
+    """Mean +- sample std of the values (one value alone; none: "-"), followed by `more`."""
+    if not len(values):
+        return "-"
+    v = np.array(values, dtype=float)
+    return (f"{v.mean():.2f} +- {v.std(ddof=1):.2f}" if len(v) > 1 else f"{v[0]:.2f}") + more
+
+
+def fmt_ref(ref: tuple | None) -> str:
+    return "-" if ref is None else f"{ref[0]} +- {ref[1]}" if ref[1] is not None else f"{ref[0]}"
+
+
+def n_seeds(n: int) -> str:
+    return f"{n} seed" + ("s" if n > 1 else "")
+
+
+def fill(path: str, block: str, text: str) -> None:
+    """The one way a file is written into: `text` replaces what its `block` markers hold (none: no change)."""
+    (start, end), doc = BLOCKS[block], open(path).read()
+    if start in doc and end in doc:
+        head, rest = doc.split(start, 1)
+        with open(path, "w") as f:
+            f.write(head + start + "\n" + text + end + rest.split(end, 1)[1])
+
+
+# ---------------------------------------------------------------------------- the Ant experiment
+def group_row(title: str, runs: list[dict]) -> list:
     running = len(runs) - sum(r["done"] for r in runs)
+    counted = finished_or_all(runs)
     seeds = f"{len(runs) - running}" + (
-        f" (+{running} unfinished, not counted)"
-        if running and len(finished_or_all(runs)) < len(runs)
-        else " (all unfinished)"
-        if running
-        else ""
-    )
-    runs = finished_or_all(runs)
-
-    so_far = " so far" if running and not any(r["done"] for r in runs) else ""
-
-    def ms(key):  # one seed has no spread: its value alone
-        v = np.array([r[key] for r in runs], dtype=float)
-        return (f"{v.mean():.2f} +- {v.std(ddof=1):.2f}" if len(v) > 1 else f"{v[0]:.2f}") + so_far
-
-    reached = [r["reach2000"] for r in runs if r["reach2000"] is not None]
+        f" (+{running} unfinished, not counted)" if running and len(counted) < len(runs) else " (all unfinished)" if running else ""
+    )  # fmt: skip
+    so_far = " so far" if running and not any(r["done"] for r in counted) else ""
+    reached = [r["reach2000"] for r in counted if r["reach2000"] is not None]
     when = (
         f", step {reached[0]:,}"
         if len(reached) == 1
@@ -173,46 +154,44 @@ def group_line(title: str, runs: list[dict]) -> str:
         if reached
         else ""
     )
-    return (
-        f"| {title} | {seeds} | {ms('max')} | {ms('final')} | {ms('last_mean')} | "
-        f"{len(reached)}/{len(runs)} runs{when} |"
-    )
+    cells = [mean_std([r[k] for r in counted], so_far) for k in ("max", "final", "last_mean")]
+    return [title, seeds, *cells, f"{len(reached)}/{len(counted)} runs{when}"]
 
 
 def summary_markdown(groups: dict[str, list[dict]]) -> str:
+    order = ordered(groups, GROUP_TITLES)  # the paper's setting first, then the variants in sweep.py's order
+    paper = [
+        "the paper (one seed)",
+        1,
+        f"{PAPER['max']:.2f} (near step {PAPER['max_step']:,})",
+        f"{PAPER['final']:.2f}",
+        "-",
+        "-",
+    ]
     lines = [
         "Generated by `python plot_results.py` from the CSVs under `results/runs/`: mean +- std (sample std)",
         f'over the finished seeds of each group (one seed: its value). "last {LAST} evaluations" is the mean of a run\'s',
         f"last {LAST} evaluation averages, less noisy than the final one alone. An unfinished run is",
         'marked with the steps it has so far; a group with no finished run shows its unfinished runs\' values "so far".',
         "",
-        f"| group | seeds | max avg reward | final avg reward | last {LAST} evaluations | reached 2000 |",
-        "|---|---|---|---|---|---|",
-        f"| the paper (one seed) | 1 | {PAPER['max']:.2f} (near step {PAPER['max_step']:,}) | {PAPER['final']:.2f} | - | - |",
-    ]
-    # the paper's setting first, then the other variants in the table's order
-    order = ordered(groups, GROUP_TITLES)
-    for g in order:
-        lines.append(group_line(GROUP_TITLES.get(g, g), groups[g]))
-    lines += ["", "Per run:", ""]
-    lines += run_table([r for g in order for r in groups[g]])
-    td3 = finished_or_all(groups.get("td3", []))
-    if len(td3) > 1:
+        *table(["group", "seeds", "max avg reward", "final avg reward", f"last {LAST} evaluations", "reached 2000"],
+               [paper] + [group_row(GROUP_TITLES.get(g, g), groups[g]) for g in order]),
+        "", "Per run:", "",
+        *table(["run", "steps", "max avg reward (step)", "final avg reward", "last 10 evaluations", "first step >= 2000", "wall time"],
+               [[r["name"], f"{r['final_step']:,}" + ("" if r["done"] else f" (unfinished, of {r['target']:,})"),
+                 f"{r['max']:.2f} ({r['max_step']:,})", f"{r['final']:.2f}", f"{r['last_mean']:.2f}",
+                 "-" if r["reach2000"] is None else f"{r['reach2000']:,}", f"{r['wall'] / 60:.1f} min"]
+                for g in order for r in groups[g]]),
+    ]  # fmt: skip
+    if len(td3 := finished_or_all(groups.get("td3", []))) > 1:
         mean, std, step = mean_curve_max(td3)
-        lines += [
-            "",
-            f"TD3 over {len(td3)} seeds, the TD3 paper's convention (the maximum of the mean curve, sample std "
-            f"across seeds at that step): {mean:.2f} +- {std:.2f} at step {step:,}.",
-        ]
+        lines += ["", f"TD3 over {len(td3)} seeds, the TD3 paper's convention (the maximum of the mean curve, sample std "
+                  f"across seeds at that step): {mean:.2f} +- {std:.2f} at step {step:,}."]  # fmt: skip
     lines += bf16_against_fp32(groups)
-    first = [r for r in groups.get("td3", []) if len(r["rewards"]) > 2 and r["steps"][2] == 10000]
-    if first:
+    if first := [r for r in groups.get("td3", []) if len(r["rewards"]) > 2 and r["steps"][2] == 10000]:
         per_seed = ", ".join(f"seed {r['seed']}: {r['rewards'][2]:.2f}" for r in first)
-        lines += [
-            "",
-            f"After the 1e4 random steps (evaluation at step 10,000, before any update): {per_seed}; "
-            f"the paper reports {PAPER['after_random']:.2f}.",
-        ]
+        lines += ["", f"After the 1e4 random steps (evaluation at step 10,000, before any update): {per_seed}; "
+                  f"the paper reports {PAPER['after_random']:.2f}."]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -224,8 +203,7 @@ def bf16_against_fp32(groups: dict[str, list[dict]]) -> list[str]:
         return []
     cells = []
     for key, name in (("max", "max"), ("final", "final"), ("last_mean", f"last {LAST}")):
-        ours = [r[key] for r in bf16]
-        ref = [r[key] for r in fp32]
+        ours, ref = [r[key] for r in bf16], [r[key] for r in fp32]
         t, df = welch(ours, (np.mean(ref), np.std(ref, ddof=1)), n_ref=len(ref))
         cells.append(f"{name} {np.mean(ours) - np.mean(ref):+.2f} (Welch's t {t:.2f}, {df:.1f} df)")
     return [
@@ -248,44 +226,45 @@ def ant_readme_markdown(groups: dict[str, list[dict]]) -> str:
     none is, those under way, marked so far)."""
     td3 = groups.get("td3", [])
     runs, under_way = finished_or_all(td3), sum(not r["done"] for r in td3)
-    steps = min((r["final_step"] for r in runs), default=0)
-    so_far = "" if any(r["done"] for r in runs) else f" so far (at {steps:,}+ steps)"
-    seeds = f"{len(runs)} seed{'s' * (len(runs) != 1)}" + (
-        f", {under_way} more under way" if under_way and so_far == "" else ""
+    so_far = (
+        ""
+        if any(r["done"] for r in runs)
+        else f" so far (at {min((r['final_step'] for r in runs), default=0):,}+ steps)"
     )
-
-    def ms(key):
-        v = np.array([r[key] for r in runs], dtype=float)
-        return (f"{v.mean():.2f} +- {v.std(ddof=1):.2f}" if len(v) > 1 else f"{v[0]:.2f}") + so_far
-
-    lines = [
-        "| AntBulletEnv-v0, 5e5 steps | max avg reward | final avg reward |",
-        "|---|---|---|",
-        f"| the paper (one seed) | {PAPER['max']:.2f} | {PAPER['final']:.2f} |",
-    ]
+    seeds = f"{len(runs)} seed{'s' * (len(runs) != 1)}" + (
+        f", {under_way} more under way" if under_way and not so_far else ""
+    )
+    rows = [["the paper (one seed)", f"{PAPER['max']:.2f}", f"{PAPER['final']:.2f}"]]
     if runs:
-        lines.append(f"| td3_ant.py, {seeds}: mean of per-seed maxima | {ms('max')} | {ms('final')} |")
+        rows.append(
+            [
+                f"td3_ant.py, {seeds}: mean of per-seed maxima",
+                *(mean_std([r[k] for r in runs], so_far) for k in ("max", "final")),
+            ]
+        )
     if len(runs) > 1 and not so_far:
         mean, std, step = mean_curve_max(runs)
-        lines.append(
-            f"| td3_ant.py, {seeds}: maximum of the mean curve (the TD3 paper's convention) | "
-            f"{mean:.2f} +- {std:.2f} at step {step:,} | |"
+        rows.append(
+            [
+                f"td3_ant.py, {seeds}: maximum of the mean curve (the TD3 paper's convention)",
+                f"{mean:.2f} +- {std:.2f} at step {step:,}",
+                "",
+            ]
         )
-    return "\n".join(lines) + "\n"
+    return "\n".join(table(["AntBulletEnv-v0, 5e5 steps", "max avg reward", "final avg reward"], rows)) + "\n"  # fmt: skip
 
 
 def verified_markdown(path: str) -> str:
     """README.md's line on where `verify.py` found committed runs identical: results/verified.csv's rows, per
     CPU model (its family and model number), each run with the step it was checked through."""
-    with open(path) as f:
-        rows = list(csv.DictReader(f))
     found: dict[tuple[bool, str], list[str]] = {}
-    for r in rows:
+    for r in csv.DictReader(open(path)):
         held = r["result"].startswith("identical")
         where = r["run"].rstrip("/").removeprefix("results/").removeprefix("runs/")  # runs_portable_v1/...
-        run = where + (f" to step {int(r['until']):,}" if held else "")
         cpu = machine_of_prose({"cpu": r["cpu"]})["cpu"]  # verified.csv names the CPU as verify.py said it
-        found.setdefault((held, cpu_label(cpu, short=True)), []).append(run)
+        found.setdefault((held, cpu_label(cpu, short=True)), []).append(
+            where + (f" to step {int(r['until']):,}" if held else "")
+        )
     said = lambda held: "; ".join(
         f"{cpu}: {', '.join(runs)}" for (h, cpu), runs in found.items() if h == held
     )
@@ -293,6 +272,217 @@ def verified_markdown(path: str) -> str:
     return text + (f"; and a difference on {said(False)}" if said(False) else "") + ".\n"
 
 
+# ---------------------------------------------------------------------------- the Bullet suite
+def suite_runs(found: list[dict]) -> dict[str, list[dict]]:
+    """The suite's TD3 runs (folders <env>_td3_seed<k>) by environment, in SUITE_ORDER, seeds in order."""
+    by_env: dict[str, list[dict]] = {}
+    for r in sorted(found, key=lambda r: r["seed"]):
+        if r["suite"] and r["group"] == "td3":
+            by_env.setdefault(r["env"], []).append(r)
+    return {env: by_env[env] for env in ordered(by_env, SUITE_ORDER)}
+
+
+def at_budget(run: dict, budget: int) -> dict | None:
+    """The run's evaluations up to step `budget` (its CSV cut there); None if it has not reached it."""
+    if run["final_step"] < budget:
+        return None
+    keep = run["steps"] <= budget
+    steps, rewards = run["steps"][keep], run["rewards"][keep]
+    best = int(np.argmax(rewards))
+    return {
+        "final": float(rewards[-1]),
+        "max": float(rewards[best]),
+        "max_step": int(steps[best]),
+        "last_mean": float(rewards[-LAST:].mean()),
+    }
+
+
+def reached(runs: list[dict], budget: int) -> list[tuple[dict, dict]]:
+    """(run, its statistics at `budget`) of each run that has reached the budget."""
+    return [(r, s) for r, s in ((r, at_budget(r, budget)) for r in runs) if s is not None]
+
+
+def fmt_machines(r: dict) -> str:
+    """The CPU the run ran on; if it ran on several, each with the step it ran from."""
+    cpus = []
+    for m in r["machines"]:
+        label = cpu_label(m["cpu"], short=True) if "cpu" in m else "not recorded"
+        if not cpus or cpus[-1][1] != label:  # a stretch on the same CPU (another torch, script): one
+            cpus.append((m["from_step"], label))
+    if len(cpus) <= 1:
+        return cpus[0][1] if cpus else "not recorded"
+    return ", ".join(f"{cpu} from step {step:,}" for step, cpu in cpus)
+
+
+def suite_seeds(by_env: dict[str, list[dict]]) -> list[int]:
+    """The seeds any environment of the suite has run: one without a folder is one not started yet."""
+    return sorted({r["seed"] for runs in by_env.values() for r in runs})
+
+
+def env_table(env: str, runs: list[dict], seeds: list[int] = ()) -> list[str]:
+    """One row per seed (one of `seeds` without a run: not started), their mean +- std at each budget (over
+    the seeds that reached it), the reference."""
+    columns = [f"{label}: {c}" for label in BUDGETS.values() for c in ("final", "max (step)", f"last {LAST}")]
+    cells = lambda s: (
+        ["-"] * 3
+        if s is None
+        else [f"{s['final']:.2f}", f"{s['max']:.2f} ({s['max_step']:,})", f"{s['last_mean']:.2f}"]
+    )
+    state = lambda r: f"{r['final_step']:,}" + ("" if r["done"] else f" of {r['target']:,} steps, unfinished")
+    rows = [
+        [
+            f"seed {r['seed']}",
+            state(r),
+            fmt_machines(r),
+            hms(r["wall"]),
+            *(c for b in BUDGETS for c in cells(at_budget(r, b))),
+        ]
+        for r in runs
+    ]
+    rows += [
+        [f"seed {k}", "not started", "-", "-", *["-"] * len(columns)]
+        for k in sorted(set(seeds) - {r["seed"] for r in runs})
+    ]
+    counts, means = [], []
+    for b, label in BUDGETS.items():
+        stats = [s for _, s in reached(runs, b)]
+        counts.append(
+            f"{label}: "
+            + ("no seed yet" if not stats else "1 seed" if len(stats) == 1 else f"mean of {len(stats)} seeds")
+        )
+        means += [mean_std([s[k] for s in stats]) for k in ("final", "max", "last_mean")]
+    rows.append(["mean +- std", "; ".join(counts), "-", "-", *means])
+    refs = REFERENCES.get(env, {})
+    if fujimoto := refs.get("fujimoto"):
+        last10 = refs.get("fujimoto_last10", {})
+        rows.append(
+            [
+                f"reference, not ours: {FUJIMOTO}",
+                "-",
+                "-",
+                "-",
+                *(c for b in BUDGETS for c in (fmt_ref(fujimoto.get(b)), "-", fmt_ref(last10.get(b)))),
+            ]
+        )
+    return table(["run", "steps", "CPU", "wall time", *columns], rows)  # fmt: skip
+
+
+def welch(values: list[float], ref: tuple, n_ref: int = REFERENCE_SEEDS) -> tuple[float, float] | None:
+    """Welch's t of our mean minus a reference's (mean, std over `n_ref` seeds), and its degrees of freedom
+    (Welch-Satterthwaite); None for one seed of ours: no spread to estimate."""
+    if len(values) < 2:
+        return None
+    ours, theirs = np.var(values, ddof=1) / len(values), ref[1] ** 2 / n_ref
+    t = (np.mean(values) - ref[0]) / np.sqrt(ours + theirs)
+    df = (ours + theirs) ** 2 / (ours**2 / (len(values) - 1) + theirs**2 / (n_ref - 1))
+    return float(t), float(df)
+
+
+def gap_to(values: list[float], ref: tuple) -> str:
+    """How far our mean of `values` lies from a reference's (mean, std): above or below, and Welch's t."""
+    ours, mean, t = float(np.mean(values)), ref[0], welch(values, ref)
+    test = f"Welch's t {t[0]:.2f}, {t[1]:.1f} df" if t else "one seed: no t"
+    return (
+        f"{abs(ours - mean):.2f} {'above' if ours >= mean else 'below'} the reference's mean {mean} ({test})"
+    )
+
+
+def against_reference(env: str, runs: list[dict]) -> list[str]:
+    """Per budget: our mean final (and mean last 10) beside the same-hyperparameter reference's mean, with
+    Welch's t from both spreads, and which of our seeds end below that mean."""
+    refs = REFERENCES.get(env, {})
+    finals, lasts, parts = refs.get("fujimoto", {}), refs.get("fujimoto_last10", {}), []
+    for b, label in BUDGETS.items():
+        if b not in finals or not (these := reached(runs, b)):
+            continue
+        ours = [s["final"] for _, s in these]
+        below = ", ".join(f"seed {r['seed']}" for r, s in these if s["final"] < finals[b][0]) or "none"
+        text = f"- At {label} ({n_seeds(len(these))}): our final {np.mean(ours):.2f} is {gap_to(ours, finals[b])}"
+        if b in lasts:
+            last = [s["last_mean"] for _, s in these]
+            text += f"; our last {LAST} {np.mean(last):.2f} is {gap_to(last, lasts[b])}"
+        parts.append(f"{text}; our seeds with a final below {finals[b][0]}: {below}.")
+    return ["", "**Against the reference.**", "", *parts] if parts else []
+
+
+def quarter_mean(steps: np.ndarray, values: np.ndarray, start: int, reached: int) -> str:
+    """The mean of the values at steps (start, start + QUARTER]; "-" before the run has reached its end."""
+    keep = (steps > start) & (steps <= start + QUARTER)
+    return "-" if reached < start + QUARTER or not keep.any() else f"{values[keep].mean():.2f}"
+
+
+def quarter_table(runs: list[dict]) -> list[str]:
+    """Per seed, how its run went: the mean evaluation of each quarter of the largest budget, the lowest
+    evaluation in its second half, and the training statistics of its last quarter."""
+    top = max(BUDGETS)
+    starts = range(0, top, QUARTER)
+    last, half, rows = starts[-1], top // 2, []
+    for r in runs:
+        cells = [quarter_mean(r["steps"], r["rewards"], a, r["final_step"]) for a in starts]
+        low = int(np.argmin(np.where(r["steps"] > half, r["rewards"], np.inf)))
+        cells.append(f"{r['rewards'][low]:.2f} ({r['steps'][low]:,})" if r["final_step"] >= top else "-")
+        t = r["train"]
+        rows.append(
+            [
+                f"seed {r['seed']}",
+                *cells,
+                *(quarter_mean(t["steps"], t[k], last, r["final_step"]) for k in ("critic_loss", "q_mean")),
+            ]
+        )
+    heads = [f"steps {a:,} to {a + QUARTER:,}" for a in starts]
+    heads += [f"lowest after step {half:,} (step)", "critic loss, last quarter", "mean Q1, last quarter"]
+    return ["", "**Quarter by quarter.**", "", *table(["run", *heads], rows)]  # fmt: skip
+
+
+def suite_markdown(by_env: dict[str, list[dict]]) -> str:
+    """docs/results.md's suite tables (how they are made is said above them): per environment, each seed,
+    the mean at 5e5 and at 1e6 steps, against the reference, quarter by quarter."""
+    lines, seeds = [], suite_seeds(by_env)
+    for env, runs in by_env.items():
+        lines += [
+            "",
+            f"### {env}",
+            "",
+            *env_table(env, runs, seeds),
+            *against_reference(env, runs),
+            *quarter_table(runs),
+        ]
+    return "\n".join(lines[1:]) + "\n"
+
+
+def ours_at(runs: list[dict], budget: int, seeds: list[int] = ()) -> str:
+    """The README's cell: the final evaluation at `budget`, mean +- std over the seeds that reached it."""
+    finals, running = [s["final"] for _, s in reached(runs, budget)], sum(not r["done"] for r in runs)
+    waiting = len(set(seeds) - {r["seed"] for r in runs})
+    more = (f", {running} unfinished" if running else "") + (f", {waiting} not started" if waiting else "")
+    if finals:
+        return f"{mean_std(finals)} ({n_seeds(len(finals))}{more})"
+    if (steps := max((r["final_step"] for r in runs), default=None)) is None:
+        return "not run yet"
+    more = f"; {waiting} not started" if waiting else ""
+    return f"unfinished ({steps:,} steps{more})" if running else f"finished at {steps:,} steps{more}"
+
+
+def readme_markdown(by_env: dict[str, list[dict]]) -> str:
+    """README.md's suite summary: ours at 1e6 (final, mean +- std over the seeds) beside the TD3 author's
+    code on pybullet with the same hyperparameters; the wide tables are docs/results.md's."""
+    top, seeds = max(BUDGETS), suite_seeds(by_env)
+    envs = ordered(set(by_env) | set(REFERENCES), SUITE_ORDER)
+    rows = [
+        [
+            env,
+            ours_at(by_env.get(env, []), top, seeds),
+            fmt_ref(REFERENCES.get(env, {}).get("fujimoto", {}).get(top)),
+        ]
+        for env in envs
+    ]
+    lines = table(["env", f"td3_ant.py, final at {BUDGETS[top]}", f"{FUJIMOTO}: final"], rows)
+    lines += ["", f"Mean +- sample std of the seeds' final evaluations at step {top:,}; the last {LAST}, 5e5, each seed"
+              " and other published results: [docs/results.md](docs/results.md#the-bullet-locomotion-suite-at-1e6-steps)."]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------- figures
 def draw_group(ax, runs: list[dict], color: str, name: str) -> None:
     """Mean over the runs and a +-std band (none for one seed), on their common steps."""
     n = min(len(r["rewards"]) for r in runs)
@@ -376,277 +566,6 @@ def plot_ablations(groups: dict[str, list[dict]], path: str) -> None:
     save(plt, fig, path)
 
 
-def suite_runs(found: list[dict]) -> dict[str, list[dict]]:
-    """The suite's TD3 runs (folders <env>_td3_seed<k>) by environment, in SUITE_ORDER, seeds in order."""
-    by_env: dict[str, list[dict]] = {}
-    for r in sorted(found, key=lambda r: r["seed"]):
-        if r["suite"] and r["group"] == "td3":
-            by_env.setdefault(r["env"], []).append(r)
-    return {env: by_env[env] for env in ordered(by_env, SUITE_ORDER)}
-
-
-def at_budget(run: dict, budget: int) -> dict | None:
-    """The run's evaluations up to step `budget` (its CSV cut there); None if it has not reached it."""
-    if run["final_step"] < budget:
-        return None
-    keep = run["steps"] <= budget
-    steps, rewards = run["steps"][keep], run["rewards"][keep]
-    best = int(np.argmax(rewards))
-    return {
-        "final": float(rewards[-1]),
-        "max": float(rewards[best]),
-        "max_step": int(steps[best]),
-        "last_mean": float(rewards[-LAST:].mean()),
-    }
-
-
-def reached(runs: list[dict], budget: int) -> list[tuple[dict, dict]]:
-    """(run, its statistics at `budget`) of each run that has reached the budget."""
-    return [(r, s) for r, s in ((r, at_budget(r, budget)) for r in runs) if s is not None]
-
-
-def n_seeds(n: int) -> str:
-    return f"{n} seed" + ("s" if n > 1 else "")
-
-
-def mean_std(values: list[float]) -> str:
-    """Mean +- sample std; one value alone; none: "-"."""
-    if not values:
-        return "-"
-    v = np.array(values, dtype=float)
-    return f"{v.mean():.2f} +- {v.std(ddof=1):.2f}" if len(v) > 1 else f"{v[0]:.2f}"
-
-
-def fmt_ref(ref: tuple | None) -> str:
-    return "-" if ref is None else f"{ref[0]} +- {ref[1]}" if ref[1] is not None else f"{ref[0]}"
-
-
-def fmt_seeds(n: int) -> str:
-    return "no seed yet" if n == 0 else "1 seed" if n == 1 else f"mean of {n} seeds"
-
-
-def run_state(r: dict) -> str:
-    return (
-        f"{r['final_step']:,}" if r["done"] else f"{r['final_step']:,} of {r['target']:,} steps, unfinished"
-    )
-
-
-def fmt_machines(r: dict) -> str:
-    """The CPU the run ran on; if it ran on several, each with the step it ran from."""
-    cpus = []
-    for m in r["machines"]:
-        label = cpu_label(m["cpu"], short=True) if "cpu" in m else "not recorded"
-        if not cpus or cpus[-1][1] != label:  # a stretch on the same CPU (another torch, script): one
-            cpus.append((m["from_step"], label))
-    if len(cpus) <= 1:
-        return cpus[0][1] if cpus else "not recorded"
-    return ", ".join(f"{cpu} from step {step:,}" for step, cpu in cpus)
-
-
-def budget_cells(stats: dict | None) -> list[str]:
-    """final | max (step) | last 10 of one run at one budget."""
-    if stats is None:
-        return ["-"] * 3
-    return [
-        f"{stats['final']:.2f}",
-        f"{stats['max']:.2f} ({stats['max_step']:,})",
-        f"{stats['last_mean']:.2f}",
-    ]
-
-
-def suite_seeds(by_env: dict[str, list[dict]]) -> list[int]:
-    """The seeds any environment of the suite has run: one without a folder is one not started yet."""
-    return sorted({r["seed"] for runs in by_env.values() for r in runs})
-
-
-def not_started(runs: list[dict], seeds: list[int]) -> list[int]:
-    return sorted(set(seeds) - {r["seed"] for r in runs})
-
-
-def env_table(env: str, runs: list[dict], seeds: list[int] = ()) -> list[str]:
-    """One row per seed (one of `seeds` without a run: not started), their mean +- std at each budget (over
-    the seeds that reached it), the reference."""
-    columns = [f"{label}: {c}" for label in BUDGETS.values() for c in ("final", "max (step)", f"last {LAST}")]
-    out = [
-        "| run | steps | CPU | wall time | " + " | ".join(columns) + " |",
-        "|---" * (4 + len(columns)) + "|",
-    ]
-    for r in runs:
-        cells = [c for b in BUDGETS for c in budget_cells(at_budget(r, b))]
-        out.append(
-            f"| seed {r['seed']} | {run_state(r)} | {fmt_machines(r)} | {hms(r['wall'])} | "
-            + " | ".join(cells)
-            + " |"
-        )
-    out += [
-        f"| seed {k} | not started | - | - | " + " | ".join(["-"] * len(columns)) + " |"
-        for k in not_started(runs, seeds)
-    ]
-    counts, cells = [], []
-    for b, label in BUDGETS.items():
-        stats = [s for _, s in reached(runs, b)]
-        counts.append(f"{label}: {fmt_seeds(len(stats))}")
-        cells += [mean_std([s[k] for s in stats]) for k in ("final", "max", "last_mean")]
-    out.append(f"| mean +- std | {'; '.join(counts)} | - | - | " + " | ".join(cells) + " |")
-    refs = REFERENCES.get(env, {})
-    fujimoto, last10 = refs.get("fujimoto"), refs.get("fujimoto_last10", {})
-    if fujimoto:
-        cells = [c for b in BUDGETS for c in (fmt_ref(fujimoto.get(b)), "-", fmt_ref(last10.get(b)))]
-        out.append(
-            f"| reference, not ours: {REFERENCE_TITLES['fujimoto']} | - | - | - | " + " | ".join(cells) + " |"
-        )
-    return out
-
-
-def welch(values: list[float], ref: tuple, n_ref: int = REFERENCE_SEEDS) -> tuple[float, float] | None:
-    """Welch's t of our mean minus a reference's (mean, std over `n_ref` seeds), and its degrees of freedom
-    (Welch-Satterthwaite); None for one seed of ours: no spread to estimate."""
-    if len(values) < 2:
-        return None
-    ours, theirs = np.var(values, ddof=1) / len(values), ref[1] ** 2 / n_ref
-    t = (np.mean(values) - ref[0]) / np.sqrt(ours + theirs)
-    df = (ours + theirs) ** 2 / (ours**2 / (len(values) - 1) + theirs**2 / (n_ref - 1))
-    return float(t), float(df)
-
-
-def gap_to(values: list[float], ref: tuple) -> str:
-    """How far our mean of `values` lies from a reference's (mean, std): above or below, and Welch's t."""
-    ours, mean = float(np.mean(values)), ref[0]
-    t = welch(values, ref)
-    test = f"Welch's t {t[0]:.2f}, {t[1]:.1f} df" if t else "one seed: no t"
-    return (
-        f"{abs(ours - mean):.2f} {'above' if ours >= mean else 'below'} the reference's mean {mean} ({test})"
-    )
-
-
-def against_reference(env: str, runs: list[dict]) -> list[str]:
-    """Per budget: our mean final (and mean last 10) beside the same-hyperparameter reference's mean, with
-    Welch's t from both spreads, and which of our seeds end below that mean, so that an env below it says so
-    under its table."""
-    refs = REFERENCES.get(env, {})
-    finals, lasts, parts = refs.get("fujimoto", {}), refs.get("fujimoto_last10", {}), []
-    for b, label in BUDGETS.items():
-        these = reached(runs, b)
-        if b not in finals or not these:
-            continue
-        ours = [s["final"] for _, s in these]
-        below = ", ".join(f"seed {r['seed']}" for r, s in these if s["final"] < finals[b][0]) or "none"
-        text = f"- At {label} ({n_seeds(len(these))}): our final {np.mean(ours):.2f} is {gap_to(ours, finals[b])}"
-        if b in lasts:
-            last = [s["last_mean"] for _, s in these]
-            text += f"; our last {LAST} {np.mean(last):.2f} is {gap_to(last, lasts[b])}"
-        parts.append(f"{text}; our seeds with a final below {finals[b][0]}: {below}.")
-    return ["", "**Against the reference.**", "", *parts] if parts else []
-
-
-def quarter_mean(steps: np.ndarray, values: np.ndarray, start: int, reached: int) -> str:
-    """The mean of the values at steps (start, start + QUARTER]; "-" before the run has reached its end."""
-    keep = (steps > start) & (steps <= start + QUARTER)
-    return "-" if reached < start + QUARTER or not keep.any() else f"{values[keep].mean():.2f}"
-
-
-def quarter_table(runs: list[dict]) -> list[str]:
-    """Per seed, how its run went: the mean evaluation of each quarter of the largest budget, the lowest
-    evaluation in its second half, and the training statistics of its last quarter."""
-    top = max(BUDGETS)
-    starts = range(0, top, QUARTER)
-    last, half = starts[-1], top // 2
-    heads = [f"steps {a:,} to {a + QUARTER:,}" for a in starts]
-    heads += [f"lowest after step {half:,} (step)", "critic loss, last quarter", "mean Q1, last quarter"]
-    out = ["| run | " + " | ".join(heads) + " |", "|---" * (1 + len(heads)) + "|"]
-    for r in runs:
-        cells = [quarter_mean(r["steps"], r["rewards"], a, r["final_step"]) for a in starts]
-        late = r["steps"] > half
-        low = int(np.argmin(np.where(late, r["rewards"], np.inf)))
-        cells.append(f"{r['rewards'][low]:.2f} ({r['steps'][low]:,})" if r["final_step"] >= top else "-")
-        t = r["train"]
-        cells += [quarter_mean(t["steps"], t[k], last, r["final_step"]) for k in ("critic_loss", "q_mean")]
-        out.append(f"| seed {r['seed']} | " + " | ".join(cells) + " |")
-    return ["", "**Quarter by quarter.**", "", *out]
-
-
-def suite_markdown(by_env: dict[str, list[dict]]) -> str:
-    """docs/results.md's suite tables: per environment, each seed and the mean at 5e5 and at 1e6 steps."""
-    (low, low_label), (high, high_label) = list(BUDGETS.items())[:2]
-    seeds = suite_seeds(by_env)
-    lines = [
-        "How each table is made:",
-        "",
-        f'- "{low_label}:" and "{high_label}:" columns: each run\'s evaluations up to step {low:,} (its CSV cut'
-        f" there) and up to step {high:,}. final: the last evaluation; max: the best one (at its step); last"
-        f" {LAST}: the mean of the last {LAST} evaluations.",
-        "- mean +- std: over the seeds that reached that budget (sample std; one seed: its value).",
-        '- steps: an unfinished run shows its steps so far and "-" at a budget it has not reached; "not'
-        ' started": a seed that another environment has run and this one has not begun.',
-        "- CPU: the model the run ran on and the instructions torch used, from its run record's machines; a"
-        " run continued on another CPU lists each with the step it ran from (float results can differ across"
-        ' CPUs, so no single machine reproduces such a run bit for bit); "not recorded": a run whose record'
-        " does not name its CPU.",
-        "- wall time: the CSV's last wall_seconds, the run's own time summed over its stretches (h:mm:ss;"
-        " what else ran on the machine beside it is not recorded).",
-        "- reference, not ours: the TD3 author's code run on pybullet by the georgesung/TD3 fork"
-        f" ({REFERENCE_SEEDS} seeds,"
-        f" mean +- sample std of the final evaluation and of the last {LAST}, from its curves; how its protocol"
-        " differs from ours is said below the tables).",
-        "- Against the reference: at each budget some seed has reached, the mean final and the mean last"
-        f" {LAST} of our seeds that reached it (the mean row), how far above or below the reference's mean of"
-        f" the same statistic each is, with Welch's t (that gap over sqrt(s^2/n + S^2/{REFERENCE_SEEDS}), from"
-        f" the sample std s of our n seeds and S of the reference's {REFERENCE_SEEDS}) and its"
-        " Welch-Satterthwaite degrees of freedom"
-        " (two-sided at 5%, |t| must exceed 2.26 at 9 df and 4.30 at 2), and which of our seeds end that"
-        " budget below the reference's mean final.",
-        f"- Quarter by quarter: each seed's mean evaluation over each quarter of {high:,} steps (\"steps 0 to"
-        f' {QUARTER:,}": the evaluations of steps 5,000 to {QUARTER:,}, {QUARTER // 5000} for a run evaluated'
-        ' every 5,000 steps; "-" until the run has reached the quarter\'s end), its lowest evaluation after'
-        f" step {low:,} (once it has finished), and the train CSV's critic loss and mean Q1(s, a) averaged over"
-        " the evaluation intervals of its last quarter.",
-    ]
-    for env, runs in by_env.items():
-        lines += ["", f"### {env}", "", *env_table(env, runs, seeds), *against_reference(env, runs)]
-        lines += quarter_table(runs)
-    return "\n".join(lines) + "\n"
-
-
-def ours_at(runs: list[dict], budget: int, seeds: list[int] = ()) -> str:
-    """The README's cell: the final evaluation at `budget`, mean +- std over the seeds that reached it."""
-    finals = [s["final"] for _, s in reached(runs, budget)]
-    running = sum(not r["done"] for r in runs)
-    waiting = len(not_started(runs, seeds))
-    if not finals:
-        steps = max((r["final_step"] for r in runs), default=None)
-        if steps is None:
-            return "not run yet"
-        more = f"; {waiting} not started" if waiting else ""
-        return f"unfinished ({steps:,} steps{more})" if running else f"finished at {steps:,} steps{more}"
-    return (
-        f"{mean_std(finals)} ({n_seeds(len(finals))}"
-        + (f", {running} unfinished" if running else "")
-        + (f", {waiting} not started" if waiting else "")
-        + ")"
-    )
-
-
-def readme_markdown(by_env: dict[str, list[dict]]) -> str:
-    """README.md's suite summary: ours at 1e6 (final, mean +- std over the seeds) beside the TD3 author's
-    code on pybullet with the same hyperparameters; the wide tables are docs/results.md's."""
-    top, seeds = max(BUDGETS), suite_seeds(by_env)
-    lines = [
-        f"| env | td3_ant.py, final at {BUDGETS[top]} | {REFERENCE_TITLES['fujimoto']}: final |",
-        "|---|---|---|",
-    ]
-    for env in ordered(set(by_env) | set(REFERENCES), SUITE_ORDER):
-        refs = REFERENCES.get(env, {})
-        lines.append(
-            f"| {env} | {ours_at(by_env.get(env, []), top, seeds)} | {fmt_ref(refs.get('fujimoto', {}).get(top))} |"
-        )
-    lines += [
-        "",
-        f"Mean +- sample std of the seeds' final evaluations at step {top:,}; the last {LAST}, 5e5, each seed"
-        " and other published results: [docs/results.md](docs/results.md#the-bullet-locomotion-suite-at-1e6-steps).",
-    ]
-    return "\n".join(lines) + "\n"
-
-
 def draw_env(ax, env: str, runs: list[dict]) -> None:
     """One environment's panel: each seed faint, the mean and +-std band of the finished ones (as in the
     tables; a run still going would cut the mean at its last step), the reference's final value."""
@@ -712,17 +631,6 @@ def plot_suite_training(by_env: dict[str, list[dict]], path: str) -> None:
     save(plt, fig, path)
 
 
-def replace_between_markers(path: str, text: str, start: str = MARK_START, end: str = MARK_END) -> None:
-    with open(path) as f:
-        doc = f.read()
-    if start not in doc or end not in doc:
-        return
-    head, rest = doc.split(start, 1)
-    _, tail = rest.split(end, 1)
-    with open(path, "w") as f:
-        f.write(head + start + "\n" + text + end + tail)
-
-
 def plot_run(folder: str) -> int:
     """One run, finished or still going: its evaluation curve, critic loss and mean Q over steps, into
     <folder>/results/<run>.png."""
@@ -749,6 +657,7 @@ def plot_run(folder: str) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------- the command
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -759,7 +668,7 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--readme",
         default="none",
-        help="a file whose summary and suite sections are rewritten (docs/results.md)",
+        help="a file whose summary and suite blocks are rewritten (docs/results.md)",
     )
     parser.add_argument(
         "--readme_main",
@@ -777,48 +686,34 @@ def main(argv=None) -> int:
         sys.stderr.write(f"plot_results.py: error: no run CSVs under {args.runs}\n")
         return 2
     os.makedirs(args.out, exist_ok=True)
-    runs = [r for r in found if not r["suite"]]  # the Ant experiment and its ablations
-    if runs:
-        write_ant(runs, args)
-    by_env = suite_runs(found)
-    if by_env:
-        write_suite(by_env, args)
-    return 0
-
-
-def write_ant(runs: list[dict], args) -> None:
-    """summary.md, ant_td3.png, ablations.png and the summary section of --readme."""
-    groups: dict[str, list[dict]] = {}
-    for r in sorted(runs, key=lambda r: (r["group"], r["seed"])):
-        groups.setdefault(r["group"], []).append(r)
-    text = summary_markdown(groups)
-    with open(os.path.join(args.out, "summary.md"), "w") as f:
-        f.write("# Results\n\n" + text)
-    plot_td3(groups, os.path.join(args.out, "ant_td3.png"))
-    plot_ablations(groups, os.path.join(args.out, "ablations.png"))
-    if args.readme != "none":  # only the files the caller names are rewritten
-        replace_between_markers(args.readme, text)
-    if args.readme_main != "none":
-        replace_between_markers(args.readme_main, ant_readme_markdown(groups), ANT_START, ANT_END)
+    blocks = {}  # block -> (file, text): only the files the caller names are written into
+    if runs := [r for r in found if not r["suite"]]:  # the Ant experiment and its ablations
+        groups: dict[str, list[dict]] = {}
+        for r in sorted(runs, key=lambda r: (r["group"], r["seed"])):
+            groups.setdefault(r["group"], []).append(r)
+        text = summary_markdown(groups)
+        with open(os.path.join(args.out, "summary.md"), "w") as f:
+            f.write("# Results\n\n" + text)
+        plot_td3(groups, os.path.join(args.out, "ant_td3.png"))
+        plot_ablations(groups, os.path.join(args.out, "ablations.png"))
+        blocks |= {
+            "summary": (args.readme, text),
+            "ant-readme": (args.readme_main, ant_readme_markdown(groups)),
+        }
         verified = os.path.join(os.path.dirname(os.path.abspath(args.runs)), "verified.csv")
         if os.path.exists(verified):
-            replace_between_markers(
-                args.readme_main, verified_markdown(verified), VERIFIED_START, VERIFIED_END
-            )
-    print(text, end="")
-
-
-def write_suite(by_env: dict[str, list[dict]], args) -> None:
-    """suite.png, suite_training.png, the suite section of --readme and the suite-readme section of
-    --readme_main."""
-    text = suite_markdown(by_env)
-    plot_suite(by_env, os.path.join(args.out, "suite.png"))
-    plot_suite_training(by_env, os.path.join(args.out, "suite_training.png"))
-    if args.readme != "none":
-        replace_between_markers(args.readme, text, SUITE_START, SUITE_END)
-    if args.readme_main != "none":
-        replace_between_markers(args.readme_main, readme_markdown(by_env), README_START, README_END)
-    print("\n" + text, end="")
+            blocks["verified"] = (args.readme_main, verified_markdown(verified))
+        print(text, end="")
+    if by_env := suite_runs(found):
+        text = suite_markdown(by_env)
+        plot_suite(by_env, os.path.join(args.out, "suite.png"))
+        plot_suite_training(by_env, os.path.join(args.out, "suite_training.png"))
+        blocks |= {"suite": (args.readme, text), "suite-readme": (args.readme_main, readme_markdown(by_env))}
+        print("\n" + text, end="")
+    for block, (path, text) in blocks.items():
+        if path != "none":
+            fill(path, block, text)
+    return 0
 
 
 if __name__ == "__main__":

@@ -79,7 +79,9 @@ def test_statistics_and_reproducible_files(tmp_path):
     write_run(runs, "nodelay_seed0", long)
     write_run(runs, "notwin_seed0", [(0, 0.0, 0.1), (10, 1200.0, 50.0), (20, 1100.0, 100.0)])
     readme = tmp_path / "README.md"
-    readme.write_text(f"intro\n{plot_results.MARK_START}\nold\n{plot_results.MARK_END}\nrest\n")
+    readme.write_text(
+        f"intro\n{plot_results.BLOCKS['summary'][0]}\nold\n{plot_results.BLOCKS['summary'][1]}\nrest\n"
+    )
     out = str(tmp_path / "out")
     assert (
         plot_results.main(["--runs", runs, "--out", out, "--readme", str(readme), "--readme_main", "none"])
@@ -169,14 +171,15 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
     runs = str(tmp_path / "runs")
     suite_grid(runs)
     docs = tmp_path / "results.md"
-    docs.write_text(f"intro\n{plot_results.SUITE_START}\nold\n{plot_results.SUITE_END}\nrest\n")
+    docs.write_text(
+        f"intro\n{plot_results.BLOCKS['suite'][0]}\nold\n{plot_results.BLOCKS['suite'][1]}\nrest\n"
+    )
     assert suite_main(runs, tmp_path / "out", docs) == 0
     text = docs.read_text()
     assert text.startswith(
-        "intro\n<!-- suite:start -->\nHow each table is made:\n\n"
-        '- "5e5:" and "1e6:" columns: each run\'s evaluations up to step 500,000 (its CSV cut there) and up to'
-        " step 1,000,000."
-    )
+        "intro\n<!-- suite:start -->\n### HalfCheetahBulletEnv-v0\n\n| run | steps |"
+    )  # how
+    # the tables are made is said above the block, in docs/results.md's own text
     assert text.endswith(" |\n<!-- suite:end -->\nrest\n") and "old" not in text and "99999" not in text
     assert [line for line in text.splitlines() if line.startswith("### ")] == [
         "### HalfCheetahBulletEnv-v0", "### HopperBulletEnv-v0", "### Walker2DBulletEnv-v0", "### AntBulletEnv-v0"
@@ -228,7 +231,7 @@ def test_the_quarter_tables_average_each_quarter_of_a_run_and_its_last_quarters_
     rows = [(750_000, 100.0, 0, 100.0, 50), (755_000, 2.0, 0, 10.0, 50), (1_000_000, 4.0, 0, 20.0, 50)]
     write_train(runs, hopper, 1, rows)  # step 750,000 ends the third quarter: not in the last one
     docs = tmp_path / "results.md"
-    docs.write_text(f"{plot_results.SUITE_START}\n{plot_results.SUITE_END}\n")
+    docs.write_text(f"{plot_results.BLOCKS['suite'][0]}\n{plot_results.BLOCKS['suite'][1]}\n")
     assert suite_main(runs, tmp_path / "out", docs) == 0
     section = docs.read_text().split("### HopperBulletEnv-v0\n")[1].split("###")[0]
     table = section.split("**Quarter by quarter.**\n\n")[1].split("\n\n")[0].splitlines()
@@ -288,7 +291,7 @@ def test_the_readme_block_and_the_suite_figure_come_with_suite_runs_only(tmp_pat
     runs = str(tmp_path / "runs")
     write_run(runs, "td3_seed0", [(0, 1.0, 0.1), (10, 2500.0, 60.0), (20, 2100.0, 120.0)])
     readme, plain = tmp_path / "README.md", tmp_path / "plain.md"
-    before = f"intro\n{plot_results.README_START}\nold\n{plot_results.README_END}\nrest\n"
+    before = f"intro\n{plot_results.BLOCKS['suite-readme'][0]}\nold\n{plot_results.BLOCKS['suite-readme'][1]}\nrest\n"
     readme.write_text(before)
     plain.write_text("no markers\n")
     out = tmp_path / "out"
@@ -299,8 +302,8 @@ def test_the_readme_block_and_the_suite_figure_come_with_suite_runs_only(tmp_pat
     suite_grid(runs)
     assert suite_main(runs, out, readme=readme) == 0
     lines = readme.read_text().splitlines()
-    assert lines[:2] == ["intro", plot_results.README_START] and lines[-2:] == [
-        plot_results.README_END,
+    assert lines[:2] == ["intro", plot_results.BLOCKS["suite-readme"][0]] and lines[-2:] == [
+        plot_results.BLOCKS["suite-readme"][1],
         "rest",
     ]
     assert lines[2:8] == [
@@ -335,9 +338,9 @@ def test_suite_runs_leave_the_ant_outputs_alone_and_every_output_is_reproducible
     suite_grid(runs)
     docs, readme, out = tmp_path / "results.md", tmp_path / "README.md", tmp_path / "both"
     docs.write_text(
-        f"{plot_results.MARK_START}\n{plot_results.MARK_END}\n{plot_results.SUITE_START}\n{plot_results.SUITE_END}\n"
+        f"{plot_results.BLOCKS['summary'][0]}\n{plot_results.BLOCKS['summary'][1]}\n{plot_results.BLOCKS['suite'][0]}\n{plot_results.BLOCKS['suite'][1]}\n"
     )
-    readme.write_text(f"{plot_results.README_START}\n{plot_results.README_END}\n")
+    readme.write_text(f"{plot_results.BLOCKS['suite-readme'][0]}\n{plot_results.BLOCKS['suite-readme'][1]}\n")
     assert suite_main(runs, out, docs, readme) == 0
     for name in ("summary.md", "ant_td3.png", "ablations.png"):  # the suite's AntBulletEnv-v0_td3_seed0 too
         assert (out / name).read_bytes() == (tmp_path / "ant" / name).read_bytes(), name
