@@ -334,13 +334,10 @@ def library_fields() -> dict:
 
 
 def library_label(libraries: dict) -> str:
-    """ "torch 2.13.0+cpu, MKL 2024.2, numpy 2.4.6, glibc 2.36" of `library_fields`."""
-    return (
-        ", ".join(
-            f"{name} {libraries[k]}" for k, name in (("torch", "torch"), ("mkl", "MKL"), ("numpy", "numpy"))
-        )
-        + f", {libraries['libc']}"
-    )
+    """ "torch 2.13.0+cpu, MKL 2024.2, numpy 2.4.6, glibc 2.36" of `library_fields` (a derived record may
+    know the torch version alone: what it holds)."""
+    names = {"torch": "torch ", "mkl": "MKL ", "numpy": "numpy ", "libc": ""}
+    return ", ".join(names[k] + libraries[k] for k in names if k in libraries)
 
 
 def openblas_core() -> str:
@@ -399,10 +396,10 @@ def changed_facts(was: dict, now: dict) -> str:
     """The facts of `now` that differ from `was` (a checkpoint's), as "key 'was' -> 'now'"; "" if none.
     A fact the checkpoint does not hold is 'not recorded'."""
     said = lambda k, v: cpu_label(v) if k == "cpu" else library_label(v) if k == "libraries" else v
-    return ", ".join(
+    return ", ".join(  # compared as said: a stretch read from a record's prose is the same CPU as its fields
         f"{k} {said(k, was[k]) if k in was else 'not recorded'!r} -> {said(k, v)!r}"
         for k, v in now.items()
-        if was.get(k) != v
+        if k not in was or said(k, was[k]) != said(k, v)
     )
 
 
@@ -447,13 +444,16 @@ def saved_by(save, obj):
     return lambda f: f.write(buf.getvalue())
 
 
-def write_failure(e: OSError, resume: str) -> str:
+def write_failure(e: OSError, resume: str | None) -> str:
     """A refused write as one line: the file, the cause, and what to do (writes are atomic: the last
-    checkpoint is whole)."""
+    checkpoint is whole). `resume`: the command that continues the run; None before its first checkpoint."""
     where = f"cannot write {e.filename}" if e.filename else "cannot write"
+    then = f"continue with: {resume}" if resume else "start the run again (it has no checkpoint yet)"
     if e.errno == errno.ENOSPC:
-        return f"{where}: no space left on device; free space there, then continue with: {resume}"
-    return f"{where} ({e.strerror or error_line(e)}); the last checkpoint is kept: {resume}"
+        return f"{where}: no space left on device; free space there, then {then}"
+    return f"{where} ({e.strerror or error_line(e)}); " + (
+        f"the last checkpoint is kept: {resume}" if resume else then
+    )
 
 
 def load_file(path: str):

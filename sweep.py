@@ -99,8 +99,8 @@ class Job:
         self.paths, self.target = td3_ant.RunPaths(cfg), cfg.max_timesteps
 
     def record(self) -> dict:
-        """The run's record (td3_ant.py writes it at every checkpoint; a run made before records: from its
-        files); empty if the run has none."""
+        """The run's record (td3_ant.py writes it at every checkpoint; the committed runs made before records
+        have a derived one); empty if the run has none."""
         return read_record(self.paths.record.removesuffix(".json")) or {}
 
     def steps_done(self) -> int:

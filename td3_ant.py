@@ -452,16 +452,18 @@ def evaluate(actor_flat, shapes, env_id, seed, episodes, precision="fp32", on_st
     env, obs = fresh_env(env_id, seed + 100, render_mode="rgb_array" if on_step else None)
     low, high = torch.as_tensor(np.stack((env.action_space.low, env.action_space.high)), dtype=torch.float32)
     total = 0.0
-    with torch.no_grad():
-        for ep in range(episodes):
-            obs, done, steps = obs if ep == 0 else env.reset()[0], False, 0
-            while not done and not (on_step and on_step(env, steps)):
-                _ = stop and stop()
-                s = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
-                action = actor_forward(actor, s, (high - low) / 2, (high + low) / 2)[0].numpy()
-                obs, reward, terminated, truncated, _ = env.step(action)
-                total, done, steps = total + float(reward), terminated or truncated, steps + 1
-    env.close()
+    try:
+        with torch.no_grad():
+            for ep in range(episodes):
+                obs, done, steps = obs if ep == 0 else env.reset()[0], False, 0
+                while not done and not (on_step and on_step(env, steps)):
+                    _ = stop and stop()
+                    s = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
+                    action = actor_forward(actor, s, (high - low) / 2, (high + low) / 2)[0].numpy()
+                    obs, reward, terminated, truncated, _ = env.step(action)
+                    total, done, steps = total + float(reward), terminated or truncated, steps + 1
+    finally:  # a stop inside it ends it: its env goes too
+        env.close()
     return total / episodes
 
 
@@ -561,6 +563,7 @@ def save_checkpoint(run: Run, status: str = "running", reason: str = "") -> floa
         "history": [tuple(e) for e in run.history], "train_rows": [tuple(row) for row in run.train_rows],
         "pending": {step: (p.snapshot, p.wall, tuple(p.means)) for step, p in run.pending.items()},
         "env_reused": run.env_reused,  # stopped at an episode's end where the run goes on in its env
+        "mid_episode": run.mid_episode,  # an older td3_ant.py's stop, not yet gone on from
     } | {key: getattr(run, name) for key, name in RUN_STATE.items()}  # fmt: skip
     atomic_write(paths.state, plumbing.saved_by(torch.save, state))
     run.saved_count, run.saved_step = buffer.count, run.t
@@ -610,7 +613,8 @@ def restore(run: Run, saved: dict) -> None:
             plumbing.machine_of_prose(m) for m in saved.get("machines", [{"from_step": 0}])
         ]  # none: not recorded
         run.env_reused = saved.get("env_reused", False)  # a checkpoint without: made at an env's rebuild
-        run.mid_episode = bool(saved.get("replay"))  # stopped mid-episode by a td3_ant.py that replayed
+        run.mid_episode = bool(saved.get("replay")) or saved.get("mid_episode", False)  # stopped mid-episode
+        # by a td3_ant.py that replayed the episode on resume
         run.stats.sums.copy_(saved["stats"][0])
         run.stats.checked_to = saved["stats"][1]
         run.agent.updates, run.elapsed_before = saved["updates"], saved["elapsed"]
@@ -684,7 +688,7 @@ class Run:
     def next_episode(self) -> None:
         """At an episode end: a stop asked for ends the run here; else the checkpoint an evaluation asked for,
         then a new episode (in a rebuilt env)."""
-        self.env_reused = not self.checkpoint_due or self.t >= self.cfg.max_timesteps
+        self.env_reused = not self.checkpoint_due  # where a stop here goes on, the run goes on in this env
         self.stop_if_asked()
         saving = self.checkpoint_due and self.t < self.cfg.max_timesteps
         if saving:
@@ -869,7 +873,10 @@ def run_training(run: Run) -> int:
 
 def as_exit_error(e: Exception, cfg: Config) -> Exception:
     """A refused write (a full disk) as one line naming the file and what to do; others as they are."""
-    return ExitError(plumbing.write_failure(e, resume_command(cfg))) if isinstance(e, OSError) else e
+    if not isinstance(e, OSError):
+        return e
+    saved = os.path.exists(RunPaths(cfg).state)  # before the first checkpoint there is nothing to resume
+    return ExitError(plumbing.write_failure(e, resume_command(cfg) if saved else None))
 
 
 def record_failure(run: Run, reason: str) -> None:
@@ -974,8 +981,9 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"td3_ant.py: {e.label}: {e}\n")
         return e.code
     except OSError as e:  # the disk refused a write: every write is atomic, so the last checkpoint is intact
-        resume = resume_command(cfg) if cfg else "--resume"
-        sys.stderr.write(f"td3_ant.py: error: {plumbing.write_failure(e, resume)}\n")
+        sys.stderr.write(
+            f"td3_ant.py: error: {plumbing.write_failure(e, resume_command(cfg) if cfg else None)}\n"
+        )
         return 1
     finally:
         plumbing.release_locks()

@@ -72,6 +72,10 @@ def run_record(folder: str) -> tuple[str, dict]:
         raise UsageError(f"{prefix}.json is not a td3_ant.py run record")
     for missing in (prefix + x for x in (".csv", "_train.csv", ".log") if not os.path.isfile(prefix + x)):
         raise UsageError(f"{folder}: {missing} is missing: nothing to compare with")
+    try:
+        read_csvs(prefix)
+    except ValueError as e:  # not CSVs td3_ant.py wrote
+        raise UsageError(f"{folder}: {e}") from None
     if record["config"].get("load_model"):
         raise UsageError(f"{folder}: the run started from --load_model weights, not from scratch")
     return prefix, record
@@ -277,6 +281,9 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as e:
         sys.stderr.write(f"verify.py: error: {e}\n")
         return 2
+    except OSError as e:  # a full disk, an unwritable --append_to: nothing compared or recorded
+        sys.stderr.write(f"verify.py: error: cannot read or write {e.filename or ''} ({e.strerror or e})\n")
+        return 1
 
 
 if __name__ == "__main__":

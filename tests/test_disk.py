@@ -13,19 +13,29 @@ from conftest import PENDULUM, PENDULUM_NAME, run_cli, same_run
 BIG = [*PENDULUM, "--hidden", "400", "300"]  # the paper's networks: a checkpoint of some MB
 
 
+def mounted(folder, size: str):
+    """A tmpfs of `size` at `folder`; the test skipped where mounting is refused."""
+    folder.mkdir()
+    done = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(folder)], capture_output=True
+    )
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here ({done.stderr.decode().strip() or 'mount failed'})")
+    return folder
+
+
 @pytest.fixture
 def small_disk(tmp_path):
-    """A 5 MB tmpfs: BIG's first checkpoint fits, its models at the next evaluation do not; skipped where
-    mounting is refused."""
-    folder = tmp_path / "small"
-    folder.mkdir()
-    mounted = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", "size=5M", "tmpfs", str(folder)], capture_output=True
-    )
-    if mounted.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here ({mounted.stderr.decode().strip() or 'mount failed'})")
-    yield folder
-    subprocess.run(["umount", "-l", str(folder)], check=False)
+    """A 5 MB tmpfs: BIG's first checkpoint fits, its models at the next evaluation do not."""
+    yield mounted(tmp_path / "small", "5M")
+    subprocess.run(["umount", "-l", str(tmp_path / "small")], check=False)
+
+
+@pytest.fixture
+def tiny_disk(tmp_path):
+    """A 1 MB tmpfs: BIG's models at step 0 do not fit, before its first checkpoint."""
+    yield mounted(tmp_path / "tiny", "1M")
+    subprocess.run(["umount", "-l", str(tmp_path / "tiny")], check=False)
 
 
 @pytest.mark.slow
@@ -47,3 +57,12 @@ def test_a_full_disk_is_one_line_and_the_run_resumes_bit_for_bit_elsewhere(
     assert r.returncode == 0, r.stderr
     assert run_cli(*BIG, "--out", str(tmp_path / "uninterrupted")).returncode == 0
     assert same_run(roomy, str(tmp_path / "uninterrupted"), PENDULUM_NAME)
+
+
+def test_a_full_disk_before_the_first_checkpoint_says_to_start_again(tiny_disk):
+    r = run_cli(*BIG, "--out", str(tiny_disk / "run"))
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 1 and len(lines) == 1, r.stderr
+    assert lines[0].endswith(
+        ": no space left on device; free space there, then start the run again (it has no checkpoint yet)"
+    )

@@ -109,3 +109,10 @@ def test_the_record_names_the_machine_of_each_stretch_and_a_resume_elsewhere_say
     )
     expected = f"not recorded from step 0, Another CPU (X) from step 600, {plumbing.cpu_label(here['cpu'], short=True)} from step 800"
     assert plot_results.fmt_machines(plot_results.read_run(out)) == expected
+    prose = {  # the same machine as a td3_ant-run-v1 checkpoint said it: the log's lines
+        "cpu": plumbing.cpu_line(here["cpu"]),
+        "libraries": plumbing.library_label(here["libraries"]),
+        "torch": here["libraries"]["torch"],
+    }
+    machines, line = resume_to(1200, lambda saved: saved["machines"][-1].update(prose))
+    assert len(machines) == 3 and "since the checkpoint" not in line  # the same CPU: no new stretch
