@@ -762,7 +762,8 @@ class Run:
         cell = lambda v: "" if v is None else repr(v)
         rows = "".join(f"{s},{r!r},{w:.3f}\n" for s, r, w in self.history)
         train = "".join(",".join(map(cell, row)) + "\n" for row in self.train_rows)
-        atomic_write(self.paths.csv, lambda f: f.write(f"timesteps,avg_reward,wall_seconds\n{rows}".encode()))
+        header = ",".join(Evaluation._fields)
+        atomic_write(self.paths.csv, lambda f: f.write(f"{header}\n{rows}".encode()))
         atomic_write(self.paths.train_csv, lambda f: f.write(f"{TRAIN_COLUMNS}\n{train}".encode()))
         atomic_write(self.paths.npy, lambda f: np.save(f, np.array([r for _, r, _ in self.history])))
 
@@ -778,8 +779,10 @@ class Run:
         self.tb_events = [e for e in self.tb_events if e[2] >= upto]
 
 
-Evaluation = namedtuple("Evaluation", "timesteps avg_reward wall_seconds")  # a row of the CSV
-TrainRow = namedtuple("TrainRow", "timesteps critic_loss actor_loss q_mean steps_per_s")  # of the train CSV
+Evaluation = namedtuple(
+    "Evaluation", list(plumbing.EVALUATION_COLUMNS)
+)  # a row of the CSV, as read_csvs reads it
+TrainRow = namedtuple("TrainRow", list(plumbing.TRAIN_COLUMNS))  # a row of the train CSV
 Pending = namedtuple("Pending", "snapshot wall means")  # an evaluation not finished: the actor, its interval
 TRAIN_COLUMNS = ",".join(TrainRow._fields)
 TB_TAGS = ("eval/avg_reward", "losses/critic", "losses/actor", "q/mean", "perf/steps_per_s")
