@@ -1,15 +1,13 @@
 #!/usr/bin/env python3
-"""Tables and figures of the committed runs, made from their run records and CSVs alone.
+"""Tables and figures of the committed runs, from their run records and CSVs alone, the same bytes each time.
 
     python plot_results.py --run DIR       # one run's evaluations, critic loss and Q: DIR/results/<run>.png
     python plot_results.py                 # reads results/runs/*, writes results/summary.md and the PNGs
     python plot_results.py --readme docs/results.md --readme_main README.md   # and fills their tables
 
-A folder results/runs/<group>_seed<k>/ (`td3_ant.py --out`) is a run of the Ant experiment: group "td3" is
-the paper's, the others are ablations. A folder <env>_<variant>_seed<k>/ (`sweep.py --envs`) is a run of the
-Bullet locomotion suite; its TD3 runs make the suite's figures and its tables at 5e5 and 1e6 steps, beside
-published results. docs/results.md says what the tables mean. The same files give the same outputs, byte
-for byte.
+A folder <group>_seed<k> is a run of the Ant experiment (group td3: the paper's; the others: ablations), a
+folder <env>_<variant>_seed<k> one of the Bullet suite (`sweep.py --envs`). docs/results.md says what each
+table means.
 """
 
 from __future__ import annotations
@@ -23,7 +21,7 @@ import sys
 
 import numpy as np
 
-from plumbing import cpu_label, hms, machine_of_prose, read_csvs, read_record
+from plumbing import EVALUATION_COLUMNS, cpu_label, hms, machine_of_prose, read_csvs, read_record
 from sweep import VARIANTS
 
 PAPER = {"max": 2364.48, "max_step": 450323, "final": 2271.71, "after_random": 139.58}
@@ -47,15 +45,10 @@ REFERENCES = {
 }  # fmt: skip
 REFERENCE_SEEDS = 10  # georgesung/TD3's seeds, of which REFERENCES' fujimoto entries are mean and std
 FUJIMOTO = "TD3 author's code on pybullet (georgesung/TD3, 10 seeds)"
+SUMMARY_HEAD = "# Results\n\nMade by `python plot_results.py` from the CSVs under `results/runs/`; docs/results.md says what each column means.\n\n"
 
 
 # ---------------------------------------------------------------------------- reading the runs
-def run_csv(folder: str) -> str | None:
-    """The evaluation CSV of the run in `folder` (results/<policy>_<env>_<seed>.csv), if it has one."""
-    found = glob.glob(os.path.join(folder, "results", "*.csv"))
-    return min((p for p in found if not p.endswith("_train.csv")), default=None)
-
-
 def stats(steps: np.ndarray, rewards: np.ndarray) -> dict:
     """The maximum evaluation and its step, the final one, and the mean of the last LAST."""
     best = int(np.argmax(rewards))
@@ -70,27 +63,23 @@ def at_budget(run: dict, budget: int) -> dict | None:
 
 
 def read_run(folder: str) -> dict | None:
-    """A run's evaluations, their statistics and its training statistics per evaluation interval with
-    updates (the train CSV), from its CSVs and its record; None without evaluations."""
-    if (path := run_csv(folder)) is None or not (evaluations := read_csvs(path[:-4]))[0]:
+    """A run's evaluations (results/<policy>_<env>_<seed>.csv) and their statistics, its training statistics
+    per interval with updates (the train CSV), its target and CPUs (the record); None without evaluations."""
+    found = glob.glob(os.path.join(folder, "results", "*.csv"))
+    prefix = min((p[:-4] for p in found if not p.endswith("_train.csv")), default=None)
+    if prefix is None or not (evaluations := read_csvs(prefix))[0]:
         return None
-    (rows, train), record = evaluations, read_record(path[:-4]) or {}
-    name, env = (
-        os.path.basename(folder.rstrip("/")),
-        os.path.basename(path)[:-4].split("_", 1)[1].rsplit("_", 1)[0],
-    )
+    (rows, train), record = evaluations, read_record(prefix) or {}
+    name = os.path.basename(folder.rstrip("/"))
+    env = os.path.basename(prefix).split("_", 1)[1].rsplit("_", 1)[0]  # <policy>_<env>_<seed>
     m = re.fullmatch(r"(.+)_seed(\d+)", name)
     group = m.group(1) if m else name
-    steps, rewards, walls = (
-        np.array([r[k] for r in rows]) for k in ("timesteps", "avg_reward", "wall_seconds")
-    )
-    reach, target = (
-        np.nonzero(rewards >= 2000)[0],
-        int(record.get("config", {}).get("max_timesteps", steps[-1])),
-    )
+    steps, rewards, walls = (np.array([r[k] for r in rows]) for k in EVALUATION_COLUMNS)
+    reach = np.nonzero(rewards >= 2000)[0]
+    target = int(record.get("config", {}).get("max_timesteps", steps[-1]))
     train = [r for r in train if r["critic_loss"] is not None]
     return stats(steps, rewards) | {
-        "name": name, "env": env, "suite": group.startswith(env + "_"),  # sweep.py --envs: <env>_<variant>_seed<k>
+        "name": name, "prefix": prefix, "env": env, "suite": group.startswith(env + "_"),  # sweep.py --envs: <env>_<variant>_seed<k>
         "group": group.removeprefix(env + "_"), "seed": int(m.group(2)) if m else 0, "steps": steps,
         "rewards": rewards, "final_step": int(steps[-1]), "target": target, "done": int(steps[-1]) >= target,
         "reach2000": int(steps[reach[0]]) if len(reach) else None, "wall": walls[-1],
@@ -150,13 +139,7 @@ def group_row(title: str, runs: list[dict]) -> list:
     )  # fmt: skip
     so_far = " so far" if running and not any(r["done"] for r in counted) else ""
     reached = [r["reach2000"] for r in counted if r["reach2000"] is not None]
-    when = (
-        f", mean step {np.mean(reached):,.0f}"
-        if len(reached) > 1
-        else f", step {reached[0]:,}"
-        if reached
-        else ""
-    )
+    when = f", mean step {np.mean(reached):,.0f}" if len(reached) > 1 else f", step {reached[0]:,}" if reached else ""  # fmt: skip
     cells = [mean_std([r[k] for r in counted], so_far) for k in ("max", "final", "last_mean")]
     return [title, seeds, *cells, f"{len(reached)}/{len(counted)} runs{when}"]
 
@@ -165,11 +148,6 @@ def summary_markdown(groups: dict[str, list[dict]]) -> str:
     order = ordered(groups, GROUP_TITLES)  # the paper's setting first, then the variants in sweep.py's order
     paper = ["the paper (one seed)", 1, f"{PAPER['max']:.2f} (near step {PAPER['max_step']:,})", f"{PAPER['final']:.2f}", "-", "-"]  # fmt: skip
     lines = [
-        "Generated by `python plot_results.py` from the CSVs under `results/runs/`: mean +- std (sample std)",
-        f'over the finished seeds of each group (one seed: its value). "last {LAST} evaluations" is the mean of a run\'s',
-        f"last {LAST} evaluation averages, less noisy than the final one alone. An unfinished run is",
-        'marked with the steps it has so far; a group with no finished run shows its unfinished runs\' values "so far".',
-        "",
         *table(["group", "seeds", "max avg reward", "final avg reward", f"last {LAST} evaluations", "reached 2000"],
                [paper] + [group_row(GROUP_TITLES.get(g, g), groups[g]) for g in order]),
         "", "Per run:", "",
@@ -213,10 +191,7 @@ def bf16_against_fp32(groups: dict[str, list[dict]]) -> list[str]:
         ours, ref = [r[key] for r in bf16], [r[key] for r in fp32]
         t, df = welch(ours, (np.mean(ref), np.std(ref, ddof=1)), n_ref=len(ref))
         cells.append(f"{name} {np.mean(ours) - np.mean(ref):+.2f} (Welch's t {t:.2f}, {df:.1f} df)")
-    return [
-        "",
-        f"bf16 ({len(bf16)} seeds) less fp32 ({len(fp32)} seeds), the group means: {'; '.join(cells)}.",
-    ]
+    return ["", f"bf16 ({len(bf16)} seeds) less fp32 ({len(fp32)} seeds), the group means: {'; '.join(cells)}."]  # fmt: skip
 
 
 def mean_curve_max(runs: list[dict]) -> tuple[float, float, int]:
@@ -256,9 +231,7 @@ def verified_markdown(path: str) -> str:
         cpu = machine_of_prose({"cpu": r["cpu"]})["cpu"]  # verified.csv names the CPU as verify.py said it
         runs = found.setdefault((held, cpu_label(cpu, short=True)), [])
         runs.append(where + (f" to step {int(r['until']):,}" if held else ""))
-    said = lambda held: "; ".join(
-        f"{cpu}: {', '.join(runs)}" for (h, cpu), runs in found.items() if h == held
-    )
+    said = lambda held: "; ".join(f"{cpu}: {', '.join(runs)}" for (h, cpu), runs in found.items() if h == held)  # fmt: skip
     text = f"`verify.py` found runs identical on {said(True) or 'no CPU yet'}"
     return text + (f"; and a difference on {said(False)}" if said(False) else "") + ".\n"
 
@@ -322,9 +295,7 @@ def gap_to(values: list[float], ref: tuple) -> str:
     """How far our mean of `values` lies from a reference's (mean, std): above or below, and Welch's t."""
     ours, mean, t = float(np.mean(values)), ref[0], welch(values, ref)
     test = f"Welch's t {t[0]:.2f}, {t[1]:.1f} df" if t else "one seed: no t"
-    return (
-        f"{abs(ours - mean):.2f} {'above' if ours >= mean else 'below'} the reference's mean {mean} ({test})"
-    )
+    return f"{abs(ours - mean):.2f} {'above' if ours >= mean else 'below'} the reference's mean {mean} ({test})"  # fmt: skip
 
 
 def against_reference(env: str, runs: list[dict]) -> list[str]:
@@ -395,10 +366,9 @@ def readme_markdown(by_env: dict[str, list[dict]]) -> str:
     top, seeds = max(BUDGETS), suite_seeds(by_env)
     rows = [[env, ours_at(by_env.get(env, []), top, seeds), fmt_ref(REFERENCES.get(env, {}).get("fujimoto", {}).get(top))]
             for env in ordered(set(by_env) | set(REFERENCES), SUITE_ORDER)]  # fmt: skip
-    lines = table(["env", f"td3_ant.py, final at {BUDGETS[top]}", f"{FUJIMOTO}: final"], rows)
-    lines += ["", f"Mean +- sample std of the seeds' final evaluations at step {top:,}; the last {LAST}, 5e5, each seed"
-              " and other published results: [docs/results.md](docs/results.md#the-bullet-locomotion-suite-at-1e6-steps)."]  # fmt: skip
-    return "\n".join(lines) + "\n"
+    return (
+        "\n".join(table(["env", f"td3_ant.py, final at {BUDGETS[top]}", f"{FUJIMOTO}: final"], rows)) + "\n"
+    )
 
 
 # ---------------------------------------------------------------------------- figures
@@ -513,74 +483,55 @@ def plot_suite(by_env: dict[str, list[dict]], path: str) -> None:
     )
 
 
-def plot_suite_training(by_env: dict[str, list[dict]], path: str) -> None:
-    """Where the seeds of an environment differ: a row per environment, each seed in its own color, its
-    evaluations, critic loss and mean Q1(s, a) over steps (the train CSV's means per evaluation interval)."""
+def plot_training(rows: dict[str, list[dict]], path: str, title: str = "") -> None:
+    """Where seeds differ: a row per name (an environment, or one run), each run's evaluations, critic loss and
+    mean Q1(s, a) over steps (its train CSV's means per evaluation interval), each seed in its own color."""
     columns = (
         ("average evaluation reward", None),
         ("critic loss", "critic_loss"),
         ("mean Q1(s, a)", "q_mean"),
     )
-    envs = list(by_env)
+    names = list(rows)
 
     def draw(i, ax):
-        (env, runs), (label, key) = (envs[i // 3], by_env[envs[i // 3]]), columns[i % 3]
+        (name, runs), (label, key) = (names[i // 3], rows[names[i // 3]]), columns[i % 3]
         for r in runs:
             xs, ys = (r["steps"], r["rewards"]) if key is None else (r["train"]["timesteps"], r["train"][key])
             ax.plot(xs, ys, color=f"C{r['seed'] % 10}", linewidth=0.9, label=f"seed {r['seed']}")
         if key == "critic_loss" and any(len(r["train"]["timesteps"]) for r in runs):
             ax.set_yscale("log")  # it spans decades as Q grows
         ax.set_xlim(0, max(r["target"] for r in runs))
-        ax.set_title(f"{env}: {label}", fontsize=9)
+        ax.set_title(f"{name}: {label}", fontsize=9)
         ax.grid(alpha=0.3)
         if key is None:
             ax.legend(loc="lower right", fontsize=7)
-        if i >= 3 * (len(envs) - 1):
+        if i >= 3 * (len(names) - 1):
             ax.set_xlabel("environment steps")
 
-    title = "TD3 on the Bullet suite, seed by seed: evaluations and training statistics"
-    figure(path, 3 * len(envs), 3, (13 / 3, 2.8), draw, title)
+    figure(path, 3 * len(names), 3, (13 / 3, 2.8), draw, title)
 
 
 def plot_run(folder: str) -> int:
-    """One run, finished or still going: its evaluation curve, critic loss and mean Q over steps, into
-    <folder>/results/<run>.png."""
+    """One run, finished or still going, drawn as a row of the suite's training figure: <run>.png beside its CSV."""
     if not (r := read_run(folder)):
         sys.stderr.write(f"plot_results.py: error: no run CSV under {folder}/results\n")
         return 2
-    prefix, t = run_csv(folder)[:-4], r["train"]
-    panels = (("average evaluation reward", r["steps"], r["rewards"]),
-              ("critic loss (mean per interval)", t["timesteps"], t["critic_loss"]),
-              ("mean Q1(s, a)", t["timesteps"], t["q_mean"]))  # fmt: skip
-
-    def draw(i, ax):
-        ax.plot(*panels[i][1:], color="C0", linewidth=1.2)
-        ax.set_ylabel(panels[i][0], fontsize=9)
-        ax.grid(alpha=0.3)
-        if i == 0:
-            ax.set_title(f"{os.path.basename(prefix)} ({os.path.basename(os.path.abspath(folder))})")
-        if i == 2:
-            ax.set_xlabel("environment steps")
-
-    figure(prefix + ".png", 3, 1, (8, 2.5), draw, sharex=True)
-    print(f"wrote {prefix}.png")
+    plot_training({f"{r['name']} ({os.path.basename(r['prefix'])})": [r]}, r["prefix"] + ".png")
+    print(f"wrote {r['prefix']}.png")
     return 0
 
 
 # ---------------------------------------------------------------------------- the command
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument(
-        "--run", default="", help="plot this one run folder (evaluations, critic loss, Q) instead"
-    )
-    parser.add_argument("--runs", default="results/runs", help="folder of run folders")
-    parser.add_argument("--out", default="results", help="where summary.md and the PNGs go")
-    parser.add_argument(
-        "--readme",
-        default="none",
-        help="a file whose summary and suite blocks are rewritten (docs/results.md)",
-    )
-    parser.add_argument("--readme_main", default="none", help="a file whose ant, suite and verified blocks are rewritten (README.md)")  # fmt: skip
+    for flag, default, what in (
+        ("--run", "", "plot this one run folder (evaluations, critic loss, Q) instead"),
+        ("--runs", "results/runs", "folder of run folders"),
+        ("--out", "results", "where summary.md and the PNGs go"),
+        ("--readme", "none", "a file whose summary and suite blocks are rewritten (docs/results.md)"),
+        ("--readme_main", "none", "a file whose ant, suite and verified blocks are rewritten (README.md)"),
+    ):
+        parser.add_argument(flag, default=default, help=what)
     args = parser.parse_args(argv)
     if args.run:
         return plot_run(args.run)
@@ -592,17 +543,14 @@ def main(argv=None) -> int:
         sys.stderr.write(f"plot_results.py: error: no run CSVs under {args.runs}\n")
         return 2
     os.makedirs(args.out, exist_ok=True)
-    out, blocks = (
-        lambda name: os.path.join(args.out, name),
-        {},
-    )  # block -> (file, text): files the caller named
-    groups: dict[str, list[dict]] = {}  # the Ant experiment and its ablations
+    out = lambda name: os.path.join(args.out, name)
+    blocks, groups = {}, {}  # block -> (the file the caller named, its text); the Ant runs by group
     for r in sorted((r for r in found if not r["suite"]), key=lambda r: (r["group"], r["seed"])):
         groups.setdefault(r["group"], []).append(r)
     if groups:
         text = summary_markdown(groups)
         with open(out("summary.md"), "w") as f:
-            f.write("# Results\n\n" + text)
+            f.write(SUMMARY_HEAD + text)
         plot_td3(groups, out("ant_td3.png"))
         plot_ablations(groups, out("ablations.png"))
         blocks |= {
@@ -616,7 +564,11 @@ def main(argv=None) -> int:
     if by_env := suite_runs(found):
         text = suite_markdown(by_env)
         plot_suite(by_env, out("suite.png"))
-        plot_suite_training(by_env, out("suite_training.png"))
+        plot_training(
+            by_env,
+            out("suite_training.png"),
+            "TD3 on the Bullet suite, seed by seed: evaluations and training statistics",
+        )
         blocks |= {"suite": (args.readme, text), "suite-readme": (args.readme_main, readme_markdown(by_env))}
         print("\n" + text, end="")
     for block, (path, text) in blocks.items():

@@ -144,26 +144,27 @@ def run_picture(root, critic_loss, q_mean):
         return np.asarray(im.convert("RGB"))
 
 
-def changed_rows(a, b):
-    rows = np.nonzero((a != b).any(axis=(1, 2)))[0]
-    assert len(rows), "the pictures are the same"
-    return rows.min(), rows.max()
+def changed_columns(a, b):
+    columns = np.nonzero((a != b).any(axis=(0, 2)))[0]
+    assert len(columns), "the pictures are the same"
+    return columns.min(), columns.max()
 
 
 def test_one_run_picture_draws_its_csvs_evaluations_critic_loss_and_q_in_three_panels(tmp_path):
     base = run_picture(tmp_path / "base", [0.5, 0.3, 0.4], [1.0, 3.0, 2.0])
-    assert base.shape == (750, 800, 3)
-    # the panels' frames: the rows of the picture that are dark across most of its width, top to bottom
-    frames = np.nonzero((base.sum(axis=2) < 100).mean(axis=1) > 0.5)[0]
-    assert len(frames) == 6
-    (_, _), (top2, bottom2), (top3, bottom3) = frames.reshape(3, 2)
+    assert base.shape == (280, 1300, 3)  # a row of the suite's training figure
+    # the panels' frames: the columns of the picture that are dark down most of its height, left to right
+    frames = np.nonzero((base.sum(axis=2) < 100).mean(axis=0) > 0.5)[0]
+    frames = frames[np.diff(frames, prepend=-2) > 1]  # a frame's line may be two pixels wide
+    assert len(frames) == 6, frames
+    (_, _), (left2, right2), (left3, right3) = frames.reshape(3, 2)
     # the same values in another order: the same axes and ticks, only the line moves, inside its panel
     loss = run_picture(tmp_path / "loss", [0.4, 0.5, 0.3], [1.0, 3.0, 2.0])
-    first, last = changed_rows(base, loss)
-    assert top2 < first and last < bottom2, (first, last)  # the middle panel is the train CSV's critic_loss
+    first, last = changed_columns(base, loss)
+    assert left2 < first and last < right2, (first, last)  # the middle panel is the train CSV's critic_loss
     q = run_picture(tmp_path / "q", [0.5, 0.3, 0.4], [3.0, 2.0, 1.0])
-    first, last = changed_rows(base, q)
-    assert top3 < first and last < bottom3, (first, last)  # the bottom panel is its q_mean
+    first, last = changed_columns(base, q)
+    assert left3 < first and last < right3, (first, last)  # the right panel is its q_mean
     assert plot_results.main(["--run", str(tmp_path / "nothing")]) == 2
 
 
@@ -314,9 +315,7 @@ def test_the_readme_block_and_the_suite_figure_come_with_suite_runs_only(tmp_pat
         "| Walker2DBulletEnv-v0 | unfinished (100,000 steps; 2 not started) | 1392 +- 643 |",
         "| AntBulletEnv-v0 | 7.00 (1 seed, 2 not started) | 2712 +- 222 |",
     ]
-    assert lines[-3].startswith(
-        "Mean +- sample std of the seeds' final evaluations at step 1,000,000; the last 10"
-    )
+    assert len(lines) == 2 + 6 + 2  # the table alone: what it means is README.md's own text, below the block
     assert "| AntBulletEnv-v0 | not run yet | 2712 +- 222 |" in plot_results.readme_markdown({})
     from PIL import Image
 
