@@ -454,10 +454,9 @@ def plot_ablations(groups: dict[str, list[dict]], path: str) -> None:
 def draw_env(ax, env: str, runs: list[dict]) -> None:
     """One environment's panel: each seed faint, the mean and +-std band of the finished ones (as in the
     tables; a run still going would cut the mean at its last step), the reference's final value."""
+    faint = {"color": "C0", "linewidth": 0.6, "alpha": 0.3}
     for i, r in enumerate(runs):  # one legend entry for them all ("_" is left out of it)
-        ax.plot(
-            r["steps"], r["rewards"], color="C0", linewidth=0.6, alpha=0.3, label="_" if i else "each seed"
-        )
+        ax.plot(r["steps"], r["rewards"], **faint, label="_" if i else "each seed")
     draw_group(ax, finished_or_all(runs), "C0", "TD3")
     top, going = max(BUDGETS), sum(not r["done"] for r in runs)
     if ref := REFERENCES.get(env, {}).get("fujimoto", {}).get(top):
@@ -473,14 +472,8 @@ def plot_suite(by_env: dict[str, list[dict]], path: str) -> None:
     """One panel per environment, two per row: their rewards differ in scale, so no shared y axis."""
     title = "TD3 (td3_ant.py) on the Bullet locomotion suite: each seed, mean and +-std band over the finished ones"
     envs = list(by_env)
-    figure(
-        path,
-        len(envs),
-        min(len(envs), 2),
-        (5.2, 3.8),
-        lambda i, ax: draw_env(ax, envs[i], by_env[envs[i]]),
-        title,
-    )
+    draw = lambda i, ax: draw_env(ax, envs[i], by_env[envs[i]])
+    figure(path, len(envs), min(len(envs), 2), (5.2, 3.8), draw, title)
 
 
 def plot_training(rows: dict[str, list[dict]], path: str, title: str = "") -> None:
