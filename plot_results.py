@@ -21,12 +21,13 @@ import sys
 
 import numpy as np
 
-from plumbing import EVALUATION_COLUMNS, cpu_label, hms, machine_of_prose, read_csvs, read_record
+from plumbing import cpu_label, hms, machine_of_prose, read_csvs, read_record
 from sweep import VARIANTS
 
 PAPER = {"max": 2364.48, "max_step": 450323, "final": 2271.71, "after_random": 139.58}
 GROUP_TITLES = {name: title for name, (_, title) in VARIANTS.items()}  # sweep.py's variant table
 LAST = 10  # evaluations averaged for the "last 10" column: one evaluation alone is noisy (see buffer20k)
+# LAST and BUDGETS are also said in words: docs/results.md above the summary block, README.md below the suite's
 BLOCKS = {  # the marked blocks this fills: name -> (start, end); --readme has the first two, --readme_main the rest
     name: (f"<!-- {name}:start -->", f"<!-- {name}:end -->")
     for name in ("summary", "suite", "ant-readme", "verified", "suite-readme")
@@ -45,7 +46,10 @@ REFERENCES = {
 }  # fmt: skip
 REFERENCE_SEEDS = 10  # georgesung/TD3's seeds, of which REFERENCES' fujimoto entries are mean and std
 FUJIMOTO = "TD3 author's code on pybullet (georgesung/TD3, 10 seeds)"
-SUMMARY_HEAD = "# Results\n\nMade by `python plot_results.py` from the CSVs under `results/runs/`; docs/results.md says what each column means.\n\n"
+SUMMARY_HEAD = (
+    "# Results\n\nMade by `python plot_results.py` from the CSVs under `results/runs/`; what the tables mean:"
+    " [../docs/results.md](../docs/results.md#the-generated-tables).\n\n"
+)
 
 
 # ---------------------------------------------------------------------------- reading the runs
@@ -58,8 +62,10 @@ def stats(steps: np.ndarray, rewards: np.ndarray) -> dict:
 
 def at_budget(run: dict, budget: int) -> dict | None:
     """The run's statistics with its CSV cut at step `budget`; None if it has not reached it."""
+    if run["final_step"] < budget:
+        return None
     keep = run["steps"] <= budget
-    return None if run["final_step"] < budget else stats(run["steps"][keep], run["rewards"][keep])
+    return stats(run["steps"][keep], run["rewards"][keep])
 
 
 def read_run(folder: str) -> dict | None:
@@ -70,11 +76,13 @@ def read_run(folder: str) -> dict | None:
     if prefix is None or not (evaluations := read_csvs(prefix))[0]:
         return None
     (rows, train), record = evaluations, read_record(prefix) or {}
-    name = os.path.basename(folder.rstrip("/"))
-    env = os.path.basename(prefix).split("_", 1)[1].rsplit("_", 1)[0]  # <policy>_<env>_<seed>
+    name = os.path.basename(os.path.abspath(folder))
+    env = os.path.basename(prefix).partition("_")[2].rsplit("_", 1)[0]  # <policy>_<env>_<seed>
     m = re.fullmatch(r"(.+)_seed(\d+)", name)
     group = m.group(1) if m else name
-    steps, rewards, walls = (np.array([r[k] for r in rows]) for k in EVALUATION_COLUMNS)
+    steps, rewards, walls = (
+        np.array([r[k] for r in rows]) for k in ("timesteps", "avg_reward", "wall_seconds")
+    )
     reach = np.nonzero(rewards >= 2000)[0]
     target = int(record.get("config", {}).get("max_timesteps", steps[-1]))
     train = [r for r in train if r["critic_loss"] is not None]
@@ -384,7 +392,10 @@ def figure(path: str, n: int, cols: int, panel: tuple, draw, title: str = "", **
     size = (panel[0] * cols, panel[1] * rows)
     fig, axes = plt.subplots(nrows=rows, ncols=cols, figsize=size, dpi=100, squeeze=False, **kw)
     for i, ax in enumerate(axes.flat):
-        draw(i, ax) if i < n else ax.axis("off")
+        if i < n:
+            draw(i, ax)
+        else:
+            ax.axis("off")
     if title:
         fig.suptitle(title)
     fig.tight_layout()
@@ -433,7 +444,8 @@ def plot_td3(groups: dict[str, list[dict]], path: str) -> None:
 def plot_ablations(groups: dict[str, list[dict]], path: str) -> None:
     """One panel per ablation, each beside TD3, on shared axes: six curves in one panel cannot be read."""
     names = ordered([g for g in groups if g != "td3"], GROUP_TITLES)
-    cols, td3 = 3 if len(names) > 2 else max(len(names), 1), finished_or_all(groups.get("td3", []))
+    cols = 3 if len(names) > 2 else max(len(names), 1)
+    td3 = finished_or_all(groups.get("td3", []))
 
     def draw(i, ax):
         if td3:
@@ -476,7 +488,7 @@ def plot_suite(by_env: dict[str, list[dict]], path: str) -> None:
     figure(path, len(envs), min(len(envs), 2), (5.2, 3.8), draw, title)
 
 
-def plot_training(rows: dict[str, list[dict]], path: str, title: str = "") -> None:
+def plot_training(by_row: dict[str, list[dict]], path: str, title: str = "") -> None:
     """Where seeds differ: a row per name (an environment, or one run), each run's evaluations, critic loss and
     mean Q1(s, a) over steps (its train CSV's means per evaluation interval), each seed in its own color."""
     columns = (
@@ -484,10 +496,11 @@ def plot_training(rows: dict[str, list[dict]], path: str, title: str = "") -> No
         ("critic loss", "critic_loss"),
         ("mean Q1(s, a)", "q_mean"),
     )
-    names = list(rows)
+    names, width = list(by_row), len(columns)
 
     def draw(i, ax):
-        (name, runs), (label, key) = (names[i // 3], rows[names[i // 3]]), columns[i % 3]
+        name, (label, key) = names[i // width], columns[i % width]
+        runs = by_row[name]
         for r in runs:
             xs, ys = (r["steps"], r["rewards"]) if key is None else (r["train"]["timesteps"], r["train"][key])
             ax.plot(xs, ys, color=f"C{r['seed'] % 10}", linewidth=0.9, label=f"seed {r['seed']}")
@@ -498,16 +511,17 @@ def plot_training(rows: dict[str, list[dict]], path: str, title: str = "") -> No
         ax.grid(alpha=0.3)
         if key is None:
             ax.legend(loc="lower right", fontsize=7)
-        if i >= 3 * (len(names) - 1):
+        if i >= width * (len(names) - 1):
             ax.set_xlabel("environment steps")
 
-    figure(path, 3 * len(names), 3, (13 / 3, 2.8), draw, title)
+    figure(path, width * len(names), width, (13 / width, 2.8), draw, title)
 
 
 def plot_run(folder: str) -> int:
-    """One run, finished or still going, drawn as a row of the suite's training figure: <run>.png beside its CSV."""
+    """One run, finished or still going, drawn as a row of the suite's training figure (its x axis to the run's
+    max_timesteps, so a run under way shows how far it has come): <run>.png beside its CSV."""
     if not (r := read_run(folder)):
-        sys.stderr.write(f"plot_results.py: error: no run CSV under {folder}/results\n")
+        sys.stderr.write(f"plot_results.py: error: no run CSV with evaluations under {folder}/results\n")
         return 2
     plot_training({f"{r['name']} ({os.path.basename(r['prefix'])})": [r]}, r["prefix"] + ".png")
     print(f"wrote {r['prefix']}.png")

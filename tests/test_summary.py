@@ -168,6 +168,33 @@ def test_one_run_picture_draws_its_csvs_evaluations_critic_loss_and_q_in_three_p
     assert plot_results.main(["--run", str(tmp_path / "nothing")]) == 2
 
 
+def test_the_training_row_titles_its_panels_and_draws_the_critic_loss_on_a_log_axis(tmp_path, monkeypatch):
+    """plot_training's row of one run, as `--run` draws it: evaluations, critic loss (log), mean Q1."""
+    import matplotlib.figure
+
+    write_run(str(tmp_path), "td3_seed3", [(0, 1.0, 0.1), (10, 25.0, 6.0)], env="HopperBulletEnv-v0", seed=3)
+    prefix = tmp_path / "td3_seed3" / "results" / "TD3_HopperBulletEnv-v0_3"
+    with open(f"{prefix}_train.csv", "w") as f:
+        f.write("timesteps,critic_loss,actor_loss,q_mean,steps_per_s\n0,,,,\n10,0.5,-1.0,2.0,100.0\n")
+    drawn = []
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda fig, path, **kw: drawn.append(fig))
+    assert plot_results.main(["--run", str(tmp_path / "td3_seed3")]) == 0
+    axes = drawn[0].axes
+    name = "td3_seed3 (TD3_HopperBulletEnv-v0_3)"
+    assert [ax.get_title() for ax in axes] == [
+        f"{name}: average evaluation reward", f"{name}: critic loss", f"{name}: mean Q1(s, a)"
+    ]  # fmt: skip
+    assert [ax.get_yscale() for ax in axes] == ["linear", "log", "linear"]
+    assert list(axes[0].get_lines()[0].get_ydata()) == [1.0, 25.0]  # the CSV's evaluations
+    assert axes[0].get_legend().get_texts()[0].get_text() == "seed 3"
+
+
+def test_a_run_without_a_train_csv_still_plots_its_evaluations(tmp_path):
+    write_run(str(tmp_path), "td3_seed0", [(0, 1.0, 0.1), (10, 25.0, 6.0)])
+    assert plot_results.main(["--run", str(tmp_path / "td3_seed0")]) == 0
+    assert (tmp_path / "td3_seed0" / "results" / "TD3_AntBulletEnv-v0_0.png").exists()
+
+
 def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
     runs = str(tmp_path / "runs")
     suite_grid(runs)
@@ -177,10 +204,8 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
     )
     assert suite_main(runs, tmp_path / "out", docs) == 0
     text = docs.read_text()
-    assert text.startswith(
-        "intro\n<!-- suite:start -->\n### HalfCheetahBulletEnv-v0\n\n| run | steps |"
-    )  # how
-    # the tables are made is said above the block, in docs/results.md's own text
+    # how the tables are made is said above the block, in docs/results.md's own text
+    assert text.startswith("intro\n<!-- suite:start -->\n### HalfCheetahBulletEnv-v0\n\n| run | steps |")
     assert text.endswith(" |\n<!-- suite:end -->\nrest\n") and "old" not in text and "99999" not in text
     assert [line for line in text.splitlines() if line.startswith("### ")] == [
         "### HalfCheetahBulletEnv-v0", "### HopperBulletEnv-v0", "### Walker2DBulletEnv-v0", "### AntBulletEnv-v0"
