@@ -348,9 +348,9 @@ def quarter_table(runs: list[dict]) -> list[str]:
 def suite_markdown(by_env: dict[str, list[dict]]) -> str:
     """docs/results.md's suite tables (how they are made is said above them): per environment, each seed,
     the mean at 5e5 and at 1e6 steps, against the reference, quarter by quarter."""
-    lines = []
+    lines, seeds = [], suite_seeds(by_env)
     for env, runs in by_env.items():
-        lines += ["", f"### {env}", "", *env_table(env, runs, suite_seeds(by_env))]
+        lines += ["", f"### {env}", "", *env_table(env, runs, seeds)]
         lines += against_reference(env, runs) + quarter_table(runs)
     return "\n".join(lines[1:]) + "\n"
 

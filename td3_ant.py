@@ -779,9 +779,7 @@ class Run:
         self.tb_events = [e for e in self.tb_events if e[2] >= upto]
 
 
-Evaluation = namedtuple(
-    "Evaluation", list(plumbing.EVALUATION_COLUMNS)
-)  # a row of the CSV, as read_csvs reads it
+Evaluation = namedtuple("Evaluation", list(plumbing.EVALUATION_COLUMNS))  # a row of the CSV
 TrainRow = namedtuple("TrainRow", list(plumbing.TRAIN_COLUMNS))  # a row of the train CSV
 Pending = namedtuple("Pending", "snapshot wall means")  # an evaluation not finished: the actor, its interval
 TRAIN_COLUMNS = ",".join(TrainRow._fields)
