@@ -7,9 +7,10 @@
 It reruns td3_ant.py (beside this file) with the run record's config, numerics and --threads, in a temporary
 folder, to step N, and compares its episode and evaluation lines and its CSV rows with the run's. Exit 0:
 identical, 1: they differ (the first difference is printed), 3: the rerun failed, 128 + n: stopped by
-signal n; bad input: one line on stderr, exit 2. --append_to results/verified.csv adds a row for the
-README's verified block. With --emulate MODEL the rerun runs under `qemu-x86_64 -cpu MODEL` (Debian's
-qemu-user), its evaluations in its own process (a child process would leave the emulator).
+signal n (the rerun ends at once: emulated, its episode could take hours); bad input: one line on stderr,
+exit 2. --append_to results/verified.csv adds a row for the README's verified block. With --emulate MODEL
+the rerun runs under `qemu-x86_64 -cpu MODEL` (Debian's qemu-user), its evaluations in its own process (a
+child process would leave the emulator).
 """
 
 from __future__ import annotations
@@ -200,15 +201,16 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "", emulat
     def on_signal(number, _):
         stop.append(number)
         with contextlib.suppress(ProcessLookupError, AttributeError):  # AttributeError: not started yet
-            child.send_signal(signal.SIGTERM)  # it saves and exits; a Ctrl-C reached it already
+            os.killpg(child.pid, signal.SIGKILL)  # its run is thrown away: no episode to finish
 
     previous = {sig: signal.signal(sig, on_signal) for sig in STOPS}
     try:
         with tempfile.TemporaryFile("w+") as err:  # a file: a full pipe would block the rerun
             env = numerics_env(numerics, os.environ)
-            child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, env=env)
+            # its own session: a Ctrl-C reaches verify alone, which ends the rerun and its evaluation worker
+            child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, env=env, start_new_session=True)  # fmt: skip
             if stop:  # a stop came while it started
-                child.send_signal(signal.SIGTERM)
+                os.killpg(child.pid, signal.SIGKILL)
             for text in child.stdout:
                 if text.startswith("Progress:"):
                     print("verify: " + text.rstrip(), flush=True)

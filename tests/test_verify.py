@@ -120,6 +120,30 @@ def test_ctrl_c_stops_verify_cleanly(made, tmp_path):
     assert not glob.glob(str(tmp_path / "td3_ant-verify-*"))  # its temporary run is gone
 
 
+STUBBORN = """import signal, sys, time
+for sig in (signal.SIGINT, signal.SIGTERM):
+    signal.signal(sig, signal.SIG_IGN)  # a rerun that would not stop: an emulated episode takes hours
+print("Progress: 0/2000 steps", flush=True)
+time.sleep(600)
+"""
+
+
+def test_a_stop_ends_the_rerun_at_once_whatever_it_is_doing(made, tmp_path):
+    script = tmp_path / "stubborn.py"
+    script.write_text(STUBBORN)
+    call = f"import sys, verify; sys.exit(verify.verify_run({made!r}, 2000, {str(script)!r}))"
+    proc = subprocess.Popen([sys.executable, "-c", call], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=ROOT, env=dict(os.environ, TMPDIR=str(tmp_path)))  # fmt: skip
+    for line in proc.stdout:  # by progress, never by time
+        if line.startswith("verify: Progress:"):
+            proc.send_signal(signal.SIGTERM)
+            break
+    out, err = proc.communicate(timeout=120)  # a rerun left to finish would hold verify here
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert out.splitlines()[-1] == "verify: stopped by SIGTERM; nothing compared"
+    assert not glob.glob(str(tmp_path / "td3_ant-verify-*"))
+
+
 def test_where_no_match_is_expected_it_says_so_before_it_starts(made, tmp_path):
     other = "Other CPU (GenuineIntel family 6 model 143 stepping 8, avx2 fma avx512f); torch CPU capability AVX512"
 
