@@ -201,7 +201,8 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "", emulat
     def on_signal(number, _):
         stop.append(number)
         with contextlib.suppress(ProcessLookupError, AttributeError):  # AttributeError: not started yet
-            os.killpg(child.pid, signal.SIGKILL)  # its run is thrown away: no episode to finish
+            if child.returncode is None:  # not yet reaped: its group is still its own
+                os.killpg(child.pid, signal.SIGKILL)  # its run is thrown away: no episode to finish
 
     previous = {sig: signal.signal(sig, on_signal) for sig in STOPS}
     try:
