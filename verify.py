@@ -34,6 +34,7 @@ from plumbing import (
     config_flags,
     cpu_fields,
     cpu_label,
+    killed_with_parent,
     library_fields,
     library_label,
     numerics_env,
@@ -201,17 +202,18 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "", emulat
     def on_signal(number, _):
         stop.append(number)
         with contextlib.suppress(ProcessLookupError, AttributeError):  # AttributeError: not started yet
-            if child.returncode is None:  # not yet reaped: its group is still its own
-                os.killpg(child.pid, signal.SIGKILL)  # its run is thrown away: no episode to finish
+            if child.returncode is None:  # not yet reaped: the pid is still the rerun's
+                child.kill()  # its run is thrown away: no episode to finish (its worker dies with it)
 
     previous = {sig: signal.signal(sig, on_signal) for sig in STOPS}
     try:
         with tempfile.TemporaryFile("w+") as err:  # a file: a full pipe would block the rerun
             env = numerics_env(numerics, os.environ)
-            # its own session: a Ctrl-C reaches verify alone, which ends the rerun and its evaluation worker
-            child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, env=env, start_new_session=True)  # fmt: skip
+            # killed_with_parent: a verify killed outright (SIGKILL, a hang-up) ends its rerun too
+            child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, env=env,
+                                     preexec_fn=killed_with_parent())  # fmt: skip
             if stop:  # a stop came while it started
-                os.killpg(child.pid, signal.SIGKILL)
+                child.kill()
             for text in child.stdout:
                 if text.startswith("Progress:"):
                     print("verify: " + text.rstrip(), flush=True)

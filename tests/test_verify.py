@@ -134,11 +134,14 @@ def test_a_stop_ends_the_rerun_at_once_whatever_it_is_doing(made, tmp_path):
     call = f"import sys, verify; sys.exit(verify.verify_run({made!r}, 2000, {str(script)!r}))"
     proc = subprocess.Popen([sys.executable, "-c", call], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, cwd=ROOT, env=dict(os.environ, TMPDIR=str(tmp_path)))  # fmt: skip
-    for line in proc.stdout:  # by progress, never by time
-        if line.startswith("verify: Progress:"):
-            proc.send_signal(signal.SIGTERM)
-            break
-    out, err = proc.communicate(timeout=120)  # a rerun left to finish would hold verify here
+    try:
+        for line in proc.stdout:  # by progress, never by time
+            if line.startswith("verify: Progress:"):
+                proc.send_signal(signal.SIGTERM)
+                break
+        out, err = proc.communicate(timeout=120)  # a rerun left to finish would hold verify here
+    finally:
+        proc.kill()  # a failure here leaves no verify behind (its rerun dies with it)
     assert proc.returncode == 128 + signal.SIGTERM, err
     assert out.splitlines()[-1] == "verify: stopped by SIGTERM; nothing compared"
     assert not glob.glob(str(tmp_path / "td3_ant-verify-*"))
