@@ -16,7 +16,6 @@ child process would leave the emulator).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import csv
 import datetime
 import os
@@ -201,9 +200,8 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "", emulat
 
     def on_signal(number, _):
         stop.append(number)
-        with contextlib.suppress(ProcessLookupError, AttributeError):  # AttributeError: not started yet
-            if child.returncode is None:  # not yet reaped: the pid is still the rerun's
-                child.kill()  # its run is thrown away: no episode to finish (its worker dies with it)
+        if child is not None:  # None: not started yet; kill() passes over one already reaped
+            child.kill()  # its run is thrown away: no episode to finish (its worker dies with it)
 
     previous = {sig: signal.signal(sig, on_signal) for sig in STOPS}
     try:
