@@ -2,48 +2,69 @@
 """Twin-Delayed DDPG (TD3) on pybullet's AntBulletEnv-v0, in one file, with the paper's Table 1.
 
     python td3_ant.py --seed 0              # the paper's experiment: 5e5 steps on AntBulletEnv-v0
-    python td3_ant.py --seed 0 --resume     # continue it after a kill, exactly where it stopped
-    python verify.py results/runs/td3_seed0 --until 20000   # make a recorded run again here and compare
+    python td3_ant.py --seed 0 --resume     # continue it after a stop or a kill, bit for bit
+    python tools/verify.py results/runs/td3_seed0 --until 20000   # make a recorded run again and compare
 
-Start reading at `Config`; the algorithm reads top to bottom down to `train`, Algorithm 1. Below the line
-`# === machinery` is what makes a run robust and fast without changing what it computes."""
+Start reading at `Config`: the algorithm reads top to bottom down to `train`, Algorithm 1; below `# ===
+machinery`, what stores, evaluates, logs and checkpoints a run. It runs copied alone (torch, numpy,
+gymnasium, pybullet_envs_gymnasium; tensorboard for --tensorboard)."""
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import dataclasses
 import difflib
-import functools
+import fcntl
+import hashlib
+import io
 import json
 import math
 import os
+import pickle
+import platform
+import re
 import signal
 import sys
 import time
-import traceback
 import warnings
 from collections import namedtuple
 from typing import NamedTuple
 
-import plumbing  # imports nothing heavy: the numerics are read here, before numpy and torch load
+# ============================================================================ numerics
+# MKL, torch, numpy, oneDNN and OpenBLAS pick their kernels by CPU as they load. --numerics portable
+# (portable-v2) holds each to one choice and `linear` reshapes the products that still differ, so that a run's
+# log is the same on Intel and AMD x86-64 CPUs with AVX2 and FMA (docs/algorithm.md#reproducibility).
+PORTABLE = {
+    "MKL_CBWR": "AVX2,STRICT",  # MKL's strict AVX2 branch on Intel gives AMD's bits for all but skinny products
+    "ATEN_CPU_CAPABILITY": "avx2",  # torch's own kernels: sums and means, randn, tanh, Adam
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",  # numpy's AVX-512 loops (the envs' sin, cos)
+    "ONEDNN_MAX_CPU_ISA": "AVX2",  # oneDNN, behind some of torch's products
+    "OPENBLAS_CORETYPE": "Haswell",  # numpy's OpenBLAS (np.linalg.norm in the envs' rewards)
+}
 
-NUMERICS_LOADED = plumbing.numerics_of(
-    os.environ
-)  # what numpy and torch load with: a portable set, native, mixed
+
+def numerics_of(environ) -> str:
+    """The numerics numpy and torch load with under `environ`: portable-v2, native, or mixed."""
+    if all(environ.get(k) == v for k, v in PORTABLE.items()):
+        return "portable-v2"
+    return "native" if not any(k in environ for k in PORTABLE) else "mixed"
+
+
+if __name__ == "__main__" and not any(
+    a.startswith(("--numerics", "--precision", "--resume")) for a in sys.argv
+):
+    os.environ.update(PORTABLE)  # the default, set here; other numerics start again (`restart_with_numerics`)
+NUMERICS_LOADED = numerics_of(os.environ)
+import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
 
-from plumbing import UsageError, atomic_write, c_output_silenced, error_line, hms, load_file, signal_name  # noqa: E402
-
 warnings.filterwarnings("ignore", module="gymnasium")  # its env checker's noise drowns the log
-import gymnasium as gym  # noqa: E402
+
 
 # ============================================================================ config
-NUMERICS = (
-    "portable",
-    *plumbing.NUMERICS_SETS,
-)  # --numerics: portable is portable-v2; plumbing.NUMERICS_SETS
 PRESETS = {  # --policy: what policy_noise, policy_freq and twin are when not given
     "TD3": dict(twin=True, policy_noise=0.2, policy_freq=2),
     "DDPG": dict(twin=False, policy_noise=0.0, policy_freq=1),
@@ -51,7 +72,7 @@ PRESETS = {  # --policy: what policy_noise, policy_freq and twin are when not gi
 
 
 def flag(default, doc, **kw):
-    """A Config field and its command-line flag: `doc` is its --help (`plumbing.config_parser`)."""
+    """A Config field and its command-line flag: `doc` is its --help (`config_parser`)."""
     return dataclasses.field(default=default, metadata={"help": doc, **kw})
 
 
@@ -80,14 +101,13 @@ class Config:
     policy: str = flag("TD3", "TD3, or DDPG (one critic, policy_noise 0, policy_freq 1)", choices=PRESETS)
     hidden: tuple = flag((400, 300), "hidden layer sizes of actor and critics", metavar=("H1", "H2"))
     precision: str = flag("fp32", "fp32, or bf16 for the middle layers' products", choices=["fp32", "bf16"])
-    numerics: str = flag(None, "portable (portable-v2): the same log on Intel and AMD x86-64 CPUs with AVX2 and "
-                        "FMA; portable-v1 (runs recorded as portable): the same between AMD CPUs; native: each "
-                        "CPU's own kernels (default: portable; native for bf16)", choices=NUMERICS)  # fmt: skip
+    numerics: str = flag(None, "portable (portable-v2): the same log on Intel and AMD x86-64 CPUs with AVX2 "
+                         "and FMA; native: each CPU's own kernels (default: portable; native for bf16)",
+                         choices=("portable", "portable-v2", "native"))  # fmt: skip
     # runtime options: they change where and how fast a run goes, never what it computes
     out: str = flag(".", "folder of the run: results/, models/ and checkpoints/ go under it", runtime=True)
     resume: bool = flag(False, "continue the run under --out from its latest checkpoint", runtime=True)
     threads: int = flag(1, "torch CPU threads, 1 to the CPU count (a log repeats per count)", runtime=True)
-    async_eval: bool = flag(True, "evaluate in a worker process while training goes on", runtime=True)
     load_model: str = flag("", "start from saved weights: a models/ file prefix, or 'default'", runtime=True)
     tensorboard: bool = flag(False, "also write TensorBoard events under <out>/tensorboard/", runtime=True)
 
@@ -100,7 +120,7 @@ class Config:
         self.hidden = tuple(self.hidden)
         if self.numerics is None:  # bfloat16 products are each CPU's own: portable holds for fp32
             self.numerics = "native" if self.precision == "bf16" else "portable"
-        self.numerics = plumbing.numerics_named(self.numerics)  # recorded by version: portable-v2
+        self.numerics = numerics_named(self.numerics)  # recorded by version: portable-v2
         for message in (message for holds, message in RANGES if not holds(self)):
             raise UsageError(message.format(c=self))
 
@@ -120,7 +140,7 @@ RANGES = [  # (holds, message formatted with c=the config): the first that fails
     (lambda c: 0 <= c.discount <= 1, "--discount must be in [0, 1], got {c.discount}"),
     (lambda c: 0 < min(c.hidden) <= max(c.hidden) <= 100_000, "--hidden must be 1..100000, got {c.hidden}"),
     (lambda c: c.seed < 2**31, "--seed must be 0 to 2**31 - 1, got {c.seed}"),
-    (lambda c: c.numerics in NUMERICS, "--numerics must be portable, portable-v2, portable-v1 or native, got {c.numerics!r}"),
+    (lambda c: c.numerics in ("portable-v2", "native"), "--numerics must be portable, portable-v2 or native, got {c.numerics!r}"),
     (lambda c: c.numerics == "native" or c.precision == "fp32",
      "--numerics portable is for fp32 (bfloat16 products run on each CPU's own kernels): use --numerics native"),
 ]  # fmt: skip
@@ -137,13 +157,16 @@ class Batch(NamedTuple):
     s2: torch.Tensor
 
 
+row_width = lambda obs_dim, act_dim: 2 * obs_dim + act_dim + 2  # floats per row: [s | a | r | not_done | s']
+
+
 class ReplayBuffer:
     """A preallocated ring of transitions, one row per step laid out as [s | a | r | not_done | s'].
     Transition k (0-based, ever added) is row k % capacity."""
 
     def __init__(self, obs_dim: int, act_dim: int, capacity: int, device: torch.device):
         self.obs_dim, self.act_dim, self.capacity = obs_dim, act_dim, capacity
-        self.width = 2 * obs_dim + act_dim + 2
+        self.width = row_width(obs_dim, act_dim)
         self.rows = torch.zeros((capacity, self.width), dtype=torch.float32, device=device)
         self.count = 0
         self._staging = np.empty(self.width, dtype=np.float32)
@@ -259,10 +282,9 @@ def critic_forward(p: dict, sa: torch.Tensor, c: int = 0) -> torch.Tensor:
 
 
 def in_precision(p: dict, dtype: torch.dtype) -> dict:
-    """The parameters as the products use them: themselves in fp32; for bf16, the middle layers cast once
-    per use (differentiably: their gradients reach the fp32 weights). The first layers stay fp32 (their
-    products, a few dozen inputs deep, are no faster in bfloat16), and so do the last: Q values of several
-    hundred need more than bfloat16's 8-bit mantissa (steps of 2 at Q = 300)."""
+    """The parameters as the products use them: for bf16, the middle layers cast per use (differentiably).
+    The first layers stay fp32 (a few dozen inputs deep, no faster in bfloat16), and so do the last: Q values
+    of several hundred need more than bfloat16's 8-bit mantissa (steps of 2 at Q = 300)."""
     if dtype == torch.float32:
         return p
     return {k: v.to(dtype) if k.split(".")[0] in MIDDLE else v for k, v in p.items()}
@@ -350,9 +372,9 @@ def train(run: Run) -> None:
     """Algorithm 1. `run` holds agent, buffer, env, counters and RNG; its methods log, evaluate, save."""
     cfg, agent, buffer, rng = run.cfg, run.agent, run.buffer, run.rng
     low, high = run.low, run.high
-    run.new_episode(rebuild_env=True)  # a run, or a resume, starts at an episode's start
+    run.new_episode(rebuild_env=True)  # a run, or a resume, starts at an episode's start in a fresh env
     while run.t < cfg.max_timesteps:
-        run.stop_if_asked(mid_episode=True)  # a stop ends the run at this episode's end (`next_episode`)
+        run.stop_if_asked()  # a SIGINT or SIGTERM ends the run here; --resume goes on from its last checkpoint
         # select an action: uniform at random for start_timesteps steps, then actor(s) + N(0, expl_noise)
         if run.t < cfg.start_timesteps:
             action = rng.uniform(low, high).astype(np.float32)
@@ -374,15 +396,25 @@ def train(run: Run) -> None:
             run.log_episode()
         # evaluate the deterministic policy every eval_freq steps; checkpoint at the next episode end
         if run.t % cfg.eval_freq == 0:
-            run.checkpoint_due = True
-            run.launch_eval()
-        run.collect_evals()
+            run.evaluate()
         if terminated or truncated:
             run.next_episode()
 
 
 # === machinery ==============================================================================
-# Nothing below changes what is computed: it stores, evaluates, logs, checkpoints and parses.
+# What stores, evaluates, logs and checkpoints a run. Its one part in the numbers: a fresh env after each
+# checkpoint (`Run.new_episode`), so that a resumed run goes on exactly as the uninterrupted one.
+NUMERICS_SETS = {"portable-v2": PORTABLE, "native": {}}  # native: each library's own kernels for this CPU
+numerics_named = lambda name: "portable-v2" if name == "portable" else name  # as runs record it
+
+
+def numerics_env(numerics: str, environ) -> dict:
+    """`environ` with the variables of a numerics set, and without the others."""
+    return {k: v for k, v in environ.items() if k not in PORTABLE} | NUMERICS_SETS[numerics_named(numerics)]
+
+
+class UsageError(ValueError):
+    """Bad input, refused before anything is written: one line on stderr, exit 2."""
 
 
 def save_models(agent: TD3, prefix: str) -> None:
@@ -390,7 +422,7 @@ def save_models(agent: TD3, prefix: str) -> None:
     for name in ("actor", "critic"):
         weights = {k: v.detach().cpu().clone() for k, v in getattr(agent, name).p.items()}
         for obj, suffix in ((weights, ""), (getattr(agent, name + "_opt").state_dict(), "_optimizer")):
-            atomic_write(f"{prefix}_{name}{suffix}.pth", plumbing.saved_by(torch.save, obj))
+            atomic_write(f"{prefix}_{name}{suffix}.pth", saved_by(obj))
 
 
 def load_models(agent: TD3, prefix: str) -> None:
@@ -400,7 +432,11 @@ def load_models(agent: TD3, prefix: str) -> None:
     for name in ("actor", "critic"):
         path, net = f"{prefix}_{name}.pth", getattr(agent, name)
         if os.path.isfile(path):
-            tensors = plumbing.load_tensors(path, net.shapes)
+            tensors = load_file(path)
+            if not isinstance(tensors, dict) or set(tensors) != set(net.shapes):
+                raise ValueError(f"{path} does not hold this network's parameters")
+            for k, v in ((k, v) for k, v in tensors.items() if tuple(v.shape) != net.shapes[k]):
+                raise ValueError(f"{path}: {k} has shape {tuple(v.shape)}, this env needs {net.shapes[k]}")
             net.flat.detach().copy_(torch.cat([tensors[k].reshape(-1) for k in net.shapes]))
         if os.path.isfile(path := f"{prefix}_{name}_optimizer.pth"):
             try:
@@ -411,7 +447,29 @@ def load_models(agent: TD3, prefix: str) -> None:
     agent.critic_target.flat.copy_(agent.critic.flat)
 
 
+def load_file(path: str):
+    """A torch file, read without running any code (weights_only). Raises ValueError naming the file."""
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # truncated, corrupted, not a torch file, or a pickle that would call code
+        if isinstance(e, pickle.UnpicklingError) and "GLOBAL" in str(e):
+            raise ValueError(f"{path} is not a weights-only file (loading it would run code)") from None
+        raise ValueError(f"cannot read {path} ({error_line(e)[:160]})") from None
+
+
 # ---------------------------------------------------------------------------- environments, evaluation
+@contextlib.contextmanager
+def c_output_silenced(fd: int):
+    """pybullet's C code prints to fd 1 and 2 (on each connect, on import): keep it out of log and errors."""
+    sys.stdout.flush(), sys.stderr.flush()
+    saved, devnull = os.dup(fd), os.open(os.devnull, os.O_WRONLY)
+    try:
+        yield os.dup2(devnull, fd)
+    finally:
+        sys.stdout.flush(), sys.stderr.flush()
+        os.dup2(saved, fd), os.close(saved), os.close(devnull)
+
+
 def make_env(env_id: str, render_mode: str | None = None) -> gym.Env:
     """A fresh environment. Unknown ids and non-Box action spaces are usage errors."""
     if env_id not in gym.registry:
@@ -444,11 +502,11 @@ def fresh_env(env_id: str, seed: int, render_mode: str | None = None) -> tuple[g
 
 
 def evaluate(actor_flat, shapes, env_id, seed, episodes, precision="fp32", on_step=None, stop=None) -> float:
-    """Mean return of the deterministic actor over `episodes` episodes of a fresh env seeded seed + 100, the
-    same in any process. `on_step(env, steps)` (watch.py's video) runs before each step; True ends it.
-    `stop()` too: it raises to end the evaluation (a run's SIGINT/SIGTERM, evaluating in its own process)."""
+    """Mean return of the deterministic actor over `episodes` episodes of a fresh env seeded seed + 100.
+    `on_step(env, steps)` (tools/watch.py's video) runs before each step, True ends it; `stop()` too, and
+    raises to end it (a SIGINT or SIGTERM)."""
     dtype = torch.bfloat16 if precision == "bf16" else torch.float32  # as the run acts
-    actor = in_precision(views(actor_flat, shapes), dtype)  # the snapshot itself, viewed as the actor
+    actor = in_precision(views(actor_flat, shapes), dtype)
     env, obs = fresh_env(env_id, seed + 100, render_mode="rgb_array" if on_step else None)
     low, high = torch.as_tensor(np.stack((env.action_space.low, env.action_space.high)), dtype=torch.float32)
     total = 0.0
@@ -467,16 +525,11 @@ def evaluate(actor_flat, shapes, env_id, seed, episodes, precision="fp32", on_st
     return total / episodes
 
 
-def evaluation_result(step: int, args: tuple, interrupt=None) -> tuple:
-    """(step, mean return, None), or (step, None, (one line, traceback)) if the evaluation raised."""
-    try:
-        return step, evaluate(*args, stop=interrupt), None
-    except Exception as e:  # given to the parent, which stops the run cleanly with it
-        return step, None, (error_line(e), traceback.format_exc())
-
-
 # ---------------------------------------------------------------------------- what a run reports
 Means = namedtuple("Means", "critic_loss actor_loss q_mean")  # of an interval's updates; None: no update
+Evaluation = namedtuple("Evaluation", "timesteps avg_reward wall_seconds")  # a row of the CSV
+TrainRow = namedtuple("TrainRow", "timesteps critic_loss actor_loss q_mean steps_per_s")  # of the train CSV
+TB_TAGS = ("eval/avg_reward", "losses/critic", "losses/actor", "q/mean", "perf/steps_per_s")
 
 
 class TrainStats:
@@ -506,24 +559,160 @@ class TrainStats:
         self.check(t)
         critic, actor, q, actor_steps, n = self.sums.tolist()  # as SUMS names them
         self.sums.zero_()
-        return Means(
-            critic / n if n else None, actor / actor_steps if actor_steps else None, q / n if n else None
+        return Means(critic / n if n else None, actor / actor_steps if actor_steps else None, q / n if n else None)  # fmt: skip
+
+
+def hms(seconds: float) -> str:
+    s = round(seconds)
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+def progress_line(step: int, total: int, wall: float, rate: float | None, means: tuple) -> str:
+    """The log's line after each evaluation: steps, wall time, speed, ETA and the interval's means."""
+    line = f"Progress: {step}/{total} steps ({100 * step / total:.1f}%) | elapsed {hms(wall)}"
+    line += f" | {rate or 0:.0f} steps/s | " + (f"ETA {hms((total - step) / rate)}" if rate else "ETA ?")
+    return line + "".join(f" | {k} {v:.2f}" for k, v in zip(("critic loss", "actor loss", "Q"), means) if v is not None)  # fmt: skip
+
+
+# ---------------------------------------------------------------------------- the machine a run is on
+NUMBER_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16")  # the CPU flags that change numbers
+
+
+def machine_facts(cpuinfo: str = "/proc/cpuinfo") -> dict:
+    """What a run's numbers depend on besides config and threads, as the record's fields: the CPU (its ids
+    None where a virtual machine hides them), the libraries, the script."""
+    info, number = {}, lambda key: int(info[key]) if info.get(key, "").isdigit() else None
+    with contextlib.suppress(OSError), open(cpuinfo) as f:  # the first processor's fields
+        info |= {k.strip(): v.strip() for k, _, v in (x.partition(":") for x in f.read().split("\n\n")[0].splitlines())}  # fmt: skip
+    mkl = re.search(r"Math Kernel Library Version ([\d.]+)", torch.__config__.show())
+    with open(__file__, "rb") as f:
+        script = hashlib.sha256(f.read()).hexdigest()[:12]
+    cpu = {
+        "vendor": info.get("vendor_id", "unknown"),
+        "model_name": info.get("model name", "unknown"),
+        "family": number("cpu family"),
+        "model": number("model"),
+        "stepping": number("stepping"),
+        "flags": [f for f in NUMBER_FLAGS if f in info.get("flags", "").split()],
+        "machine": platform.machine() or "unknown",
+        "torch_capability": torch.backends.cpu.get_cpu_capability(),
+    }
+    libraries = {
+        "torch": str(torch.__version__),
+        "mkl": mkl[1] if mkl else "none",
+        "numpy": np.__version__,
+        "libc": " ".join(platform.libc_ver()).strip() or "unknown libc",
+    }
+    return {"cpu": cpu, "libraries": libraries, "script_sha256": script}  # fmt: skip
+
+
+def header_lines(facts: dict, cfg: Config) -> list[str]:
+    """The log's first lines, written from the record's fields: the script, the CPU, the numerics, the config."""
+    cpu, libs = facts["cpu"], facts["libraries"]
+    ids = " ".join(f"{k} {cpu[k]}" for k in ("family", "model", "stepping") if cpu[k] is not None)
+    held = " ".join(f"{k}={v.replace(' ', ',')}" for k, v in NUMERICS_SETS.get(NUMERICS_LOADED, {}).items())
+    return [
+        f"# td3_ant.py sha256:{facts['script_sha256']} {RunPaths(cfg).name}: torch {libs['torch']}",
+        f"# cpu: {cpu['model_name']} ({cpu['vendor']} {ids or 'model unknown'}, {' '.join(cpu['flags'])});"
+        f" torch CPU capability {cpu['torch_capability']}",
+        f"# numerics: {NUMERICS_LOADED}" + (f" ({held})" if held else "")
+        + f"; torch {libs['torch']}, MKL {libs['mkl']}, numpy {libs['numpy']}, {libs['libc']}",
+        "# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items() if k != "resume"),
+    ]  # fmt: skip
+
+
+def memory_free(proc: str = "/proc", cgroups: str = "/sys/fs/cgroup") -> int | None:
+    """Bytes this process can have: the least of MemAvailable and, up its cgroup (v2: a container, a job),
+    each memory.max less what is used and cannot be dropped; None where not known."""
+    read, free = lambda *path: open(os.path.join(*path)).read(), []  # noqa: SIM115
+    with contextlib.suppress(OSError, ValueError, IndexError):
+        free += [int(x.split()[1]) * 1024 for x in read(proc, "meminfo").splitlines() if x.startswith("MemAvailable:")]  # fmt: skip
+        parts = [p for p in read(proc, "self", "cgroup").split("0::", 1)[1].split()[0].split("/") if p]
+        for folder in (os.path.join(cgroups, *parts[:depth]) for depth in range(len(parts), -1, -1)):
+            with contextlib.suppress(OSError):
+                if (cap := read(folder, "memory.max").strip()) != "max":
+                    cache = dict(x.split() for x in read(folder, "memory.stat").splitlines()).get("inactive_file", 0)  # fmt: skip
+                    free.append(max(0, int(cap) - int(read(folder, "memory.current")) + int(cache)))
+    return min(free, default=None)
+
+
+def memory_refusal(cfg: Config, obs_dim: int, act_dim: int) -> str:
+    """Why the replay buffer and the networks of `cfg` do not fit in this run's memory ("" if they do)."""
+    params = lambda n_in, n_out: sum((a + 1) * b for a, b in zip((n_in, *cfg.hidden), (*cfg.hidden, n_out)))
+    nets = 4 * 5 * (params(obs_dim, act_dim) + (2 if cfg.twin else 1) * params(obs_dim + act_dim, 1))
+    replay = 4 * cfg.buffer_size * row_width(obs_dim, act_dim)  # bytes; nets: weights, grads, Adam, targets
+    free, gb = memory_free(), lambda n: f"{n / 1e9:.3g} GB"
+    for need, what in ((replay, f"--buffer_size {cfg.buffer_size} needs {{}} of replay memory"),
+                       (nets, f"--hidden {' '.join(map(str, cfg.hidden))} needs {{}} for the networks"),
+                       (replay + nets, "the replay buffer and the networks need {} together")):  # fmt: skip
+        if free is not None and need > free:
+            return f"{what.format(gb(need))}; this run can have {gb(free)}"
+    return ""
+
+
+# ---------------------------------------------------------------------------- files: atomic, locked
+def atomic_write(path: str, write) -> None:
+    """`write(file)` into a temp file beside `path`, fsync, rename: a kill leaves the old file or the new,
+    never half. A refused write (a full disk) is an OSError naming `path`."""
+    folder = os.path.dirname(os.path.abspath(path))
+    tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        fd = os.open(folder, os.O_RDONLY)  # the rename itself reaches the disk
+        os.fsync(fd)
+        os.close(fd)
+    except BaseException as e:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        if isinstance(e, OSError):
+            raise OSError(e.errno, e.strerror or str(e), path) from None
+        raise
+
+
+def saved_by(obj):
+    """atomic_write's writer of torch.save(obj), made in memory first: a full disk is a plain write's OSError."""
+    torch.save(obj, buf := io.BytesIO())
+    return lambda f: f.write(buf.getvalue())
+
+
+class RunPaths:
+    """The files of one run (`cfg`'s policy, env, seed) under --out, laid out as the TD3 author's reference does."""
+
+    def __init__(self, cfg):
+        name, under = f"{cfg.policy}_{cfg.env}_{cfg.seed}", lambda *parts: os.path.join(cfg.out, *parts)
+        self.name, self.model_prefix, self.tensorboard = name, under("models", name), under("tensorboard", name)  # fmt: skip
+        self.csv, self.train_csv, self.npy, self.log, self.record = (
+            under("results", name + x) for x in (".csv", "_train.csv", ".npy", ".log", ".json")
         )
+        self.ckpt_dir, self.lock = under("checkpoints", name), under(f".td3_ant-{name}.lock")
+        self.state, self.chunks = under("checkpoints", name, "state.pt"), under("checkpoints", name, "buffer")
+
+    def chunk(self, start: int, stop: int) -> str:
+        return os.path.join(self.chunks, f"{start:012d}-{stop:012d}.npy")
 
 
-# ---------------------------------------------------------------------------- a run's folder and checkpoint
-CHECKPOINT_FORMAT, RECORD_FORMAT = "td3_ant-checkpoint-v3", "td3_ant-run-v2"  # v2: the CPU as fields
-NETS = ("actor", "critic", "actor_target", "critic_target")  # each a FlatParams of the agent
-RUN_STATE = {"t": "t", "episode_num": "episode_num", "chunks": "chunks", "held": "held_lines"}  # key: Run's
-
-
-RunPaths = plumbing.RunPaths
-
-
-def take_lock(paths: RunPaths) -> None:
+def take_lock(paths: RunPaths) -> int:
     """One writer per run: an exclusive flock, held until this process exits (a SIGKILL releases it too)."""
-    if (owner := plumbing.hold_lock(paths.lock)) is not None:
-        raise UsageError(f"the run {paths.name} under --out is in use by process {owner}")
+    fd = os.open(paths.lock, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        owner = os.read(fd, 32).decode(errors="replace").strip() or "?"
+        os.close(fd)
+        raise UsageError(f"the run {paths.name} under --out is in use by process {owner}") from None
+    os.ftruncate(fd, 0)
+    os.write(fd, f"{os.getpid()}\n".encode())
+    return fd
+
+
+# ---------------------------------------------------------------------------- checkpoint and run record
+CHECKPOINT_FORMAT, RECORD_FORMAT = "td3_ant-checkpoint-v4", "td3_ant-run-v2"
+NETS = ("actor", "critic", "actor_target", "critic_target")  # each a FlatParams of the agent
+RUN_STATE = ("t", "episode_num", "chunks", "machines")  # Run's attributes, saved as they are
 
 
 def read_checkpoint(path: str) -> dict:
@@ -531,13 +720,14 @@ def read_checkpoint(path: str) -> dict:
         saved = load_file(path)
     except ValueError as e:
         raise UsageError(f"--resume: {e}") from None
-    found = saved.get("format") if isinstance(saved, dict) else None
-    if found != CHECKPOINT_FORMAT:
-        raise UsageError(f"--resume: {path} is not a {CHECKPOINT_FORMAT} checkpoint (format: {found})")
+    if (found := isinstance(saved, dict) and saved.get("format")) != CHECKPOINT_FORMAT:
+        raise UsageError(
+            f"--resume: {path} is not a {CHECKPOINT_FORMAT} checkpoint (format: {found or None})"
+        )
     return saved
 
 
-def save_checkpoint(run: Run, status: str = "running", reason: str = "") -> float:
+def save_checkpoint(run: Run, status: str = "running") -> float:
     """Buffer rows added since the last save go to a new chunk file (a save costs what was added), then the
     state file is renamed into place, then chunks the ring has overwritten go; then the run record says
     `status`. Returns its seconds."""
@@ -557,20 +747,45 @@ def save_checkpoint(run: Run, status: str = "running", reason: str = "") -> floa
         "updates": agent.updates, "buffer_count": buffer.count, "stats": [run.stats.sums, run.stats.checked_to],
         "agent": {name: getattr(agent, name).flat.detach().cpu().clone() for name in NETS}
         | {name + "_opt": getattr(agent, name + "_opt").state_dict() for name in ("actor", "critic")},
-        "elapsed": run.elapsed(), "log_offset": run.log.tell(), "machines": run.machines,
-        "threads": torch.get_num_threads(), "version": str(torch.__version__), "tb_events": run.tb_events,
+        "elapsed": run.elapsed(), "log_offset": run.log.tell(), "threads": torch.get_num_threads(),
         # plain tuples: a weights-only load refuses any class
         "history": [tuple(e) for e in run.history], "train_rows": [tuple(row) for row in run.train_rows],
-        "pending": {step: (p.snapshot, p.wall, tuple(p.means)) for step, p in run.pending.items()},
-        "env_reused": run.env_reused,  # stopped at an episode's end where the run goes on in its env
-        "mid_episode": run.mid_episode,  # an older td3_ant.py's stop, not yet gone on from
-    } | {key: getattr(run, name) for key, name in RUN_STATE.items()}  # fmt: skip
-    atomic_write(paths.state, plumbing.saved_by(torch.save, state))
+    } | {name: getattr(run, name) for name in RUN_STATE}  # fmt: skip
+    atomic_write(paths.state, saved_by(state))
     run.saved_count, run.saved_step = buffer.count, run.t
     for name in set(os.listdir(paths.chunks)) - {os.path.basename(paths.chunk(*c)) for c in run.chunks}:
         os.unlink(os.path.join(paths.chunks, name))
-    write_record(run, status, reason)
+    write_record(run, status)
     return time.perf_counter() - t0
+
+
+def restore(run: Run, saved: dict) -> None:
+    """Everything the checkpoint holds, back into `run`. Damaged or incomplete: a UsageError."""
+    try:
+        for name in NETS:
+            getattr(run.agent, name).flat.detach().copy_(saved["agent"][name])
+        for name in ("actor_opt", "critic_opt"):
+            getattr(run.agent, name).load_state_dict(saved["agent"][name])
+        for name in RUN_STATE:
+            setattr(run, name, saved[name])
+        run.history = [Evaluation(*e) for e in saved["history"]]
+        run.train_rows = [TrainRow(*row) for row in saved["train_rows"]]
+        run.stats.sums.copy_(saved["stats"][0])
+        run.stats.checked_to = saved["stats"][1]
+        run.agent.updates, run.elapsed_before = saved["updates"], saved["elapsed"]
+        run.rng.bit_generator.state = saved["rng"]["numpy"]
+        torch.set_rng_state(saved["rng"]["torch"])
+        buffer = run.buffer
+        for start, stop in saved["chunks"]:
+            rows = np.load(run.paths.chunk(start, stop))
+            if rows.shape != (stop - start, buffer.width):
+                raise ValueError(f"{run.paths.chunk(start, stop)} holds {rows.shape} rows")
+            buffer.rows[torch.arange(start, stop) % buffer.capacity] = torch.from_numpy(rows).to(run.device)
+        buffer.count = run.saved_count = saved["buffer_count"]
+        run.saved_step = run.t
+        run.resumed = dict(offset=saved["log_offset"], steps=saved["config"]["max_timesteps"], threads=saved["threads"])  # fmt: skip
+    except Exception as e:
+        raise UsageError(f"--resume: {run.paths.state} is damaged or incomplete ({error_line(e)})") from None
 
 
 def write_record(run: Run, status: str, reason: str = "") -> None:
@@ -590,49 +805,8 @@ def write_record(run: Run, status: str, reason: str = "") -> None:
 
 def resume_command(cfg: Config) -> str:
     """The command that continues the run: its folder and its name (--policy only where not TD3)."""
-    named = {
-        k: getattr(cfg, k) for k in ("out", "env", "seed", "policy") if k != "policy" or cfg.policy != "TD3"
-    }
-    return " ".join(["python td3_ant.py", *plumbing.config_flags(named), "--resume"])
-
-
-def restore(run: Run, saved: dict) -> None:
-    """Everything the checkpoint holds, back into `run`. Damaged or incomplete: a UsageError."""
-    try:
-        for name in NETS:
-            getattr(run.agent, name).flat.detach().copy_(saved["agent"][name])
-        for name in ("actor_opt", "critic_opt"):
-            getattr(run.agent, name).load_state_dict(saved["agent"][name])
-        for key, name in RUN_STATE.items():
-            setattr(run, name, saved[key])
-        run.history = [Evaluation(*e) for e in saved["history"]]
-        run.train_rows = [TrainRow(*row) for row in saved["train_rows"]]
-        run.pending = {step: Pending(x, wall, Means(*m)) for step, (x, wall, m) in saved["pending"].items()}
-        run.tb_events = saved.get("tb_events", [])  # events not yet written (a checkpoint without: none)
-        run.machines = [
-            plumbing.machine_of_prose(m) for m in saved.get("machines", [{"from_step": 0}])
-        ]  # none: not recorded
-        run.env_reused = saved.get("env_reused", False)  # a checkpoint without: made at an env's rebuild
-        run.mid_episode = bool(saved.get("replay")) or saved.get("mid_episode", False)  # stopped mid-episode
-        # by a td3_ant.py that replayed the episode on resume
-        run.stats.sums.copy_(saved["stats"][0])
-        run.stats.checked_to = saved["stats"][1]
-        run.agent.updates, run.elapsed_before = saved["updates"], saved["elapsed"]
-        run.rng.bit_generator.state = saved["rng"]["numpy"]
-        torch.set_rng_state(saved["rng"]["torch"])
-        buffer = run.buffer
-        for start, stop in saved["chunks"]:
-            rows = np.load(run.paths.chunk(start, stop))
-            if rows.shape != (stop - start, buffer.width):
-                raise ValueError(f"{run.paths.chunk(start, stop)} holds {rows.shape} rows")
-            buffer.rows[torch.arange(start, stop) % buffer.capacity] = torch.from_numpy(rows).to(run.device)
-        buffer.count = run.saved_count = saved["buffer_count"]
-        run.saved_step = run.t
-        run.resumed = dict(
-            offset=saved["log_offset"], steps=saved["config"]["max_timesteps"], threads=saved["threads"]
-        )
-    except Exception as e:
-        raise UsageError(f"--resume: {run.paths.state} is damaged or incomplete ({error_line(e)})") from None
+    named = [("out", cfg.out), ("env", cfg.env), ("seed", cfg.seed)] + [("policy", cfg.policy)] * (cfg.policy != "TD3")  # fmt: skip
+    return " ".join(["python td3_ant.py", *(f"--{k} {v}" for k, v in named), "--resume"])
 
 
 # ---------------------------------------------------------------------------- the run
@@ -642,7 +816,7 @@ class Run:
     def __init__(self, cfg: Config, device: torch.device):
         self.cfg, self.device, self.paths = cfg, device, RunPaths(cfg)
         self.obs_dim, self.act_dim, self.low, self.high = env_dims(cfg.env)
-        if refusal := plumbing.memory_refusal(cfg, self.obs_dim, self.act_dim):  # before allocating
+        if refusal := memory_refusal(cfg, self.obs_dim, self.act_dim):  # before allocating
             raise UsageError(refusal)
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)  # exploration noise, random actions, episode seeds
@@ -653,54 +827,40 @@ class Run:
         self.stats = TrainStats(device, f"; the last good checkpoint is kept in {self.paths.ckpt_dir}")
         self.history: list[Evaluation] = []  # one per evaluation, as the CSV has them
         self.train_rows: list[TrainRow] = []  # one per evaluation, as the train CSV has them
-        self.pending: dict[int, Pending] = {}  # evaluations not finished, by step
-        self.held_lines: list[tuple] = []  # (step, line) of log lines held behind a pending evaluation
-        self.saved_count, self.chunks = 0, []  # buffer rows already in chunk files, and those files
-        self.saved_step = None  # of the last checkpoint
-        self.facts = plumbing.machine_facts(__file__)  # cpu, libraries, script_sha256
+        self.saved_count, self.chunks, self.saved_step = 0, [], None  # buffer rows in chunk files, the files
+        self.facts = machine_facts()  # cpu, libraries, script_sha256
         self.machines = [dict(from_step=0) | self.facts]  # what ran each stretch of steps; a resume adds one
         self.elapsed_before, self._t0 = 0.0, time.perf_counter()
-        self.log = self.evaluator = self.stop_signal = self.resumed = self.tensorboard = None
-        self.checkpoint_due = self.env_reused = self.mid_episode = False  # env_reused: see `new_episode`
+        self.log = self.lock = self.stop_signal = self.resumed = self.tensorboard = None
+        self.checkpoint_due = False
         self.tb_events: list[tuple] = []  # (tag, value, step), written to TensorBoard at each checkpoint
 
     def elapsed(self) -> float:
         return self.elapsed_before + time.perf_counter() - self._t0
 
     def new_episode(self, rebuild_env: bool) -> None:
-        """A reused pybullet env is not bit-identical to a fresh one after reset(seed): after a checkpoint the
-        env is rebuilt, so a resumed run starts from exactly the same env state. A stop checkpoints at an
-        episode's end where the run goes on in its env (env_reused): the resume resets its fresh env twice,
-        as a fresh Bullet env's second reset(seed) is a reused one's (the first observation differs on the Ant)."""
+        """A reused pybullet env is not bit-identical to a fresh one after reset(seed): after a checkpoint
+        the env is rebuilt, so a resumed run starts from exactly the same env state."""
         seed, self.episode_reward = int(self.rng.integers(2**31)), 0.0
         if rebuild_env and self.env is not None:
             self.env.close()
         if rebuild_env or self.env is None:
             self.env, self.obs = fresh_env(self.cfg.env, seed)
-        if not rebuild_env or self.env_reused:
+        else:
             self.obs, _ = self.env.reset(seed=seed)
-        if self.mid_episode:
-            self.log_line(
-                f"# step {self.t}: stopped mid-episode by an older td3_ant.py; a new episode starts: not bit-identical"
-            )
-        self.env_reused = self.mid_episode = False
 
     def next_episode(self) -> None:
-        """At an episode end: a stop asked for ends the run here; else the checkpoint an evaluation asked for,
-        then a new episode (in a rebuilt env)."""
-        self.env_reused = not self.checkpoint_due  # where a stop here goes on, the run goes on in this env
-        self.stop_if_asked()
+        """At an episode end: the checkpoint an evaluation asked for, then a new episode (in a rebuilt env)."""
         saving = self.checkpoint_due and self.t < self.cfg.max_timesteps
         if saving:
-            self.checkpoint()
+            self.log_line(f"# checkpoint at step {self.t} saved in {save_checkpoint(self):.3f} s")
             self.checkpoint_due = False
         self.new_episode(rebuild_env=saving)
 
-    def stop_if_asked(self, mid_episode: bool = False) -> None:  # tests/hooked_td3_ant.py signals from here
-        """A SIGINT or SIGTERM ends the run where a resume goes on exactly: at an episode's end (an episode is
-        finished first), in an evaluation in this process (the resume runs it again), or after the last step."""
-        if self.stop_signal is not None and not mid_episode:
-            raise Interrupted(self.stop_signal)
+    def stop_if_asked(self) -> None:
+        """A SIGINT or SIGTERM ends the run at the next step, in training or in an evaluation."""
+        if self.stop_signal is not None:
+            raise Stopped(self.stop_signal)
 
     def finite_action(self, action: np.ndarray) -> np.ndarray:
         if not np.isfinite(action).all():  # diverged weights: name the loss that went first
@@ -708,10 +868,7 @@ class Run:
             raise DivergedError(f"non-finite action at step {self.t + 1}{self.stats.kept_note}")
         return action
 
-    def log_line(self, text: str, step: int | None = None) -> None:
-        """Print and log a line in step order: one for a step after a pending evaluation waits for it."""
-        if step is not None and self.pending and step > min(self.pending):
-            return self.held_lines.append((step, text))
+    def log_line(self, text: str) -> None:
         print(text, flush=True)
         try:
             self.log.write(text + "\n")
@@ -720,144 +877,97 @@ class Run:
             raise OSError(e.errno, e.strerror, self.paths.log) from None
 
     def log_episode(self) -> None:
-        t, reward = self.t, self.episode_reward
-        self.log_line(f"Total Timesteps: {t} Episode Num: {self.episode_num} Reward: {reward:.6f}", t)
-        self.tb_events.append(("train/episode_return", reward, t))
+        self.log_line(
+            f"Total Timesteps: {self.t} Episode Num: {self.episode_num} Reward: {self.episode_reward:.6f}"
+        )
+        self.tb_events.append(("train/episode_return", self.episode_reward, self.t))
 
-    def submit_eval(self, step: int, snapshot: torch.Tensor) -> None:
-        cfg = self.cfg
-        args = (snapshot, self.agent.actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes, cfg.precision)
-        with contextlib.suppress(Interrupted):  # stopped inside it, here: it stays pending, for the resume
-            self.evaluator.submit(step, args, self.stop_if_asked)
-
-    def launch_eval(self) -> None:
-        snapshot = self.agent.actor.flat.detach().cpu().clone()
-        means = self.stats.interval(self.t)  # and checks for divergence
-        self.pending[self.t] = Pending(snapshot, self.elapsed(), means)
-        if self.cfg.save_model:  # first: a stop during an evaluation here must not skip them
+    def evaluate(self) -> None:
+        """The deterministic policy's mean return, here and now, beside the interval's training means."""
+        cfg, step, wall = self.cfg, self.t, self.elapsed()
+        means = self.stats.interval(step)  # and checks for divergence
+        if cfg.save_model:
             os.makedirs(os.path.dirname(self.paths.model_prefix), exist_ok=True)
             save_models(self.agent, self.paths.model_prefix)
-        self.submit_eval(self.t, snapshot)
-
-    def collect_evals(self, block: bool = False) -> None:
-        for step, avg in self.evaluator.results(block and bool(self.pending), self.stop_if_asked):
-            _, wall, means = self.pending.pop(step)
-            before = self.history[-1] if self.history else Evaluation(0, None, 0.0)
-            done, took = step - before.timesteps, wall - before.wall_seconds
-            rate = done / max(took, 1e-9) if done > 0 else None
-            self.history.append(Evaluation(step, avg, wall))
-            self.train_rows.append(TrainRow(step, *means, rate))
-            self.write_results()
-            progress = plumbing.progress_line(step, self.cfg.max_timesteps, wall, rate, means)
-            for text in ("-" * 39, f"Average Reward over the Evaluation Step: {avg:.6f}", "-" * 39, progress):
-                self.log_line(text)
-            ready = [h for h in self.held_lines if not self.pending or h[0] <= min(self.pending)]
-            self.held_lines = self.held_lines[len(ready) :]
-            for _, text in ready:
-                self.log_line(text)
-            values = zip(TB_TAGS, (avg, *means, rate))
-            self.tb_events += [(tag, v, step) for tag, v in values if v is not None]
+        actor = self.agent.actor
+        avg = evaluate(actor.flat.detach(), actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes, cfg.precision,
+                       stop=self.stop_if_asked)  # fmt: skip
+        before = self.history[-1] if self.history else Evaluation(0, None, 0.0)
+        rate = (
+            (step - before.timesteps) / max(wall - before.wall_seconds, 1e-9)
+            if step > before.timesteps
+            else None
+        )
+        self.history.append(Evaluation(step, avg, wall))
+        self.train_rows.append(TrainRow(step, *means, rate))
+        self.write_results()
+        progress = progress_line(step, cfg.max_timesteps, wall, rate, means)
+        for text in ("-" * 39, f"Average Reward over the Evaluation Step: {avg:.6f}", "-" * 39, progress):
+            self.log_line(text)
+        self.tb_events += [(tag, v, step) for tag, v in zip(TB_TAGS, (avg, *means, rate)) if v is not None]
+        self.checkpoint_due = True
 
     def write_results(self) -> None:
         cell = lambda v: "" if v is None else repr(v)
         rows = "".join(f"{s},{r!r},{w:.3f}\n" for s, r, w in self.history)
         train = "".join(",".join(map(cell, row)) + "\n" for row in self.train_rows)
-        header = ",".join(Evaluation._fields)
+        header, train_header = ",".join(Evaluation._fields), ",".join(TrainRow._fields)
         atomic_write(self.paths.csv, lambda f: f.write(f"{header}\n{rows}".encode()))
-        atomic_write(self.paths.train_csv, lambda f: f.write(f"{TRAIN_COLUMNS}\n{train}".encode()))
+        atomic_write(self.paths.train_csv, lambda f: f.write(f"{train_header}\n{train}".encode()))
         atomic_write(self.paths.npy, lambda f: np.save(f, np.array([r for _, r, _ in self.history])))
 
-    def checkpoint(self) -> None:
-        self.log_line(f"# checkpoint at step {self.t} saved in {save_checkpoint(self):.3f} s", self.t)
-
     def flush_tensorboard(self) -> None:
-        upto = min(self.pending, default=self.t + 1)  # a resume purges from there, then writes what is kept
-        if self.tensorboard is not None:
-            for tag, value, step in (e for e in self.tb_events if e[2] < upto):
+        if self.tensorboard is not None:  # a resume purges what was written after its checkpoint
+            for tag, value, step in self.tb_events:
                 self.tensorboard.add_scalar(tag, value, step)
             self.tensorboard.flush()
-        self.tb_events = [e for e in self.tb_events if e[2] >= upto]
-
-
-Evaluation = namedtuple("Evaluation", list(plumbing.EVALUATION_COLUMNS))  # a row of the CSV
-TrainRow = namedtuple("TrainRow", list(plumbing.TRAIN_COLUMNS))  # a row of the train CSV
-Pending = namedtuple("Pending", "snapshot wall means")  # an evaluation not finished: the actor, its interval
-TRAIN_COLUMNS = ",".join(TrainRow._fields)
-TB_TAGS = ("eval/avg_reward", "losses/critic", "losses/actor", "q/mean", "perf/steps_per_s")
+        self.tb_events = []
 
 
 def run_training(run: Run) -> int:
-    """Open the log, start the evaluator, run `train`, finish or stop cleanly with a checkpoint."""
+    """Open the log, run `train`, finish with a checkpoint; a stop or a failure says so in the record."""
     cfg, resumed, run._t0 = run.cfg, run.resumed, time.perf_counter()
     os.makedirs(os.path.dirname(run.paths.log), exist_ok=True)
     run.log = open(run.paths.log, "r+" if resumed else "w")
-    run.log.truncate(resumed["offset"] if resumed else 0)  # what a killed run logged after its checkpoint
+    run.log.truncate(resumed["offset"] if resumed else 0)  # what the run logged after its checkpoint
     run.log.seek(0, os.SEEK_END)
     on_signal = lambda n, _: setattr(run, "stop_signal", n)  # the next step, or evaluation step, stops
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        run.evaluator = plumbing.Evaluator(
-            evaluation_result, cfg.async_eval, functools.partial(configure_torch, 1), EvalError
-        )
         if cfg.tensorboard:
             from torch.utils.tensorboard import SummaryWriter  # imported only when asked: slow to import
 
-            purge = min(run.pending, default=run.t + 1) if resumed else None  # as flush_tensorboard left it
-            run.tensorboard = SummaryWriter(run.paths.tensorboard, purge_step=purge)
+            run.tensorboard = SummaryWriter(run.paths.tensorboard, purge_step=run.t + 1 if resumed else None)
         if resumed:
             more = "" if resumed["steps"] == cfg.max_timesteps else f" (extended from {resumed['steps']})"
             if resumed["threads"] != cfg.threads:
                 more += f"; saved with --threads {resumed['threads']}, so not bit-identical"
-            if changed := plumbing.changed_facts(run.machines[-1], run.facts):
-                more += f"; {changed} since the checkpoint, so not necessarily bit-identical"
+            if changed := [k for k, v in run.facts.items() if run.machines[-1].get(k) != v]:
+                more += f"; its {', '.join(changed)} changed since the checkpoint, so not necessarily bit-identical"
                 run.machines.append(dict(from_step=run.t) | run.facts)
             run.log_line(
                 f"# resumed at step {run.t} from {run.paths.state}; to step {cfg.max_timesteps}{more}"
             )
-            for step, pending in sorted(run.pending.items()):
-                run.submit_eval(step, pending.snapshot)
             write_record(run, "running")
         else:
-            script, name = run.facts["script_sha256"], run.paths.name
-            run.log_line(f"# td3_ant.py sha256:{script} {name}: torch {torch.__version__}")
-            run.log_line(f"# cpu: {plumbing.cpu_line(run.facts['cpu'])}")
-            run.log_line(
-                f"# numerics: {plumbing.numerics_note(NUMERICS_LOADED)}"
-            )  # as loaded: main makes it cfg's
-            run.log_line(
-                "# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items() if k != "resume")
-            )
-            run.launch_eval()  # the untrained policy, as the reference does
-            save_checkpoint(run)
-        run.write_results()
-        run.stop_if_asked()  # asked in an evaluation before the first step: stop at once
-        if run.t < cfg.max_timesteps:  # else a resume only runs the evaluations still pending
-            train(run)
-        while run.pending:
-            run.collect_evals(block=True)
+            for line in header_lines(run.facts, cfg):
+                run.log_line(line)
+            save_checkpoint(run)  # before anything else is written: from here on, a stop or kill resumes
+        if not run.history:  # the untrained policy, as the reference does (again where a stop cut it)
+            run.evaluate()
+            run.checkpoint_due = False
+        train(run)
         secs = save_checkpoint(run, "finished")
         run.log_line(f"# finished {run.t} steps in {hms(run.elapsed())}; checkpoint saved in {secs:.2f} s")
         return 0
-    except Interrupted as e:
-        with contextlib.suppress(EvalError):  # a failed evaluation is run again by the resume
-            run.collect_evals()
-        stopped = f"stopped by {signal_name(e.args[0])} at step {run.t}"
-        done = run.t >= cfg.max_timesteps and not run.pending  # the last evaluation came in before the stop
-        try:
-            secs = save_checkpoint(run, "finished" if done else "stopped", "" if done else stopped)
-        except (ExitError, OSError) as e:  # diverged since the last evaluation, or the disk is full
-            record_failure(run, str(failure := as_exit_error(e, cfg)))
-            raise failure from None
-        run.log_line(f"# {stopped}; checkpoint saved in {secs:.2f} s. Continue with: {resume_command(cfg)}")
+    except Stopped as e:  # the run goes on from its last checkpoint, as after a kill
+        name, kept = signal.Signals(e.args[0]).name, run.saved_step
+        stopped = f"stopped by {name} at step {run.t}; --resume goes on from the checkpoint at step {kept}"
+        run.log_line(f"# {stopped}. Continue with: {resume_command(cfg)}")
+        record_failure(run, stopped, "stopped")
         return 128 + e.args[0]
-    except EvalError as e:  # the traceback goes to the log, one line to stderr
-        for line in e.trace.splitlines():
-            run.log_line("# " + line)
-        kept = f"the last checkpoint is kept in {run.paths.ckpt_dir}: --resume runs the evaluation again"
-        record_failure(run, f"{e}; {kept}")
-        raise EvalError(f"{e}; {kept}") from None
     except Exception as e:  # diverged, the disk refused a write, or the unforeseen (its traceback kept)
-        failure = as_exit_error(e, cfg)
+        failure = e if not isinstance(e, OSError) else ExitError(write_failure(e, cfg))
         record_failure(run, str(failure) if isinstance(failure, ExitError) else error_line(e))
         if failure is e:
             raise
@@ -865,28 +975,25 @@ def run_training(run: Run) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        if run.evaluator is not None:
-            run.evaluator.close()
         for closing in (run.env, run.tensorboard, run.log):
-            if closing is not None:
-                closing.close()
+            _ = closing is not None and closing.close()
 
 
-def as_exit_error(e: Exception, cfg: Config) -> Exception:
-    """A refused write (a full disk) as one line naming the file and what to do; others as they are."""
-    if not isinstance(e, OSError):
-        return e
-    saved = os.path.exists(RunPaths(cfg).state)  # before the first checkpoint there is nothing to resume
-    return ExitError(plumbing.write_failure(e, resume_command(cfg) if saved else None))
+def write_failure(e: OSError, cfg: Config | None) -> str:
+    """A refused write (a full disk) as one line: the file, the cause, what to do. Writes are atomic: the last
+    checkpoint is whole, and the run continues from it (before its first one, it starts again)."""
+    resume = cfg and os.path.exists(RunPaths(cfg).state) and resume_command(cfg)
+    then = f"continue with: {resume}" if resume else "start the run again (it has no checkpoint yet)"
+    return (
+        f"cannot write {e.filename}: {(e.strerror or error_line(e)).lower()}; free space there, then {then}"
+    )
 
 
-def record_failure(run: Run, reason: str) -> None:
-    """The record says the run failed and why (unless the disk refuses that too)."""
-    with contextlib.suppress(OSError):
-        write_record(run, "failed", reason)
+def record_failure(run: Run, reason: str, status: str = "failed") -> None:
+    with contextlib.suppress(OSError):  # unless the disk refuses that too
+        write_record(run, status, reason)
 
 
-# ---------------------------------------------------------------------------- errors: one type per exit code
 class ExitError(Exception):  # ends the program: `td3_ant.py: <label>: <message>` on stderr, exit `code`
     code, label = 1, "error"
 
@@ -895,24 +1002,59 @@ class DivergedError(ExitError):  # a loss or an action went non-finite: the last
     code, label = 3, "diverged"
 
 
-class EvalError(ExitError):  # an evaluation failed or its worker died: the last checkpoint is kept
-    def __init__(self, message: str, trace: str = ""):
-        super().__init__(message)
-        self.trace = trace  # the traceback, for the log
+class Stopped(
+    BaseException
+):  # SIGINT or SIGTERM (its number): exit 128 + that number; no `except Exception` takes it
+    pass
 
 
-class Interrupted(BaseException):  # a BaseException: an evaluation's `except Exception` lets it through
-    """SIGINT or SIGTERM (its number): checkpoint, say how to continue, exit 128 + that number."""
+def error_line(e: BaseException) -> str:
+    """An exception as one line: its type and the first line of its message."""
+    text = str(e).strip().splitlines()
+    return f"{type(e).__name__}: {text[0][:200]}" if text else type(e).__name__
 
 
 # ---------------------------------------------------------------------------- command line
+def parse_number(text: str, whole: bool):
+    """argparse's type for a finite number; a whole one for counts, in the paper's notation too (5e5, 100)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value) or (whole and value != int(value)):
+        raise argparse.ArgumentTypeError(f"not a {'whole' if whole else 'finite'} number: {text!r}")
+    return int(value) if whole else value
+
+
+def config_parser(description: str, prog: str, only: dict | None = None) -> argparse.ArgumentParser:
+    """A flag per field of Config (or per field named in `only`, with the help given there, None: its own):
+    bools as --x/--no-x, tuples as that many whole numbers, numbers by `parse_number`. A flag not given is
+    absent from the parsed namespace. Usage errors are one line on stderr, exit 2."""
+    parser = argparse.ArgumentParser(description=description, allow_abbrev=False)
+    parser.error = lambda message: (sys.stderr.write(f"{prog}: error: {message}\n"), sys.exit(2))
+    whole, real = (lambda t: parse_number(t, True)), (lambda t: parse_number(t, False))
+    for f in (f for f in dataclasses.fields(Config) if only is None or f.name in only):
+        shown = " ".join(map(str, f.default)) if isinstance(f.default, tuple) else f.default
+        kw = {"help": (only or {}).get(f.name) or f.metadata["help"] + ("" if f.default is None else f" (default: {shown})")}  # fmt: skip
+        if f.type == "bool":
+            kw["action"] = argparse.BooleanOptionalAction
+        elif isinstance(f.default, tuple):
+            kw.update(type=whole, nargs=len(f.default), metavar=f.metadata.get("metavar"))
+        else:
+            kw.update(type={"int": whole, "float": real}.get(f.type, str), choices=f.metadata.get("choices"))
+        parser.add_argument(f"--{f.name}", default=argparse.SUPPRESS, **kw)
+    return parser
+
+
+RUN_NAME = ("policy", "env", "seed")  # with --out, they name the run (RunPaths)
+RUNTIME = tuple(f.name for f in dataclasses.fields(Config) if f.metadata.get("runtime"))
+
+
 def config_from_args(argv: list[str]) -> tuple[Config, dict]:
     """The config, and the options the user gave explicitly (name -> value). With --resume, the config
     names the run and holds the runtime options; the rest comes from the checkpoint (`config_for_resume`)."""
-    parser = plumbing.config_parser(Config, __doc__.split("\n\n")[0], "td3_ant.py")
-    parser.epilog = (
-        "python verify.py DIR --until N (beside td3_ant.py): make a recorded run again here and compare"
-    )
+    parser = config_parser(__doc__.split("\n\n")[0], "td3_ant.py")
+    parser.epilog = "python tools/verify.py DIR --until N: make a recorded run again here and compare"
     given = vars(parser.parse_args(argv))
     if "hidden" in given:
         given["hidden"] = tuple(given["hidden"])
@@ -921,20 +1063,15 @@ def config_from_args(argv: list[str]) -> tuple[Config, dict]:
     return Config(**given), given
 
 
-RUN_NAME = ("policy", "env", "seed")  # with --out, they name the run (RunPaths)
-RUNTIME = tuple(f.name for f in dataclasses.fields(Config) if f.metadata.get("runtime"))
-
-
 def config_for_resume(cfg: Config, given: dict, saved_state: dict) -> Config:
     """The checkpoint's config; given flags must agree, except runtime ones and a larger --max_timesteps."""
     try:
         saved = dict(saved_state["config"], hidden=tuple(saved_state["config"]["hidden"]))
-        saved["numerics"] = plumbing.numerics_of_config(saved)  # before --numerics: native; "portable": v1
         merged = Config(**(saved | {k: getattr(cfg, k) for k in RUNTIME}))
     except (KeyError, TypeError, ValueError) as e:  # a UsageError among them
         raise UsageError(f"--resume: the checkpoint's config is damaged ({error_line(e)})") from None
     for name, value in given.items():
-        value = plumbing.numerics_named(value) if name == "numerics" else value
+        value = numerics_named(value) if name == "numerics" else value
         if name not in (*RUNTIME, "max_timesteps") and value != saved[name]:
             raise UsageError(f"--resume: --{name} is {value!r} but the run under --out has {saved[name]!r}")
     steps = given.get("max_timesteps", saved["max_timesteps"])
@@ -943,25 +1080,33 @@ def config_for_resume(cfg: Config, given: dict, saved_state: dict) -> Config:
     return dataclasses.replace(merged, max_timesteps=steps)  # a UsageError where it no longer fits
 
 
+CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1  # usable
 MACHINE_CHECKS = [  # (holds, message): what a valid Config needs of this machine and its files
-    (lambda c: c.threads <= plumbing.usable_cpus(), f"--threads must be 1 to {plumbing.usable_cpus()} (the CPUs), got {{c.threads}}"),
+    (lambda c: c.threads <= CPUS, f"--threads must be 1 to {CPUS} (the CPUs), got {{c.threads}}"),
     (lambda c: not os.path.isdir(c.load_model), "--load_model {c.load_model} is a folder, not a file prefix"),
     (lambda c: not os.path.exists(c.out) or os.path.isdir(c.out), "--out {c.out} is a file, not a folder"),
 ]  # fmt: skip
 
 
+def restart_with_numerics(numerics: str, command_line: bool) -> None:
+    """numpy and torch read the numerics' variables as they load: a command loaded with others starts again."""
+    if NUMERICS_LOADED != numerics and command_line:
+        sys.stdout.flush()
+        os.execve(sys.executable, sys.orig_argv, numerics_env(numerics, os.environ))
+    if NUMERICS_LOADED != numerics:
+        raise UsageError(f"--numerics {numerics}: numpy and torch were loaded with {NUMERICS_LOADED} here; run td3_ant.py as a command")  # fmt: skip
+
+
 def configure_torch(threads: int) -> None:
-    """Thread count (part of what makes a log reproducible) and flush-to-zero: denormals in trained weights and
-    Adam's moments slow the update down (docs/performance.md), and TD3 cannot notice them."""
+    """Threads (a log repeats per count), and flush-to-zero: denormals in trained weights and Adam's moments
+    slow the update (docs/performance.md), and TD3 cannot notice them."""
     torch.set_num_threads(threads)
     torch.set_flush_denormal(True)
 
 
 def main(argv: list[str] | None = None) -> int:
-    command_line, argv, cfg = argv is None, sys.argv[1:] if argv is None else argv, None
+    command_line, argv, cfg, run = argv is None, sys.argv[1:] if argv is None else argv, None, None
     try:
-        if any(a == "--verify" or a.startswith("--verify=") for a in argv):
-            raise UsageError("--verify is its own tool: python verify.py DIR --until N")
         cfg, given = config_from_args(argv)
         paths, saved = RunPaths(cfg), None
         if cfg.resume:
@@ -970,11 +1115,13 @@ def main(argv: list[str] | None = None) -> int:
             cfg = config_for_resume(cfg, given, saved := read_checkpoint(paths.state))
         for message in (message for holds, message in MACHINE_CHECKS if not holds(cfg)):
             raise UsageError(message.format(c=cfg))
-        plumbing.restart_with_numerics(
-            NUMERICS_LOADED, cfg.numerics, command_line
-        )  # may start this process again
+        restart_with_numerics(cfg.numerics, command_line)  # may start this process again
         configure_torch(cfg.threads)
-        return start_or_resume(Run(cfg, torch.device("cpu")), saved)
+        prepare(run := Run(cfg, torch.device("cpu")), saved)
+        if saved is not None and run.t >= cfg.max_timesteps:
+            print(f"td3_ant.py: the run under {cfg.out} already has {run.t} steps; give more --max_timesteps")
+            return 0
+        return run_training(run)
     except UsageError as e:  # bad input: nothing is written
         sys.stderr.write(f"td3_ant.py: error: {e}\n")
         return 2
@@ -982,16 +1129,14 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"td3_ant.py: {e.label}: {e}\n")
         return e.code
     except OSError as e:  # the disk refused a write: every write is atomic, so the last checkpoint is intact
-        sys.stderr.write(
-            f"td3_ant.py: error: {plumbing.write_failure(e, resume_command(cfg) if cfg else None)}\n"
-        )
+        sys.stderr.write(f"td3_ant.py: error: {write_failure(e, cfg)}\n")
         return 1
     finally:
-        plumbing.release_locks()
+        _ = run is not None and run.lock is not None and os.close(run.lock)
 
 
-def start_or_resume(run: Run, saved: dict | None) -> int:
-    """What can refuse the run comes before its first write: env, --load_model, --out, lock, a run there."""
+def prepare(run: Run, saved: dict | None) -> None:
+    """What can refuse the run comes before its first write: --load_model, --out, the lock, a run there."""
     cfg, paths = run.cfg, run.paths
     if saved is None and cfg.load_model:
         prefix = cfg.load_model.removesuffix("_actor.pth")
@@ -1003,15 +1148,11 @@ def start_or_resume(run: Run, saved: dict | None) -> int:
         os.makedirs(cfg.out, exist_ok=True)
     except OSError as e:
         raise UsageError(f"--out {cfg.out} cannot be created ({error_line(e)})") from None
-    take_lock(paths)
-    if saved is None and (found := paths.existing()):
+    run.lock = take_lock(paths)
+    if saved is None and (found := [p for p in (paths.state, paths.csv) if os.path.exists(p)]):
         raise UsageError(f"a run already exists ({found[0]}): --resume it, or choose another --out")
     if saved is not None:
         restore(run, read_checkpoint(paths.state))  # read again under the lock: the latest one
-        if run.t >= cfg.max_timesteps and not run.pending:
-            print(f"td3_ant.py: the run under {cfg.out} already has {run.t} steps; give more --max_timesteps")
-            return 0
-    return run_training(run)
 
 
 with c_output_silenced(2):  # registers AntBulletEnv-v0 and the other Bullet envs; silences pybullet's banner

@@ -1,15 +1,27 @@
 """Shared helpers: run td3_ant.py as a user does (a subprocess), read what it wrote, tiny envs."""
 
+import ast
 import os
 import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-import plumbing  # noqa: E402
+SCRIPT = os.path.join(ROOT, "td3_ant.py")
+TOOLS = os.path.join(ROOT, "tools")
+sys.path[:0] = [ROOT, TOOLS, os.path.join(TOOLS, "benchmarks")]
+
+
+def portable_variables() -> dict:
+    """td3_ant.PORTABLE, read from its source: importing td3_ant would load numpy and torch first."""
+    with open(SCRIPT) as f:
+        found = (
+            n for n in ast.parse(f.read()).body if isinstance(n, ast.Assign) and n.targets[0].id == "PORTABLE"
+        )
+    return ast.literal_eval(next(found).value)
+
 
 # numpy and torch read the numerics' variables when they load: this process and every run it starts load
 # them portable (td3_ant.py's default for fp32), so that td3_ant.main runs here as its command does
-os.environ.update(plumbing.numerics_env("portable", os.environ))
+os.environ.update(portable_variables())
 
 import csv  # noqa: E402
 import fcntl  # noqa: E402
@@ -23,14 +35,9 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-SCRIPT = os.path.join(ROOT, "td3_ant.py")
 HOOKED = os.path.join(ROOT, "tests", "hooked_td3_ant.py")  # td3_ant.py that signals itself (signal_at)
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 
 # A short Ant run with small networks: the same code paths as the paper's run, seconds instead of hours.
-# It evaluates in its own process (an evaluation worker costs a second interpreter); the tests of the worker
-# add ASYNC, and test_resume shows that both give the same run.
 TINY = [
     "--max_timesteps",
     "2000",
@@ -45,9 +52,7 @@ TINY = [
     "32",
     "--batch_size",
     "32",
-    "--no-async_eval",
 ]
-ASYNC = ["--async_eval"]
 # The same on Pendulum (no pybullet, 200-step episodes): for what does not depend on the env, at a third less
 # CPU. What pybullet's envs need (rebuilt after each checkpoint for an exact resume) is tested on TINY.
 PENDULUM, PENDULUM_NAME = [*TINY, "--env", "Pendulum-v1"], "TD3_Pendulum-v1_0"
@@ -119,6 +124,15 @@ def record(out, name="TD3_AntBulletEnv-v0_0"):
         return json.load(f)
 
 
+def cpuinfo():
+    """The first processor's fields of /proc/cpuinfo, read here as the tests' own reference."""
+    with open("/proc/cpuinfo") as f:
+        return {
+            k.strip(): v.strip()
+            for k, _, v in (x.partition(":") for x in f.read().split("\n\n")[0].splitlines())
+        }
+
+
 def log_lines(out, name="TD3_AntBulletEnv-v0_0"):
     """The log without its comment lines and progress lines (those hold wall times)."""
     with open(os.path.join(out, "results", name + ".log")) as f:
@@ -147,8 +161,19 @@ gym.register("Terminating-v0", entry_point=CountingEnv, kwargs={"terminate_at": 
 gym.register("Truncating-v0", entry_point=CountingEnv, kwargs={"terminate_at": 0}, max_episode_steps=7)
 
 
-def pytest_collection_modifyitems(items):
-    """The longest tests first, so that the two test processes (pytest.ini) end together."""
+def pytest_addoption(parser):
+    parser.addoption(
+        "--runslow", action="store_true", help="also run the slow tests (kills, Ray clusters, emulated CPUs)"
+    )
+
+
+def pytest_collection_modifyitems(config, items):
+    """The quick set by default; with --runslow every test, the longest first, so that the two test processes
+    (pytest.ini) end together."""
+    if not config.getoption("--runslow"):
+        skip = pytest.mark.skip(reason="slow: python -m pytest --runslow runs it")
+        for item in (item for item in items if item.get_closest_marker("slow")):
+            item.add_marker(skip)
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 

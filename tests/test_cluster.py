@@ -23,7 +23,7 @@ pytestmark = [
     pytest.mark.xdist_group("cluster"),
     pytest.mark.slow,
 ]  # one at a time, beside tests/test_sweep.py
-SWEEP = os.path.join(ROOT, "sweep.py")
+SWEEP = os.path.join(ROOT, "tools", "sweep.py")
 RAY = os.path.join(os.path.dirname(sys.executable), "ray")
 SHORT = [*TINY, "--max_timesteps", "1200", "--eval_freq", "400"]  # Pendulum episodes end at 200, 400, ...
 ENV = "Pendulum-v1"

@@ -1,4 +1,4 @@
-"""td3_ant's fast update computes what the straightforward TD3 computes (benchmarks/plain_td3.py)."""
+"""td3_ant's fast update computes what the straightforward TD3 computes (tools/benchmarks/plain_td3.py)."""
 
 import numpy as np
 import torch

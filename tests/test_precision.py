@@ -10,7 +10,7 @@ import pytest
 import torch
 
 import td3_ant
-from conftest import ASYNC, PENDULUM, PENDULUM_NAME, ROOT, log_lines, made_once, rewards, run_cli, same_run
+from conftest import PENDULUM, PENDULUM_NAME, ROOT, log_lines, made_once, rewards, run_cli, same_run
 
 NAME = PENDULUM_NAME
 
@@ -61,7 +61,7 @@ def test_only_the_middle_layers_compute_in_bfloat16():
 def bf16_run(tmp_path_factory):
     def make(folder):
         out = os.path.join(folder, "run")
-        r = run_cli(*PENDULUM, *ASYNC, "--precision", "bf16", "--out", out)  # the worker evaluates in bf16
+        r = run_cli(*PENDULUM, "--precision", "bf16", "--out", out)  # it evaluates in bf16 too
         assert r.returncode == 0, r.stderr
         return out
 
@@ -89,7 +89,7 @@ def test_a_sigkilled_bf16_run_refuses_an_fp32_resume_and_resumes_as_the_uninterr
 
 
 def watch(*args):
-    cmd = [sys.executable, os.path.join(ROOT, "watch.py"), *map(str, args)]
+    cmd = [sys.executable, os.path.join(ROOT, "tools", "watch.py"), *map(str, args)]
     return subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300)
 
 

@@ -6,11 +6,12 @@ import os
 import re
 
 import numpy as np
+import pytest
 import torch
 
 import plot_results
 import td3_ant
-from conftest import ROOT, TINY, csv_rows, run_cli
+from conftest import ROOT, TINY, csv_rows, record, run_cli
 
 
 def main_in_process(argv):
@@ -20,17 +21,32 @@ def main_in_process(argv):
     return code, out.getvalue(), err.getvalue()
 
 
-def test_an_evaluation_that_raises_is_exit_1_with_one_line_and_its_traceback_in_the_log(tmp_path):
-    # Terminating-v0 is registered in this process only (conftest): the spawned worker cannot make it
+def test_an_evaluation_that_raises_fails_the_run_its_record_says_why_and_its_checkpoint_is_kept(
+    tmp_path, monkeypatch
+):
     out = tmp_path / "run"
-    argv = ["--env", "Terminating-v0", "--max_timesteps", "20", "--start_timesteps", "10", "--eval_freq", "10",
+    argv = ["--env", "Pendulum-v1", "--max_timesteps", "400", "--start_timesteps", "200", "--eval_freq", "200",
             "--batch_size", "4", "--hidden", "4", "3", "--eval_episodes", "1", "--out", out]  # fmt: skip
-    code, _, err = main_in_process(argv)
-    assert code == 1
-    assert re.fullmatch(r"td3_ant.py: error: the evaluation of step 0 failed: UsageError: unknown --env "
-                        r"'Terminating-v0'; the last checkpoint is kept in .*\n", err), err  # fmt: skip
-    log = (out / "results" / "TD3_Terminating-v0_0.log").read_text()
-    assert "# Traceback (most recent call last):" in log and "make_env" in log
+    calls = []
+
+    def breaks_at_step_200(*args, **kw):
+        calls.append(1)
+        if len(calls) == 2:
+            raise RuntimeError("the env broke")
+        return evaluate(*args, **kw)
+
+    evaluate = td3_ant.evaluate
+    monkeypatch.setattr(td3_ant, "evaluate", breaks_at_step_200)
+    with pytest.raises(RuntimeError, match="the env broke"):  # unforeseen: its traceback is kept
+        main_in_process(argv)
+    made = record(str(out), "TD3_Pendulum-v1_0")
+    assert (made["status"], made["reason"], made["checkpoint"]) == (
+        "failed",
+        "RuntimeError: the env broke",
+        0,
+    )
+    monkeypatch.setattr(td3_ant, "evaluate", evaluate)
+    assert main_in_process([*argv, "--resume"])[0] == 0
 
 
 def test_a_non_finite_action_stops_the_run_with_exit_3():
@@ -55,7 +71,7 @@ def test_denormals_are_flushed_where_the_run_computes():
 def test_exploration_stays_inside_the_action_bounds_and_uses_all_of_them(tmp_path):
     """Pendulum's torque is in [-2, 2]: random steps and actor + noise are clipped to it, not to tanh's +-1."""
     cfg = td3_ant.Config(env="Pendulum-v1", max_timesteps=400, start_timesteps=200, eval_freq=400, eval_episodes=1,
-                         batch_size=16, hidden=(8, 8), async_eval=False,
+                         batch_size=16, hidden=(8, 8),
                          save_model=False, out=str(tmp_path), expl_noise=2.0)  # fmt: skip
     run = td3_ant.Run(cfg, torch.device("cpu"))
     with contextlib.redirect_stdout(io.StringIO()):
@@ -153,28 +169,3 @@ def test_each_committed_suite_run_logs_table_1_at_1e6_steps():
             got = dict(re.findall(r"(\w+)=(.*?)(?= \w+=|$)", line[2:].rstrip("\n")))
             assert {k: got.get(k) for k in want} == want, folder
             assert got.get("numerics", "native") == "native", folder  # made before --numerics: natively
-
-
-def test_the_evaluation_worker_ignores_ctrl_c_from_its_start_and_reports_a_failure_with_its_traceback():
-    import signal
-
-    snapshot = td3_ant.FlatParams(td3_ant.init_mlp((3, 4, 4, 1), td3_ant.ACTOR, "cpu"), trainable=False)
-    job = (snapshot.flat, snapshot.shapes, "Pendulum-v1", 0, 1, "fp32")
-    ev = td3_ant.plumbing.Evaluator(td3_ant.evaluation_result, True, error=td3_ant.EvalError)
-    try:
-        os.kill(ev.proc.pid, signal.SIGINT)  # at once: the worker is still starting (importing torch)
-        ev.submit(0, job)
-        first = ev.results(block=True)  # the worker is up and evaluating
-        os.kill(ev.proc.pid, signal.SIGINT)  # what a Ctrl-C sends to the whole process group
-        ev.submit(1, job)
-        assert ev.results(block=True) == [(1, first[0][1])] and ev.proc.is_alive()
-        ev.submit(2, (*job[:2], "NoSuchEnv-v0", *job[3:]))
-        try:
-            ev.results(block=True)
-        except td3_ant.EvalError as e:
-            assert str(e) == "the evaluation of step 2 failed: UsageError: unknown --env 'NoSuchEnv-v0'"
-            assert "Traceback" in e.trace and "make_env" in e.trace
-        else:
-            raise AssertionError("a failing evaluation passed")
-    finally:
-        ev.close()

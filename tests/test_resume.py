@@ -14,8 +14,6 @@ import torch
 
 import td3_ant
 from conftest import (
-    ASYNC,
-    HOOKED,
     PENDULUM,
     PENDULUM_NAME,
     ROOT,
@@ -35,11 +33,11 @@ NAME = "TD3_AntBulletEnv-v0_0"
 
 @pytest.fixture(scope="session")
 def baseline(tmp_path_factory):
-    """One uninterrupted tiny run, evaluated by the worker; the tests compare against it and copy it."""
+    """One uninterrupted tiny run; the tests compare against it and copy it."""
 
     def make(folder):
         out = os.path.join(folder, "run")
-        r = run_cli(*TINY, *ASYNC, "--out", out)
+        r = run_cli(*TINY, "--out", out)
         assert r.returncode == 0, r.stderr
         with open(os.path.join(out, "results", NAME + ".log")) as f:
             assert f.read() == r.stdout  # the log is what was printed
@@ -83,7 +81,7 @@ def checkpoint_step(out, name=NAME):
 def test_the_same_seed_twice_gives_the_same_csv_and_log(baseline, tmp_path):
     out = str(tmp_path / "again")
     assert run_cli(*TINY, "--out", out).returncode == 0
-    assert same_run(out, baseline)  # and evaluating in-process equals the worker process
+    assert same_run(out, baseline)
     assert len(rewards(out)) == 5 and len(set(r for _, r in rewards(out))) > 1
 
 
@@ -102,14 +100,14 @@ def test_a_checkpoint_follows_every_evaluation_at_the_next_episode_end(baseline)
 def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(baseline, tmp_path):
     """Killed after the periodic checkpoint of step 1162 (the soak below kills before it too)."""
     out, kill_at = str(tmp_path / "run"), 1500
-    r = run_cli(*TINY, *ASYNC, "--out", out, signal_at=f"KILL@step:{kill_at}")  # evaluations pending
+    r = run_cli(*TINY, "--out", out, signal_at=f"KILL@step:{kill_at}")
     assert r.returncode == -9  # killed where it was meant to be
     assert all(step < kill_at for step, _ in rewards(out)) and len(rewards(out)) < 5
     saved = checkpoint_step(out)
     killed = record(out)  # as the last checkpoint left it
     assert (killed["status"], killed["steps"], killed["checkpoint"]) == ("running", saved, saved)
     assert 0 < saved < kill_at  # the periodic checkpoint after evaluation 500
-    r = run_cli(*TINY, *ASYNC, "--out", out, "--resume")
+    r = run_cli(*TINY, "--out", out, "--resume")
     assert r.returncode == 0, r.stderr
     assert f"# resumed at step {saved} from" in r.stdout and "not bit-identical" not in r.stdout
     assert same_run(out, baseline)
@@ -118,22 +116,21 @@ def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(baseline, 
 
 @pytest.mark.slow
 def test_kill_soak_three_kills_by_step_and_inside_a_write(baseline, tmp_path):
-    """3 SIGKILLs, 2 at steps and 1 inside an atomic write of a resumed run, with evaluations pending in the
-    worker, each followed by a resume: the end is the uninterrupted run's (a kill inside the step-0
-    checkpoint has its own test below)."""
+    """3 SIGKILLs, 2 at steps and 1 inside an atomic write of a resumed run, each followed by a resume: the
+    end is the uninterrupted run's (a kill inside the step-0 checkpoint has its own test below)."""
     out = str(tmp_path / "run")
     kills = ["KILL@step:789", "KILL@write:9", "KILL@step:1553"]
     landed = 0
     for spec in kills:
         started = os.path.exists(os.path.join(out, "checkpoints", NAME, "state.pt"))
-        r = run_cli(*TINY, *ASYNC, "--out", out, *(["--resume"] if started else []), signal_at=spec)
+        r = run_cli(*TINY, "--out", out, *(["--resume"] if started else []), signal_at=spec)
         assert r.returncode in (-9, 0), r.stderr
         landed += r.returncode == -9
         if r.returncode == 0:  # a step kill before the checkpoint it resumed from: the run finished
             break
     assert landed == 3
     if record(out)["status"] != "finished":  # the last kill landed
-        assert run_cli(*TINY, *ASYNC, "--out", out, "--resume").returncode == 0
+        assert run_cli(*TINY, "--out", out, "--resume").returncode == 0
     assert same_run(out, baseline)
 
 
@@ -221,76 +218,6 @@ def test_a_resume_with_another_threads_count_says_it_is_not_bit_identical(resume
     assert st["threads"] == 1 and len(resumed) == 1 and resumed[0] in stdout.splitlines()
     assert resumed[0].startswith(f"# resumed at step {st['t']} from ")
     assert resumed[0].endswith("; to step 2000; saved with --threads 1, so not bit-identical")
-
-
-@pytest.mark.parametrize(
-    "sig, code, at, step",
-    [pytest.param("TERM", 143, 650, 800, marks=pytest.mark.slow), ("INT", 130, 1000, 1000)],
-)
-def test_a_signal_checkpoints_and_the_printed_command_continues_bit_for_bit(
-    pendulum_baseline, tmp_path, sig, code, at, step
-):
-    """TERM before step 651, mid-episode: the run finishes that episode (to step 800), then stops; INT inside
-    the evaluation of step 1000, whose step also ended an episode before the checkpoint due there: the
-    evaluation stays pending, for the resume."""
-    out = str(tmp_path / "run")
-    r = run_cli(*PENDULUM, "--out", out, signal_at=f"{sig}@step:{at}")
-    assert r.returncode == code, r.stderr
-    assert (
-        f"# stopped by SIG{sig} at step {step};" in r.stdout and checkpoint_step(out, PENDULUM_NAME) == step
-    )
-    if sig == "INT":  # inside that evaluation: its result not printed
-        assert "Average Reward" not in r.stdout.split(f"Total Timesteps: {step} ")[1]
-    command = r.stdout.split("Continue with: ")[1].split()
-    stopped = record(out, PENDULUM_NAME)
-    assert (stopped["status"], stopped["reason"], stopped["checkpoint"]) == (
-        "stopped",
-        f"stopped by SIG{sig} at step {step}",
-        step,
-    )
-    assert stopped["resume_command"] == " ".join(command)
-    assert command[:2] == ["python", "td3_ant.py"] and command[-1] == "--resume"
-    r = subprocess.run(
-        [sys.executable, *command[1:]], capture_output=True, text=True, cwd=ROOT, env=hook_env()
-    )
-    assert r.returncode == 0, r.stderr
-    assert "not bit-identical" not in r.stdout
-    assert [s for s, _ in rewards(out, PENDULUM_NAME)] == [0, 500, 1000, 1500, 2000]  # none lost, none twice
-    assert same_run(out, pendulum_baseline, PENDULUM_NAME)
-
-
-@pytest.mark.slow
-def test_stops_before_any_episode_and_inside_a_resumed_evaluation_resume_bit_for_bit(
-    pendulum_baseline, tmp_path
-):
-    """TERM inside the untrained policy's evaluation (no episode yet); then INT inside the evaluation of step
-    1000 and again inside its re-run by the resume, before that resume's first step; then the run to its end."""
-    out = str(tmp_path / "run")
-    assert run_cli(*PENDULUM, "--out", out, signal_at="TERM@step:0").returncode == 143
-    assert checkpoint_step(out, PENDULUM_NAME) == 0
-    assert run_cli(*PENDULUM, "--out", out, "--resume", signal_at="INT@step:1000").returncode == 130
-    r = run_cli(*PENDULUM, "--out", out, "--resume", signal_at="INT@step:1000")
-    assert r.returncode == 130 and "# resumed at step 1000" in r.stdout and "Total Timesteps" not in r.stdout
-    r = run_cli(*PENDULUM, "--out", out, "--resume")
-    assert r.returncode == 0, r.stderr
-    assert "not bit-identical" not in r.stdout
-    assert same_run(out, pendulum_baseline, PENDULUM_NAME)
-
-
-@pytest.mark.slow
-def test_a_stop_mid_episode_on_pybullet_finishes_the_episode_and_resumes_bit_for_bit(tmp_path):
-    """The Ant's episode ends at step 2162, its env going on in the run (no evaluation since step 0): the
-    resume resets its fresh env twice, as a reused one. Without that the evaluation of step 2500 differs."""
-    flags = [*TINY, "--max_timesteps", "3500", "--start_timesteps", "1000", "--eval_freq", "2500"]
-    whole, out = str(tmp_path / "whole"), str(tmp_path / "run")
-    assert run_cli(*flags, "--out", whole).returncode == 0
-    r = run_cli(*flags, "--out", out, signal_at="TERM@step:1300")
-    assert r.returncode == 143 and "# stopped by SIGTERM at step 2162;" in r.stdout, r.stderr
-    assert "# checkpoint at step" not in r.stdout and checkpoint_step(out) == 2162
-    r = run_cli(*flags, "--out", out, "--resume")
-    assert r.returncode == 0, r.stderr
-    assert "# resumed at step 2162 from" in r.stdout and "not bit-identical" not in r.stdout
-    assert same_run(out, whole)
 
 
 def test_resume_needs_only_the_run_name_and_out(baseline, tmp_path):
@@ -423,10 +350,10 @@ def test_atomic_write_killed_midway_leaves_the_old_file(tmp_path):
 
 @pytest.mark.slow
 def test_a_kill_inside_the_first_checkpoint_write_starts_again_cleanly(baseline, tmp_path):
-    """Killed while writing its step-0 state: no checkpoint, no CSV, only a log header; a plain rerun
-    starts the run again and gives the uninterrupted run."""
+    """Killed while writing its step-0 state, its first write: no checkpoint, no CSV, only a log header; a
+    plain rerun starts the run again and gives the uninterrupted run."""
     out = str(tmp_path / "run")
-    r = run_cli(*TINY, "--out", out, signal_at="KILL@write:5")  # 4 model files first
+    r = run_cli(*TINY, "--out", out, signal_at="KILL@write:1")
     assert r.returncode == -9
     folder = os.path.join(out, "checkpoints", NAME)
     assert [n for n in os.listdir(folder) if n.startswith(".state.pt.tmp")] and not os.path.exists(
@@ -435,20 +362,6 @@ def test_a_kill_inside_the_first_checkpoint_write_starts_again_cleanly(baseline,
     r = run_cli(*TINY, "--out", out, "--resume")
     assert r.returncode == 2 and "no checkpoint at" in r.stderr
     assert run_cli(*TINY, "--out", out).returncode == 0
-    assert same_run(out, baseline)
-
-
-@pytest.mark.slow
-def test_a_dead_evaluation_worker_stops_the_run_cleanly_and_resume_finishes_it(baseline, tmp_path):
-    out = str(tmp_path / "run")
-    r = run_cli(*TINY, *ASYNC, "--out", out, signal_at="KILL@worker:700")
-    assert r.returncode == 1, r.stderr
-    assert re.fullmatch(r"td3_ant.py: error: the evaluation worker process died \(killed by signal 9 \(SIGKILL\)\); "
-                        r"the last checkpoint is kept in .*: --resume runs the evaluation again\n",
-                        r.stderr), r.stderr  # fmt: skip
-    assert checkpoint_step(out) < 700  # noticed at once: a run going on would save again near step 1000
-    r = run_cli(*TINY, *ASYNC, "--out", out, "--resume")
-    assert r.returncode == 0, r.stderr
     assert same_run(out, baseline)
 
 
@@ -462,34 +375,3 @@ def test_results_without_a_checkpoint_are_never_overwritten(baseline, tmp_path):
     r = run_cli(*TINY, "--out", out, "--resume")
     assert r.returncode == 2 and "no checkpoint" in r.stderr
     assert digest(out) == before
-
-
-@pytest.mark.slow
-def test_the_evaluation_worker_does_not_outlive_a_killed_run(tmp_path):
-    out = str(tmp_path / "run")
-    proc = subprocess.Popen([sys.executable, HOOKED, *TINY, *ASYNC, "--out", out], cwd=ROOT,
-                            env=hook_env("KILL@step:600"), start_new_session=True,
-                            stdout=subprocess.DEVNULL)  # fmt: skip
-    assert proc.wait(timeout=300) == -9
-
-    def workers():
-        found = []
-        for pid in filter(str.isdigit, os.listdir("/proc")):
-            try:
-                stat, cmd = open(f"/proc/{pid}/stat").read(), open(f"/proc/{pid}/cmdline").read()
-            except OSError:
-                continue
-            fields = stat.rsplit(")", 1)[1].split()
-            if int(fields[3]) == proc.pid and "spawn_main" in cmd and fields[0] != "Z":
-                found.append(int(pid))
-        return found
-
-    import time
-
-    deadline = time.monotonic() + 60  # a bound for a hung worker, not a margin: it exits within ~1 s
-    while workers() and time.monotonic() < deadline:
-        time.sleep(0.1)
-    left = workers()
-    for pid in left:
-        os.kill(pid, 9)
-    assert not left, "the evaluation worker outlived its run"

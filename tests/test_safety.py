@@ -12,7 +12,6 @@ import torch
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-import plumbing
 import td3_ant
 from conftest import HOOKED, PENDULUM, PENDULUM_NAME, ROOT, TINY, hook_env, rewards, run_cli, run_main
 
@@ -34,7 +33,7 @@ def test_a_model_file_that_would_run_code_is_refused_and_runs_nothing(tmp_path):
     torch.save({"l1.weight": MakesAFile(str(evil))}, tmp_path / "evil_actor.pth")
     r = run_cli("--load_model", tmp_path / "evil", "--out", tmp_path / "run")
     assert r.returncode == 2 and "not a weights-only file" in r.stderr and r.stderr.count("\n") == 1
-    watch = [sys.executable, os.path.join(ROOT, "watch.py"), "--load_model", str(tmp_path / "evil")]
+    watch = [sys.executable, os.path.join(ROOT, "tools", "watch.py"), "--load_model", str(tmp_path / "evil")]
     w = subprocess.run(watch, capture_output=True, text=True, cwd=ROOT)
     assert w.returncode == 2 and "not a weights-only file" in w.stderr and w.stderr.count("\n") == 1
     assert not evil.exists() and not (tmp_path / "run").exists()
@@ -60,7 +59,7 @@ SHORTER = [*PENDULUM, "--max_timesteps", "1000"]  # a run to hold its lock: no m
 
 def test_a_second_run_while_the_first_holds_the_lock_is_refused_naming_the_first_ones_pid(tmp_path):
     out = str(tmp_path / "run")
-    # the first run stops itself inside its first atomic write (a model file): it holds the lock, and no
+    # the first run stops itself inside its first atomic write (its step-0 state): it holds the lock, and no
     # checkpoint or CSV exists yet, so nothing but the lock can refuse the second run
     first = subprocess.Popen([sys.executable, HOOKED, *SHORTER, "--out", out], cwd=ROOT, env=hook_env("STOP@write:1"),
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
@@ -68,7 +67,8 @@ def test_a_second_run_while_the_first_holds_the_lock_is_refused_naming_the_first
         while not stopped(first):
             assert first.poll() is None, "the first run ended before its first write"
             time.sleep(0.05)
-        assert not td3_ant.RunPaths(td3_ant.Config(out=out, env="Pendulum-v1")).existing()
+        paths = td3_ant.RunPaths(td3_ant.Config(out=out, env="Pendulum-v1"))
+        assert not os.path.exists(paths.state) and not os.path.exists(paths.csv)
         r = run_cli(*SHORTER, "--out", out)
         assert r.returncode == 2, r.stderr
         assert (
@@ -182,7 +182,7 @@ def call_main_until_training(out, argv):
     with (
         contextlib.redirect_stderr(err),
         mock.patch.object(td3_ant, "run_training", lambda run: reached.append(run) or 0),
-        mock.patch.object(td3_ant.plumbing, "restart_with_numerics", lambda *args: None),
+        mock.patch.object(td3_ant, "restart_with_numerics", lambda *args: None),
     ):
         try:
             code = td3_ant.main(["--out", str(out), *argv])
@@ -224,7 +224,7 @@ def fake_machine(root, cgroup_line, files):
                        "proc/self/cgroup": cgroup_line + "\n", **files}.items():  # fmt: skip
         os.makedirs(os.path.dirname(root / path), exist_ok=True)
         (root / path).write_text(text)
-    return plumbing.available_memory(str(root / "proc"), str(root / "cgroup"))
+    return td3_ant.memory_free(str(root / "proc"), str(root / "cgroup"))
 
 
 def test_free_memory_is_the_least_of_the_machine_and_its_memory_cgroup(tmp_path):
@@ -241,10 +241,8 @@ def test_free_memory_is_the_least_of_the_machine_and_its_memory_cgroup(tmp_path)
     assert fake_machine(tmp_path / "none", "0::/job", unlimited) == 8_192_000_000  # MemAvailable
     v1 = {"cgroup/memory/memory.limit_in_bytes": "3000000000\n", "cgroup/memory/memory.usage_in_bytes":
           "1000000000\n", "cgroup/memory/memory.stat": "cache 0\ntotal_inactive_file 0\n"}  # fmt: skip
-    assert fake_machine(tmp_path / "v1", "4:memory:/docker/abc", v1) == 2_000_000_000  # the mount's root
-    huge = {**v1, "cgroup/memory/memory.limit_in_bytes": "9223372036854771712\n"}  # v1's "no limit"
-    assert fake_machine(tmp_path / "v1none", "4:memory:/", huge) == 8_192_000_000
-    assert plumbing.available_memory(str(tmp_path / "nothing"), str(tmp_path / "nothing")) is None
+    assert fake_machine(tmp_path / "v1", "4:memory:/docker/abc", v1) == 8_192_000_000  # v1: MemAvailable only
+    assert td3_ant.memory_free(str(tmp_path / "nothing"), str(tmp_path / "nothing")) is None
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -7,7 +7,6 @@ import re
 import numpy as np
 import torch
 
-import plumbing
 import td3_ant
 from conftest import csv_rows, record, run_cli
 
@@ -55,7 +54,9 @@ def test_smoke_run_prints_the_papers_lines_and_writes_its_files(out):
     )
     assert run["config"] == {k: list(v) if k == "hidden" else v for k, v in cfg.items() if k != "resume"}
     assert run["libraries"]["torch"] == torch.__version__ and run["checkpoint"] == 2000
-    assert f"# cpu: {plumbing.cpu_line(run['cpu'])}" in r.stdout
+    cpu = run["cpu"]
+    ids = f"{cpu['vendor']} family {cpu['family']} model {cpu['model']} stepping {cpu['stepping']}"
+    assert f"# cpu: {cpu['model_name']} ({ids}, {' '.join(cpu['flags'])}); torch CPU capability " in r.stdout
     with open(os.path.join(out, "results", "TD3_AntBulletEnv-v0_0.log")) as f:
         assert f.read().count("Average Reward over the Evaluation Step") == 3
     prefix = os.path.join(out, "models", "TD3_AntBulletEnv-v0_0")

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import td3_ant
-from conftest import ASYNC, PENDULUM, PENDULUM_NAME, log_lines, made_once, rewards, run_cli, train_rows
+from conftest import PENDULUM, PENDULUM_NAME, log_lines, made_once, rewards, run_cli, train_rows
 
 NAME = PENDULUM_NAME  # the runs here are on Pendulum: 200-step episodes
 
@@ -53,7 +53,7 @@ def test_a_non_finite_actor_loss_is_named_with_the_steps_since_the_last_check():
 def tb_run(tmp_path_factory):
     def make(folder):
         out = os.path.join(folder, "run")
-        r = run_cli(*PENDULUM, *ASYNC, "--out", out, "--tensorboard")  # evaluations pending at checkpoints
+        r = run_cli(*PENDULUM, "--out", out, "--tensorboard")
         assert r.returncode == 0, r.stderr
         return out, r.stdout
 
@@ -100,14 +100,12 @@ def test_tensorboard_holds_the_csv_and_log_values_at_the_evaluation_and_episode_
 COLUMNS = {"losses/critic": "critic_loss", "losses/actor": "actor_loss", "q/mean": "q_mean",
            "perf/steps_per_s": "steps_per_s"}  # fmt: skip
 
-# Evaluating in-process, a run's atomic writes come in a fixed order: 4 model files, state.pt and the run
-# record at step 0, the 3 result files before training and after each evaluation, 4 model files at each
-# evaluation, and each checkpoint's buffer chunk, state.pt and record. The tiny Pendulum run's checkpoints
-# are at steps 0, 600 (the episode end after evaluation 500), 1000, 1600 and 2000: write 21 is the state.pt
-# of step 600 (evaluation 0 still pending in the step-0 checkpoint it falls back to), write 51 the final
-# state.pt (nothing pending in the checkpoint of step 1600). Each kill lands after its checkpoint's
+# A run's atomic writes come in a fixed order: state.pt and the run record at step 0, then at each evaluation
+# 4 model files and the 3 result files, and at each checkpoint its buffer chunk, state.pt and record. The tiny
+# Pendulum run's checkpoints are at steps 0, 600 (the episode end after evaluation 500), 1000, 1600 and 2000:
+# write 18 is the state.pt of step 600, write 48 the final one. Each kill lands after its checkpoint's
 # TensorBoard flush, before the rename.
-WRITES = [21, 51]
+WRITES = [18, 48]
 
 
 @pytest.mark.slow

@@ -1,89 +1,95 @@
-"""A stop always stops: SIGTERM/SIGINT end a run whatever it is doing, an evaluation included, and an
-evaluation worker whose run was SIGKILLed ends by itself. Stops land by step (the hook), or are repeated
-until they land; a test that waits longer than its bound fails instead of hanging."""
+"""A stop ends at once: SIGINT or SIGTERM end a run at its next step, mid-episode or mid-evaluation; the record
+says stopped, and --resume goes on from the last checkpoint, bit for bit as the uninterrupted run. Stops land
+by step (the hook), never by time."""
 
 import os
-import signal
+import subprocess
+import sys
 
 import pytest
 
-from conftest import TINY, csv_rows, gone, log_lines, process_state, run_cli, start_cli, wait_for
+from conftest import (
+    PENDULUM,
+    PENDULUM_NAME,
+    ROOT,
+    TINY,
+    hook_env,
+    record,
+    rewards,
+    run_cli,
+    same_run,
+)
 
-pytestmark = pytest.mark.slow
-SHORT = ["--max_timesteps", "100", "--start_timesteps", "50", "--eval_freq", "50", "--hidden", "32", "32"]
-FOREVER = ["--eval_episodes", "100000000"]  # an evaluation that would outlast any test
 
-
-def checkpoint_step(out):
+def checkpoint_step(out, name="TD3_AntBulletEnv-v0_0"):
     import torch
 
-    path = os.path.join(out, "checkpoints", "TD3_AntBulletEnv-v0_0", "state.pt")
-    return torch.load(path, weights_only=True)["t"]
+    return torch.load(os.path.join(out, "checkpoints", name, "state.pt"), weights_only=True)["t"]
 
 
-def test_sigterm_while_the_worker_evaluates_stops_the_run_with_a_checkpoint(tmp_path):
-    """The loop has ended (step 100) and the run waits for evaluations that would never end: SIGTERM there,
-    at its second check (the first comes before it waits, the second after a second of waiting)."""
+@pytest.mark.parametrize(
+    "sig, code, at, check",
+    [("INT", 130, 1000, 3), pytest.param("TERM", 143, 650, 1, marks=pytest.mark.slow)],
+)
+def test_a_stop_ends_the_run_at_that_step_and_the_printed_command_continues_bit_for_bit(
+    pendulum_baseline, tmp_path, sig, code, at, check
+):
+    """INT inside the evaluation of step 1000 (its third step); TERM mid-episode at step 650. The run ends
+    there, its record says stopped, and the command it prints goes on from its last checkpoint."""
     out = str(tmp_path / "run")
-    r = run_cli(*SHORT, *FOREVER, "--out", out, signal_at="TERM@step:100#2", timeout=120)
-    assert r.returncode == 143, r.stderr
-    assert "# stopped by SIGTERM at step 100;" in r.stdout and "Continue with: python td3_ant.py" in r.stdout
-    assert checkpoint_step(out) == 100
+    r = run_cli(*PENDULUM, "--out", out, signal_at=f"{sig}@step:{at}#{check}")
+    assert r.returncode == code, r.stderr
+    saved = checkpoint_step(out, PENDULUM_NAME)
+    stopped = f"stopped by SIG{sig} at step {at}; --resume goes on from the checkpoint at step {saved}"
+    assert f"# {stopped}. Continue with: python td3_ant.py" in r.stdout and 0 < saved < at
+    assert f"Total Timesteps: {at + 1} " not in r.stdout  # not one step more
+    if sig == "INT":  # inside that evaluation: its result not printed
+        assert "Average Reward" not in r.stdout.split(f"Total Timesteps: {at} ")[1]
+    made = record(out, PENDULUM_NAME)
+    assert (made["status"], made["reason"], made["steps"], made["checkpoint"]) == (
+        "stopped",
+        stopped,
+        at,
+        saved,
+    )
+    command = r.stdout.split("Continue with: ")[1].split()
+    assert made["resume_command"] == " ".join(command) and command[-1] == "--resume"
+    r = subprocess.run(
+        [sys.executable, *command[1:]], capture_output=True, text=True, cwd=ROOT, env=hook_env()
+    )
+    assert r.returncode == 0, r.stderr
+    assert f"# resumed at step {saved} from" in r.stdout and "not bit-identical" not in r.stdout
+    assert [s for s, _ in rewards(out, PENDULUM_NAME)] == [0, 500, 1000, 1500, 2000]  # none lost, none twice
+    assert same_run(out, pendulum_baseline, PENDULUM_NAME)
 
 
-def test_a_stop_during_the_final_evaluations_resumes_to_the_uninterrupted_csv(tmp_path):
-    """The evaluations pending at the stop are dropped and run again by --resume: the same CSV and log."""
-    flags = [*SHORT, "--eval_episodes", "2"]
-    whole, cut = str(tmp_path / "whole"), str(tmp_path / "cut")
+@pytest.mark.slow
+def test_stops_in_the_first_evaluation_and_in_a_resumed_one_resume_bit_for_bit(pendulum_baseline, tmp_path):
+    """TERM inside the untrained policy's evaluation (the step-0 checkpoint comes before it); then INT inside
+    the evaluation of step 1000, twice; then the run to its end."""
+    out = str(tmp_path / "run")
+    r = run_cli(*PENDULUM, "--out", out, signal_at="TERM@step:0#2")
+    assert r.returncode == 143 and checkpoint_step(out, PENDULUM_NAME) == 0
+    assert "Average Reward" not in r.stdout and record(out, PENDULUM_NAME)["status"] == "stopped"
+    for _ in range(2):
+        r = run_cli(*PENDULUM, "--out", out, "--resume", signal_at="INT@step:1000#2")
+        assert r.returncode == 130 and "# stopped by SIGINT at step 1000;" in r.stdout, r.stderr
+    r = run_cli(*PENDULUM, "--out", out, "--resume")
+    assert r.returncode == 0, r.stderr
+    assert same_run(out, pendulum_baseline, PENDULUM_NAME)
+
+
+@pytest.mark.slow
+def test_a_stop_mid_episode_on_pybullet_resumes_from_the_checkpoint_bit_for_bit(tmp_path):
+    """The Ant mid-episode at step 1300 with no evaluation since step 0: the run ends there and goes on from
+    its step-0 checkpoint, in a fresh env as the uninterrupted run had."""
+    flags = [*TINY, "--max_timesteps", "3500", "--start_timesteps", "1000", "--eval_freq", "2500"]
+    whole, out = str(tmp_path / "whole"), str(tmp_path / "run")
     assert run_cli(*flags, "--out", whole).returncode == 0
-    stopped = run_cli(*flags, "--out", cut, signal_at="TERM@step:100")
-    assert stopped.returncode == 143 and "# stopped by SIGTERM at step 100;" in stopped.stdout
-    resumed = run_cli("--out", cut, "--resume")
-    assert resumed.returncode == 0, resumed.stderr
-    assert [(r["timesteps"], r["avg_reward"]) for r in csv_rows(cut)] == [
-        (r["timesteps"], r["avg_reward"]) for r in csv_rows(whole)
-    ]
-    assert log_lines(cut) == log_lines(whole)
-
-
-def children(pid):
-    with open(f"/proc/{pid}/task/{pid}/children") as f:
-        return [int(c) for c in f.read().split()]
-
-
-def is_evaluation_worker(pid):
-    with open(f"/proc/{pid}/cmdline", "rb") as f:
-        return b"spawn_main" in f.read() and not gone(pid)
-
-
-def test_the_evaluation_worker_of_a_sigkilled_run_ends_mid_evaluation(tmp_path):
-    out = str(tmp_path / "run")
-    proc, workers = start_cli(*SHORT, *FOREVER, "--out", out, signal_at="STOP@step:60"), []  # stops at 60
-    try:
-        wait_for(lambda: process_state(proc.pid) == "T", "the run stopped itself at step 60")
-        workers = [c for c in children(proc.pid) if is_evaluation_worker(c)]
-        assert len(workers) == 1  # evaluating step 0, for ever
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
-        wait_for(lambda: gone(workers[0]), "the orphaned worker ended by itself", timeout=60)
-    finally:
-        for pid in [proc.pid, *workers]:  # nothing left behind if the test failed
-            if not gone(pid):
-                os.kill(pid, signal.SIGKILL)
-
-
-def test_sigterm_during_an_evaluation_in_the_training_process_stops_it(tmp_path):
-    """--no-async_eval evaluates in the run's own process: a signal there interrupts the evaluation. The
-    first evaluation (step 0) would never end."""
-    out = str(tmp_path / "run")
-    proc = start_cli(*TINY, *FOREVER, "--no-async_eval", "--out", out)
-    try:
-        log = os.path.join(out, "results", "TD3_AntBulletEnv-v0_0.log")
-        wait_for(lambda: os.path.exists(log) and "max_timesteps=" in open(log).read(), "the run started")
-        proc.send_signal(signal.SIGTERM)  # before the evaluation starts or during it: either stops it
-        stdout, _ = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 143
-    assert "# stopped by SIGTERM at step 0;" in stdout and checkpoint_step(out) == 0
+    r = run_cli(*flags, "--out", out, signal_at="TERM@step:1300")
+    assert r.returncode == 143 and "# stopped by SIGTERM at step 1300;" in r.stdout, r.stderr
+    assert checkpoint_step(out) == 0
+    r = run_cli(*flags, "--out", out, "--resume")
+    assert r.returncode == 0, r.stderr
+    assert "# resumed at step 0 from" in r.stdout and "not bit-identical" not in r.stdout
+    assert same_run(out, whole)

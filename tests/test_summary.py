@@ -6,7 +6,7 @@ import os
 import numpy as np
 
 import plot_results
-from benchmarks import references
+import references
 
 
 def write_run(root, name, rows, max_timesteps=20, env="AntBulletEnv-v0", seed=0):
@@ -16,7 +16,14 @@ def write_run(root, name, rows, max_timesteps=20, env="AntBulletEnv-v0", seed=0)
     with open(prefix + ".csv", "w") as f:
         f.write("timesteps,avg_reward,wall_seconds\n" + "".join(f"{s},{r},{w}\n" for s, r, w in rows))
     with open(prefix + ".json", "w") as f:  # the record the tools read (no CPU: not recorded)
-        json.dump({"config": {"env": env, "seed": seed, "max_timesteps": max_timesteps}, "machines": []}, f)
+        json.dump(
+            {
+                "format": "td3_ant-run-v2",
+                "config": {"env": env, "seed": seed, "max_timesteps": max_timesteps},
+                "machines": [],
+            },
+            f,
+        )
 
 
 def write_suite_run(root, env, seed, reward, last=1_000_000, variant="td3"):
@@ -34,8 +41,10 @@ def suite_grid(runs):
     write_suite_run(runs, "Walker2DBulletEnv-v0", 0, lambda s: 1e5, last=100_000)  # running, short of 5e5
     write_suite_run(runs, "HalfCheetahBulletEnv-v0", 0, lambda s: s / 1000 + 0.5)  # one seed: no +- std
     write_suite_run(runs, "AntBulletEnv-v0", 0, lambda s: 7.0)  # the suite's Ant: not the Ant experiment's
-    one, two = [{"from_step": 0, "cpu": "CPU A; avx2"}], [{"from_step": 400_000, "cpu": "CPU B; avx512"}]
-    again = [{"from_step": 200_000, "cpu": "CPU A; avx2", "script_sha256": "edited"}]  # the same CPU: one
+    cpu = lambda name: {"vendor": "unknown", "model_name": name, "family": None, "model": None, "stepping": None,
+                        "flags": [], "torch_capability": None}  # a record's fields where the ids are hidden  # fmt: skip
+    one, two = [{"from_step": 0, "cpu": cpu("CPU A")}], [{"from_step": 400_000, "cpu": cpu("CPU B")}]
+    again = [{"from_step": 200_000, "cpu": cpu("CPU A"), "script_sha256": "edited"}]  # the same CPU: one
     write_record(runs, hopper, 0, one + again)  # seed 2's record names no CPU: not recorded
     write_record(runs, hopper, 1, one + two)  # continued on another CPU model at step 400,000
     write_train(
@@ -58,7 +67,7 @@ def write_train(runs, env, seed, rows):
 
 
 def write_record(runs, env, seed, machines):
-    record = {"config": {"max_timesteps": 1_000_000}, "machines": machines}
+    record = {"format": "td3_ant-run-v2", "config": {"max_timesteps": 1_000_000}, "machines": machines}
     with open(os.path.join(runs, f"{env}_td3_seed{seed}", "results", f"TD3_{env}_{seed}.json"), "w") as f:
         json.dump(record, f)
 

@@ -10,7 +10,7 @@ import pytest
 from conftest import HOOKED, ROOT, TINY, hook_env, process_state, run_cli, same_run, wait_for
 
 pytestmark = [pytest.mark.xdist_group("ray"), pytest.mark.slow]  # one local Ray at a time, started first
-SWEEP = os.path.join(ROOT, "sweep.py")
+SWEEP = os.path.join(ROOT, "tools", "sweep.py")
 SHORT = [*TINY, "--max_timesteps", "1200", "--eval_freq", "400"]  # 1200 steps, evaluations at 0, 400, ...
 ENVS = ["HopperBulletEnv-v0", "Pendulum-v1"]  # a Bullet env and a gymnasium one
 GRID = ["--envs", *ENVS, "--variants", "nodelay", "--seeds", "0", "--num_cpus", "2", "--", *SHORT]  # 2 runs
@@ -41,9 +41,7 @@ def test_the_grid_equals_the_same_runs_made_directly(grid, tmp_path):
     assert len(retried) == 1 and retried[0].endswith("died (killed by SIGKILL)"), stdout
     for env in ENVS:  # the variant's flags and the env reach each run
         direct = str(tmp_path / env)
-        made = run_cli(
-            *SHORT, "--policy_freq", "1", "--env", env, "--seed", 0, "--out", direct, "--no-async_eval"
-        )
+        made = run_cli(*SHORT, "--policy_freq", "1", "--env", env, "--seed", 0, "--out", direct)
         assert made.returncode == 0, made.stderr
         name = f"TD3_{env}_0"
         assert same_run(os.path.join(out, f"{env}_nodelay_seed0"), direct, name)  # rewards, log, train CSV
@@ -118,7 +116,7 @@ def test_sigterm_stops_every_run_with_a_checkpoint_and_prints_the_command_to_con
     # its episode first (the Ant's ends at step 1162) so that the resume goes on exactly
     stdout, _ = proc.communicate(timeout=300)
     assert proc.returncode == 143, stdout
-    assert f"Continue with: python sweep.py {' '.join(map(str, args))}" in stdout
+    assert f"Continue with: python tools/sweep.py {' '.join(map(str, args))}" in stdout
     log = (out / "td3_seed0" / "results" / "TD3_AntBulletEnv-v0_0.log").read_text()
     assert "# stopped by SIGTERM at step 1162;" in log
 

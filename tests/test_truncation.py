@@ -14,7 +14,6 @@ def stored_transitions(env_id, out, steps=20):
         eval_freq=steps,
         eval_episodes=1,
         batch_size=4,
-        async_eval=False,
         save_model=False,
         out=out,
         hidden=(4, 3),

@@ -11,12 +11,12 @@ import sys
 
 import pytest
 
-import plumbing
+import td3_ant
 from conftest import ROOT
 
 QEMU = shutil.which("qemu-x86_64")
 WORKLOAD = os.path.join(ROOT, "tests", "vendor_workload.py")
-HOST = plumbing.cpu_info().get("vendor_id")
+HOST = td3_ant.machine_facts()["cpu"]["vendor"]
 pytestmark = [
     pytest.mark.slow,
     pytest.mark.skipif(QEMU is None, reason="qemu-x86_64 is missing: apt-get install -y qemu-user"),
@@ -28,7 +28,7 @@ def start(numerics: str, cpu: str | None, updates: int) -> subprocess.Popen:
     starts (a numerics re-exec would leave the emulator)."""
     prefix = [QEMU, "-cpu", cpu] if cpu else []
     return subprocess.Popen([*prefix, sys.executable, WORKLOAD, str(updates)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=plumbing.numerics_env(numerics, os.environ))  # fmt: skip
+                            stderr=subprocess.PIPE, text=True, env=td3_ant.numerics_env(numerics, os.environ))  # fmt: skip
 
 
 def outputs(started: dict) -> dict:

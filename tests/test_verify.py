@@ -1,5 +1,6 @@
-"""verify.py DIR --until N: a recorded run made again here from scratch and compared line by line;
-a committed portable run made on another CPU model verifies on this one."""
+"""tools/verify.py DIR --until N: a recorded run made again here from scratch and compared line by line, or
+(--against) compared with another run of it; a committed portable run made on another CPU model verifies on
+this one."""
 
 import csv
 import glob
@@ -12,11 +13,12 @@ import sys
 
 import pytest
 
-import plumbing
+import td3_ant
 import verify as verify_tool
 from conftest import PENDULUM, PENDULUM_NAME, ROOT, run_cli
+from records import cpu_label
 
-VERIFY = os.path.join(ROOT, "verify.py")
+VERIFY = os.path.join(ROOT, "tools", "verify.py")
 
 
 @pytest.fixture(scope="module")
@@ -92,11 +94,11 @@ def test_bad_verify_input_is_one_line_and_exit_2(made, tmp_path, capsys, args, m
 
 
 def test_a_committed_portable_run_made_on_another_cpu_model_verifies_here():
-    """results/verify/<cpu>/ holds short portable runs (Ant, Table 1's networks, 500 updates), one per CPU
+    """results/measurements/verify/<cpu>/ holds short portable runs (Ant, Table 1's networks, 500 updates), one per CPU
     model that made one. Those made elsewhere are rerun here (this model's own where it is the only one),
     and must be identical to the last line."""
-    here = plumbing.cpu_label(plumbing.cpu_fields())
-    folders = sorted(glob.glob(os.path.join(ROOT, "results", "verify", "*")))
+    here = cpu_label(td3_ant.machine_facts()["cpu"])
+    folders = sorted(glob.glob(os.path.join(ROOT, "results", "measurements", "verify", "*")))
     assert folders
     made_on = {f: verify_tool.cpus_of(verify_tool.run_record(f)[1]) for f in folders}
     others = [f for f in folders if made_on[f] != here] or folders
@@ -131,7 +133,7 @@ time.sleep(600)
 def test_a_stop_ends_the_rerun_at_once_whatever_it_is_doing(made, tmp_path):
     script = tmp_path / "stubborn.py"
     script.write_text(STUBBORN)
-    call = f"import sys, verify; sys.exit(verify.verify_run({made!r}, 2000, {str(script)!r}))"
+    call = f"import sys; sys.path.insert(0, 'tools'); import verify; sys.exit(verify.verify_run({made!r}, 2000, {str(script)!r}))"
     proc = subprocess.Popen([sys.executable, "-c", call], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, cwd=ROOT, env=dict(os.environ, TMPDIR=str(tmp_path)))  # fmt: skip
     try:
@@ -148,7 +150,8 @@ def test_a_stop_ends_the_rerun_at_once_whatever_it_is_doing(made, tmp_path):
 
 
 def test_where_no_match_is_expected_it_says_so_before_it_starts(made, tmp_path):
-    other = "Other CPU (GenuineIntel family 6 model 143 stepping 8, avx2 fma avx512f); torch CPU capability AVX512"
+    other = {"vendor": "GenuineIntel", "model_name": "Other CPU", "family": 6, "model": 143, "stepping": 8,
+             "flags": ["avx2", "fma", "avx512f"], "machine": "x86_64", "torch_capability": "AVX512"}  # fmt: skip
 
     def native_elsewhere(text):
         record = json.loads(text)
@@ -169,20 +172,65 @@ def test_where_no_match_is_expected_it_says_so_before_it_starts(made, tmp_path):
     assert said and said[0] < min(k for k, x in enumerate(lines) if x.startswith("verify: Progress:"))
 
 
-def test_the_rerun_takes_every_setting_of_the_record_and_old_records_read_as_native():
+def test_the_rerun_takes_every_setting_of_the_record_but_where_it_goes():
     config = {"env": "AntBulletEnv-v0", "seed": 3, "start_timesteps": 1000, "max_timesteps": 5000,
               "twin": False, "async_eval": True, "hidden": [400, 300], "lr": 0.001, "threads": 1,
-              "out": "/elsewhere", "resume": True, "load_model": "", "tensorboard": True, "save_model": True}  # fmt: skip
+              "out": "/elsewhere", "resume": True, "load_model": "", "tensorboard": True, "save_model": True,
+              "numerics": "native"}  # fmt: skip
     args = verify_tool.rerun_args(config, "/tmp/x", 800)
-    assert args[:5] == ["--out", "/tmp/x", "--no-save_model", "--numerics", "native"]  # no numerics: native
-    pairs = " ".join(args[5:])
-    assert pairs == ("--env AntBulletEnv-v0 --seed 3 --start_timesteps 800 --max_timesteps 800 --no-twin "
-                     "--async_eval --hidden 400 300 --lr 0.001 --threads 1")  # fmt: skip
-    assert verify_tool.rerun_args(config | {"numerics": "portable"}, "/tmp/x", 4000)[4:6] == [
-        "portable-v1",  # a record saying portable ran portable-v1
-        "--env",
-    ]
-    assert verify_tool.rerun_args(config | {"numerics": "portable-v2"}, "/tmp/x", 4000)[4] == "portable-v2"
+    assert args[:3] == ["--out", "/tmp/x", "--no-save_model"]
+    assert " ".join(args[3:]) == ("--env AntBulletEnv-v0 --seed 3 --start_timesteps 800 --max_timesteps 800 "
+                                  "--no-twin --hidden 400 300 --lr 0.001 --threads 1 --numerics native")  # fmt: skip
+
+
+def test_a_portable_v1_run_is_refused_in_one_line_naming_the_script_that_makes_it(made, tmp_path):
+    def v1(text):
+        record = json.loads(text)
+        record["config"]["numerics"] = "portable-v1"
+        return json.dumps(record)
+
+    done = verify(edited_copy(made, tmp_path, v1, ".json"), "--until", 500)
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr == (f"verify.py: error: {tmp_path / 'copy'} was made with --numerics portable-v1, which "
+                           "this td3_ant.py does not make; the td3_ant.py of commit 07428e7 does\n")  # fmt: skip
+
+
+def test_against_compares_two_runs_as_a_rerun_does_the_logs_as_far_as_both_go(made, tmp_path):
+    copy = edited_copy(made, tmp_path, lambda text: text)
+    same = verify(made, "--against", copy, "--until", 2000)
+    assert same.returncode == 0, same.stderr
+    assert same.stdout.splitlines()[-1].startswith("verify: identical through step 2000 (")
+    assert f"verify: against {copy}, made on " in same.stdout
+    cut = str(tmp_path / "cut")
+    shutil.copytree(copy, cut)
+    log = os.path.join(cut, "results", PENDULUM_NAME + ".log")
+    with open(log) as f:
+        text = f.read()
+    with open(log, "w") as f:  # a log cut short: compared as far as it goes, the CSVs to the end
+        f.write(text[: text.index("Total Timesteps: 1200 ")])
+    rows = tmp_path / "verified.csv"
+    done = verify(made, "--against", cut, "--until", 2000, "--append_to", rows)
+    assert done.returncode == 0, done.stdout
+    assert done.stdout.splitlines()[-1].endswith("; the logs through step 1000, where one ends)")
+    assert list(csv.DictReader(open(rows)))[0]["result"].startswith("identical through step 2000 (")
+    differs = verify(
+        made,
+        "--against",
+        edited_copy(made, tmp_path / "x", lambda t: t.replace("0,", "1,", 1)),
+        "--until",
+        2000,
+    )
+    assert differs.returncode == 1 and "verify: differs at step " in differs.stdout
+    assert "; the other run on " in differs.stdout
+
+
+def test_against_refuses_a_run_of_another_config_in_one_line(made, tmp_path):
+    other = edited_copy(made, tmp_path, lambda text: text.replace('"seed": 0', '"seed": 1'), ".json")
+    done = verify(made, "--against", other, "--until", 2000)
+    assert (
+        done.returncode == 2
+        and done.stderr == f"verify.py: error: {other} is not a run of the same config: seed 0 / 1\n"
+    )
 
 
 def test_what_makes_a_match_unexpected():
@@ -192,19 +240,22 @@ def test_what_makes_a_match_unexpected():
     libs = {"torch": "2.13.0+cpu", "mkl": "2024.2", "numpy": "2.4.6", "libc": "glibc 2.36"}
     made = {"config": {"numerics": "native"}, "machines": [{"from_step": 0, "cpu": here}], "libraries": libs}
     assert verify_tool.cpus_of(made) == label and verify_tool.why_no_match(made, here, libs) == ""
-    vm = plumbing.machine_of_prose({"cpu": "AMD EPYC; torch CPU capability AVX2"})  # a record's prose
+    vm = {"cpu": {"vendor": "unknown", "model_name": "AMD EPYC", "family": None, "model": None, "stepping": None,
+                  "flags": [], "torch_capability": "AVX2"}}  # a virtual machine that names only the line  # fmt: skip
     other = dict(made, machines=[{"from_step": 0, **vm}])
     assert verify_tool.cpus_of(other) == "AMD EPYC (model unknown)"
     assert verify_tool.why_no_match(other, here, libs).startswith(
         "it was made with native numerics on AMD EPYC (model unknown)"
     )
     amd, intel = ({"vendor": v, "flags": ["avx2", "fma"]} for v in ("AuthenticAMD", "GenuineIntel"))
-    for numerics in ("portable-v2", "portable-v1", "portable"):  # any AVX2 CPU of the vendors it holds on
+    for numerics in ("portable-v2", "portable-v1"):  # any AVX2 CPU of the vendors it holds on
         assert verify_tool.why_no_match(dict(other, config={"numerics": numerics}), amd, libs, "AMD") == ""
     assert (
         verify_tool.why_no_match(dict(other, config={"numerics": "portable-v2"}), intel, libs, "Intel") == ""
     )
-    assert verify_tool.why_no_match(dict(other, config={"numerics": "portable"}), intel, libs, "Intel") == (
+    assert verify_tool.why_no_match(
+        dict(other, config={"numerics": "portable-v1"}), intel, libs, "Intel"
+    ) == (
         "it was made with portable-v1 numerics, and this is a GenuineIntel CPU (portable-v1 agrees between "
         "AMD CPUs only)"
     )
@@ -230,18 +281,10 @@ def test_emulate_names_the_emulated_cpu_or_refuses_in_one_line(monkeypatch):
         assert label.startswith("Intel Core Processor (Haswell) (emulated: qemu-user ")
         assert label.endswith(", -cpu Haswell)") and info["vendor"] == "GenuineIntel"
         assert verify_tool.emulated_cpu("EPYC-Rome")[1]["vendor"] == "AuthenticAMD"
-        with pytest.raises(plumbing.UsageError, match="--emulate Nehalem9: qemu-x86_64 has no such CPU"):
+        with pytest.raises(td3_ant.UsageError, match="--emulate Nehalem9: qemu-x86_64 has no such CPU"):
             verify_tool.emulated_cpu("Nehalem9")
     monkeypatch.setattr(shutil, "which", lambda name: None)
     with pytest.raises(
-        plumbing.UsageError, match=r"--emulate needs qemu-x86_64 \(Debian: apt-get install -y qemu-user\)"
+        td3_ant.UsageError, match=r"--emulate needs qemu-x86_64 \(Debian: apt-get install -y qemu-user\)"
     ):
         verify_tool.emulated_cpu("Haswell")
-
-
-def test_td3_ant_points_verify_to_its_own_tool(capsys):
-    from conftest import run_main
-
-    said = run_main(capsys, "--verify", "results/runs/td3_seed0", "--until", "5")
-    assert (said.returncode, said.stdout) == (2, "")
-    assert said.stderr == "td3_ant.py: error: --verify is its own tool: python verify.py DIR --until N\n"

@@ -15,11 +15,11 @@ import td3_ant
 from conftest import ROOT, run_cli
 
 TINY_RUN = ["--max_timesteps", "600", "--start_timesteps", "500", "--eval_freq", "300", "--eval_episodes", "1",
-            "--hidden", "16", "16", "--batch_size", "16", "--no-async_eval"]  # fmt: skip
+            "--hidden", "16", "16", "--batch_size", "16"]  # fmt: skip
 
 
 def watch(*args):
-    return subprocess.run([sys.executable, os.path.join(ROOT, "watch.py"), *map(str, args)], capture_output=True,
+    return subprocess.run([sys.executable, os.path.join(ROOT, "tools", "watch.py"), *map(str, args)], capture_output=True,
                           text=True, cwd=ROOT, timeout=300)  # fmt: skip
 
 

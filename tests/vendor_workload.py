@@ -3,7 +3,7 @@
 networks, random transitions, UPDATES updates (default 2: a critic step, then a critic and an actor step),
 act() and an evaluation of EPISODES episodes, each cut at EVALUATION_STEPS. It prints a hash of every network and optimizer
 state, the action and the evaluation's return: one differing bit changes a line. The numerics' variables
-must be set before it starts (plumbing.numerics_env): it starts no other process, so none leaves qemu."""
+must be set before it starts (td3_ant.numerics_env): it starts no other process, so none leaves qemu."""
 
 import hashlib
 import os

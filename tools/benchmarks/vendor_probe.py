@@ -7,20 +7,21 @@ actor), whose rewards take numpy's OpenBLAS. Run it on two CPUs, or natively and
 same variables, and compare the lines:
 
     env MKL_CBWR=AVX2,STRICT ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 OPENBLAS_CORETYPE=Haswell \
-        NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR" python benchmarks/vendor_probe.py > here.txt
-    env ... qemu-x86_64 -cpu EPYC-Rome "$(command -v python)" benchmarks/vendor_probe.py > rome.txt
+        NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR" python tools/benchmarks/vendor_probe.py > here.txt
+    env ... qemu-x86_64 -cpu EPYC-Rome "$(command -v python)" tools/benchmarks/vendor_probe.py > rome.txt
     diff here.txt rome.txt
 
-td3_ant.linear takes its portable-v2 path only when the process loaded portable-v2 (plumbing.PORTABLE);
+td3_ant.linear takes its portable-v2 path only when the process loaded portable-v2 (td3_ant.PORTABLE);
 this probe calls it with that path on whatever was loaded, so the variables above decide MKL's branch."""
 
 import hashlib
 import os
 import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import plumbing  # noqa: E402
+TOOLS = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path[:0] = [os.path.dirname(TOOLS), TOOLS]  # td3_ant.py at the repository's root, records.py in tools/
 import td3_ant  # noqa: E402
+from records import openblas_core  # noqa: E402
 
 np, torch, F = td3_ant.np, td3_ant.torch, td3_ant.F
 LAYERS = {  # (inputs, outputs) of each product of one update and one act()
@@ -54,8 +55,10 @@ def main() -> None:
     obs_dim, act_dim, low, high = td3_ant.env_dims(cfg.env)
     torch.manual_seed(cfg.seed)
     agent = td3_ant.TD3(obs_dim, act_dim, low, high, cfg, torch.device("cpu"))  # a run's untrained actor
-    average = td3_ant.evaluate(agent.actor.flat, agent.actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes)
-    core = plumbing.openblas_core()
+    average = td3_ant.evaluate(
+        agent.actor.flat.detach(), agent.actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes
+    )
+    core = openblas_core()
     print(f"step-0 evaluation of seed {cfg.seed} (portable-v2 products): {average!r}; OpenBLAS core {core}")
 
 

@@ -1,10 +1,10 @@
 #!/usr/bin/env python3
 """The experiment grid in one command: every (env, variant, seed) a td3_ant.py run, as Ray tasks.
 
-    python sweep.py --variants td3 ddpg notwin nosmooth nodelay buffer20k --seeds 0-4
-    python sweep.py --variants bf16 --seeds 0-4 --address auto          # on a running Ray cluster
-    python sweep.py --variants td3 --seeds 0-1 -- --max_timesteps 2e4    # flags after -- go to every run
-    python sweep.py --envs HopperBulletEnv-v0 Walker2DBulletEnv-v0 --seeds 0-2 -- --max_timesteps 1e6
+    python tools/sweep.py --variants td3 ddpg notwin nosmooth nodelay buffer20k --seeds 0-4
+    python tools/sweep.py --variants bf16 --seeds 0-4 --address auto        # on a running Ray cluster
+    python tools/sweep.py --variants td3 --seeds 0-1 -- --max_timesteps 2e4  # flags after -- go to every run
+    python tools/sweep.py --envs HopperBulletEnv-v0 Walker2DBulletEnv-v0 --seeds 0-2 -- --max_timesteps 1e6
 
 Each run is `td3_ant.py <the variant's flags> <the flags after --> --seed <k> --threads 1 --out
 <out>/<variant>_seed<k>`, one Ray task with one CPU; with --envs, each (env, variant, seed) is
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import fcntl
 import functools
 import json
 import os
@@ -28,23 +29,13 @@ import tempfile
 import time
 import uuid
 
-from plumbing import (
-    UsageError,
-    c_output_silenced,
-    error_line,
-    eta,
-    fds_redirected,
-    hms,
-    hold_lock,
-    killed_with_parent,
-    read_record,
-    release_locks,
-    signal_name,
-    usage_in_one_line,
-)
+from records import killed_with_parent, read_record, signal_name, usage_in_one_line
 
+# td3_ant.py is imported where a run is made, not here: plot_results.py imports VARIANTS without torch
 HERE = os.path.dirname(os.path.abspath(__file__))
-SCRIPT = os.path.join(HERE, "td3_ant.py")
+ROOT = os.path.dirname(HERE)
+SCRIPT = os.path.join(ROOT, "td3_ant.py")
+sys.path.insert(0, ROOT)
 
 VARIANTS = {  # name -> (td3_ant.py flags, title in the results tables)
     "td3": ([], "TD3 (the paper's setting)"),
@@ -57,7 +48,13 @@ VARIANTS = {  # name -> (td3_ant.py flags, title in the results tables)
 }
 
 
-RUNTIME_ENV = {"env_vars": {"PYTHONPATH": HERE}}  # the workers import this file and td3_ant.py from here
+# the workers import this file and records.py from tools/, td3_ant.py from the repository's root
+RUNTIME_ENV = {"env_vars": {"PYTHONPATH": os.pathsep.join((ROOT, HERE))}}
+
+
+class UsageError(ValueError):
+    """Bad input, refused before anything starts: one line on stderr, exit 2 (td3_ant.py's own refusals
+    become one, named by the run)."""
 
 
 class GridFailed(Exception):
@@ -99,8 +96,7 @@ class Job:
         self.paths, self.target = td3_ant.RunPaths(cfg), cfg.max_timesteps
 
     def record(self) -> dict:
-        """The run's record (td3_ant.py writes it at every checkpoint; the committed runs made before records
-        have a derived one); empty if the run has none."""
+        """The run's record (td3_ant.py writes it at every checkpoint); empty if the run has none."""
         return read_record(self.paths.record.removesuffix(".json")) or {}
 
     def steps_done(self) -> int:
@@ -176,11 +172,23 @@ def run_task(flags: list[str], lock: str, stop_file: str, script: str, sweep_id:
 def wait_for_lock(lock: str, stop_file: str) -> bool:
     """Wait while a td3_ant.py of this run is alive (it holds the lock); False if the sweep is stopped."""
     while not os.path.exists(stop_file):
-        if hold_lock(lock) is None:
-            release_locks()  # let it go again: td3_ant.py takes it itself
+        if lock_is_free(lock):
             return True
         time.sleep(1.0)
     return False
+
+
+def lock_is_free(lock: str) -> bool:
+    """Whether no process holds td3_ant.py's flock on the run: taken and let go at once (td3_ant.py takes
+    it itself), the pid it holds left as it is."""
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return True
+    except BlockingIOError:
+        return False
+    finally:
+        os.close(fd)  # releases the flock
 
 
 ATTEMPTS = ".sweep-attempts"  # in a run's folder: one JSON line per task attempt and per process death
@@ -234,7 +242,7 @@ def check_env(env_id: str) -> None:
     import td3_ant
 
     try:
-        with c_output_silenced(1):
+        with td3_ant.c_output_silenced(1):
             td3_ant.make_env(env_id).close()
     except td3_ant.UsageError as e:
         raise UsageError(f"--envs: {e}") from None
@@ -264,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--num_cpus", type=int, default=os.cpu_count(), help="CPUs of the local Ray")
     parser.add_argument(
-        "--script", default=SCRIPT, help="the td3_ant.py to run (default: the one beside sweep.py)"
+        "--script", default=SCRIPT, help="the td3_ant.py to run (default: the repository's, above tools/)"
     )
     usage_in_one_line(parser, "sweep.py")
     args = parser.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
@@ -312,14 +320,30 @@ def sweep(jobs: list[Job], args, argv: list[str]) -> int:
             return code
     if os.path.isdir(args.out):  # the tables and figures go beside the runs' folder
         where = os.path.dirname(os.path.abspath(args.out))
-        ours = where == os.path.join(HERE, "results")  # this checkout's results/: its docs are rewritten too
-        docs = [os.path.join(HERE, "docs", "results.md"), os.path.join(HERE, "README.md")] if ours else []
+        ours = where == os.path.join(ROOT, "results")  # this checkout's results/: its docs are rewritten too
+        docs = [os.path.join(ROOT, "docs", "results.md"), os.path.join(ROOT, "README.md")] if ours else []
         plot = [sys.executable, os.path.join(HERE, "plot_results.py"), "--runs", args.out, "--out", where]
         plot += ["--readme", docs[0] if ours else "none", "--readme_main", docs[1] if ours else "none"]
         subprocess.run(plot, stdout=subprocess.DEVNULL, check=False)
         shown = "".join(f" and {d}" for d in docs)
         print(f"tables: {where}/summary.md{shown}; figures: {where}/*.png")
     return 0
+
+
+@contextlib.contextmanager
+def fds_redirected(target: int, fds: tuple[int, ...]):
+    """Meanwhile, what this process (its C libraries included) writes on `fds` goes to the fd `target`."""
+    sys.stdout.flush(), sys.stderr.flush()
+    saved = [os.dup(fd) for fd in fds]
+    for fd in fds:
+        os.dup2(target, fd)
+    try:
+        yield
+    finally:
+        sys.stdout.flush(), sys.stderr.flush()
+        for fd, copy in zip(fds, saved):
+            os.dup2(copy, fd)
+            os.close(copy)
 
 
 @contextlib.contextmanager
@@ -342,6 +366,8 @@ def start_ray(args) -> None:
     if args.address and "RAY_AUTH_MODE" not in os.environ and auth_token_here():
         os.environ["RAY_AUTH_MODE"] = "token"  # as `ray start` does; Ray reads it once, at import
     import ray
+
+    from td3_ant import error_line
 
     where = args.address or "local"
     common = dict(runtime_env=RUNTIME_ENV, log_to_driver=False, configure_logging=False)
@@ -369,6 +395,8 @@ RAY_LOG = ".sweep-ray.log"  # in --out: what Ray itself prints (worker and node 
 
 
 def launch(todo: list[Job], args, argv: list[str]) -> int:
+    from td3_ant import error_line
+
     start_ray(args)
     with open(os.path.join(args.out, RAY_LOG), "ab") as ray_log, ray_output_to(ray_log.fileno()) as show:
         try:
@@ -383,6 +411,8 @@ def launch(todo: list[Job], args, argv: list[str]) -> int:
 def watch_grid(todo: list[Job], args, argv: list[str], show) -> int:
     """Submit the runs, show their progress, name each retry, stop them all on SIGINT/SIGTERM."""
     import ray
+
+    from td3_ant import hms
 
     task = ray.remote(num_cpus=1, max_retries=3, retry_exceptions=[RunDied])(run_task)
     stop_file = os.path.join(args.out, ".sweep-stop")  # on the shared --out: every node's tasks see it
@@ -414,7 +444,8 @@ def watch_grid(todo: list[Job], args, argv: list[str], show) -> int:
         if stop:
             stop_grid(pending, refs, stop_file, sweep_id)
             print(
-                f"stopped: every run checkpointed. Continue with: python sweep.py {' '.join(argv)}", file=show
+                f"stopped: every run checkpointed. Continue with: python tools/sweep.py {' '.join(argv)}",
+                file=show,
             )
             return 128 + stop[0]
         failed = []
@@ -501,7 +532,16 @@ class Retries:
         return any(len(read_attempts(job.out, self.sweep_id)) > self.told[job.name] for job in self.todo)
 
 
+def eta(remaining: float, rate: float | None) -> str:
+    """ "ETA h:mm:ss" for `remaining` steps at `rate` per second, "ETA ?" without a rate."""
+    from td3_ant import hms
+
+    return f"ETA {hms(remaining / rate)}" if rate else "ETA ?"
+
+
 def grid_eta(todo: list[Job], start: float, before: int) -> str:
+    from td3_ant import hms
+
     done = sum(min(job.steps_done(), job.target) for job in todo)
     total = sum(job.target for job in todo)
     elapsed = time.monotonic() - start
@@ -510,5 +550,4 @@ def grid_eta(todo: list[Job], start: float, before: int) -> str:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, HERE)
     sys.exit(main())

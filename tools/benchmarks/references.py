@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The georgesung/TD3 reference column of the suite's tables, recomputed from that repository's curves.
 
-    python benchmarks/references.py LEARNING_CURVES > results/references_georgesung.txt
+    python tools/benchmarks/references.py LEARNING_CURVES > results/measurements/references_georgesung.txt
 
 LEARNING_CURVES is its learning_curves/ folder (github.com/georgesung/TD3): TD3_<env>_<seed>.npy, seeds
 0-9. It prints, per env, the mean +- sample std over seeds of the final evaluation, of the mean of the last
@@ -13,6 +13,7 @@ import sys
 
 import numpy as np
 
+# tools/, for plot_results (and the records and sweep it imports)
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import plot_results  # noqa: E402
 

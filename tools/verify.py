@@ -1,14 +1,16 @@
 #!/usr/bin/env python3
-"""A recorded run made again here from scratch, and compared with what it logged, line by line.
+"""A recorded run made again here from scratch, or another run of it, compared with what it logged, line by line.
 
-    python verify.py results/runs/td3_seed0 --until 20000
-    python verify.py results/runs/td3_seed0 --until 5000 --emulate EPYC-Rome   # on qemu-user's CPU model
+    python tools/verify.py results/runs/td3_seed0 --until 20000
+    python tools/verify.py results/runs/td3_seed0 --until 5000 --emulate EPYC-Rome   # on qemu-user's CPU model
+    python tools/verify.py results/runs/td3_seed0 --against /elsewhere/td3_seed0 --until 500000
 
-It reruns td3_ant.py (beside this file) with the run record's config, numerics and --threads, in a temporary
-folder, to step N, and compares its episode and evaluation lines and its CSV rows with the run's. Exit 0:
+It reruns td3_ant.py (the repository's) with the run record's config, numerics and --threads, in a temporary
+folder, to step N, and compares its episode and evaluation lines and its CSV rows with the run's; --against
+compares a run made elsewhere instead, its log as far as both logs go. Exit 0:
 identical, 1: they differ (the first difference is printed), 3: the rerun failed, 128 + n: stopped by
 signal n (the rerun ends at once: emulated, its episode could take hours); bad input: one line on stderr,
-exit 2. --append_to results/verified.csv adds a row for the README's verified block. With --emulate MODEL
+exit 2. --append_to results/measurements/verified.csv adds a row for the README's verified block. With --emulate MODEL
 the rerun runs under `qemu-x86_64 -cpu MODEL` (Debian's qemu-user), its evaluations in its own process (a
 child process would leave the emulator).
 """
@@ -17,7 +19,9 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import datetime
+import hashlib
 import os
 import re
 import shutil
@@ -27,28 +31,25 @@ import sys
 import tempfile
 import time
 
-from plumbing import (
-    STOPS,
-    UsageError,
+from records import (
+    PORTABLE_V1_COMMIT,
     config_flags,
-    cpu_fields,
     cpu_label,
     killed_with_parent,
-    library_fields,
     library_label,
-    numerics_env,
-    numerics_of_config,
     outside_guarantee,
-    parse_number,
     read_csvs,
     read_record,
-    sha256_of,
     signal_name,
     usage_in_one_line,
 )
 
-SCRIPT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "td3_ant.py")
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCRIPT = os.path.join(ROOT, "td3_ant.py")
+sys.path.insert(0, ROOT)
+from td3_ant import Config, UsageError, machine_facts, numerics_env, parse_number  # noqa: E402
 
+STOPS = (signal.SIGINT, signal.SIGTERM)
 EPISODE_LINE = re.compile(r"Total Timesteps: (\d+) Episode Num: ")
 RERUN_SKIPS = (
     "out",
@@ -57,6 +58,11 @@ RERUN_SKIPS = (
     "tensorboard",
     "save_model",
 )  # where it goes, not what it computes
+
+
+def sha256_of(path: str) -> str:
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()[:12]
 
 
 def run_record(folder: str) -> tuple[str, dict]:
@@ -82,28 +88,48 @@ def run_record(folder: str) -> tuple[str, dict]:
     return prefix, record
 
 
+def made_again_here(record: dict, folder: str) -> None:
+    """A UsageError where this td3_ant.py cannot make the run again: numerics it no longer has."""
+    if record["config"]["numerics"] == "portable-v1":
+        raise UsageError(f"{folder} was made with --numerics portable-v1, which this td3_ant.py does not make; "
+                         f"the td3_ant.py of commit {PORTABLE_V1_COMMIT} does")  # fmt: skip
+
+
+def comparable_through(record: dict, until: int, what_run: str) -> None:
+    """A UsageError unless the run's CSVs go through step `until`."""
+    if record.get("status") == "finished":
+        limit, what = record["steps"], f"{what_run}'s {record['steps']} steps"
+    else:  # its log is complete up to its last evaluation
+        limit = (record.get("last_evaluation") or {}).get("timesteps", 0)
+        what = f"{what_run}'s last evaluation, step {limit} (unfinished)"
+    if not 0 < until <= limit:
+        raise UsageError(f"--until must be 1 to {what}, got {until}")
+
+
 def rerun_args(config: dict, out: str, until: int) -> list[str]:
     """td3_ant.py's flags for the run of `config` made again under `out`, to step `until`; with fewer random
     steps where `until` comes first (every step through it is the run's: learning would start after it, and
     the config stays valid). Runs before --numerics were native."""
     config = config | {"max_timesteps": until, "start_timesteps": min(until, config["start_timesteps"])}
-    kept = {k: v for k, v in config.items() if k not in (*RERUN_SKIPS, "numerics")}
-    return ["--out", out, "--no-save_model", "--numerics", numerics_of_config(config), *config_flags(kept)]
+    known = {f.name for f in dataclasses.fields(Config)} - set(RERUN_SKIPS)  # a record's others: runtime
+    return ["--out", out, "--no-save_model", *config_flags({k: v for k, v in config.items() if k in known})]
 
 
-def comparable_lines(prefix: str, until: int) -> list[tuple[int, str]]:
+def comparable_lines(prefix: str, until: int, log_until: int | None = None) -> list[tuple[int, str]]:
     """(step, text) of what a run made again must repeat through step `until`, in the log's order: its
-    episode and evaluation lines, then its CSV rows and train CSV rows without their times and speeds."""
+    episode and evaluation lines (through `log_until` if given), then its CSV rows and train CSV rows
+    without their times and speeds."""
+    log_until = until if log_until is None else log_until
     evaluations, train = read_csvs(prefix)
     evals, trains = ([r for r in rows if r["timesteps"] <= until] for rows in (evaluations, train))
     cell = lambda v: "" if v is None else repr(v)
     lines, averages = [], iter(evals)
     with open(prefix + ".log") as f:
         for text in f.read().splitlines():
-            if (episode := EPISODE_LINE.match(text)) and int(episode[1]) <= until:
+            if (episode := EPISODE_LINE.match(text)) and int(episode[1]) <= log_until:
                 lines.append((int(episode[1]), text))
             elif text.startswith("Average Reward") and (row := next(averages, None)):
-                lines.append((row["timesteps"], text))
+                _ = row["timesteps"] <= log_until and lines.append((row["timesteps"], text))
     lines += [(r["timesteps"], f"csv {r['timesteps']},{cell(r['avg_reward'])}") for r in evals]
     columns = ("timesteps", "critic_loss", "actor_loss", "q_mean")
     return lines + [(r["timesteps"], "train csv " + ",".join(cell(r[c]) for c in columns)) for r in trains]
@@ -129,11 +155,7 @@ def cpus_of(record: dict) -> str:
 def why_no_match(record: dict, here_cpu: dict, here_libraries: dict, here_label: str = "") -> str:
     """Why a rerun on `here_cpu` (fields; `here_label` if it is not this machine's) with `here_libraries`
     need not match the run ("" if it should)."""
-    numerics, made_on, here = (
-        numerics_of_config(record["config"]),
-        cpus_of(record),
-        here_label or cpu_label(here_cpu),
-    )
+    numerics, made_on, here = record["config"]["numerics"], cpus_of(record), here_label or cpu_label(here_cpu)
     if numerics == "native" and made_on != here:
         return f"it was made with native numerics on {made_on}, and this CPU is {here}"
     if (made_with := record.get("libraries", here_libraries)) != here_libraries:
@@ -170,19 +192,15 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "", emulat
     config, numerics and threads, to step `until`; its lines compared with the run's. 0: identical, 1: not,
     3: the rerun failed (nothing compared), 128 + n: stopped by signal n. Bad input: a UsageError."""
     prefix, record = run_record(folder)
-    if record.get("status") == "finished":
-        limit, what = record["steps"], f"the run's {record['steps']} steps"
-    else:  # its log is complete up to its last evaluation: later lines may wait behind a pending one
-        limit = (record.get("last_evaluation") or {}).get("timesteps", 0)
-        what = f"the unfinished run's last evaluation, step {limit}"
-    if not 0 < until <= limit:
-        raise UsageError(f"--until must be 1 to {what}, got {until}")
-    info, libraries, t0 = cpu_fields(), library_fields(), time.perf_counter()
+    comparable_through(record, until, "the run")
+    made_again_here(record, folder)
+    facts, t0 = machine_facts(), time.perf_counter()
+    info, libraries = facts["cpu"], facts["libraries"]
     here = cpu_label(info)
     if emulate:  # the rerun runs on the emulated CPU: its child processes would leave qemu, so it has none
         here, info = emulated_cpu(emulate)
     config, name = record["config"], os.path.basename(prefix)
-    numerics = numerics_of_config(config)
+    numerics = config["numerics"]
     print(
         f"verify: {name} of {folder}, made on {cpus_of(record)} ({numerics} numerics, --threads {config.get('threads', 1)})"
     )
@@ -192,8 +210,6 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "", emulat
     if (made_by := record.get("script_sha256")) and made_by != sha256_of(script):
         print(f"verify: the run was made by td3_ant.py sha256:{made_by}, this is {sha256_of(script)}")
     tmp = tempfile.mkdtemp(prefix="td3_ant-verify-")
-    if emulate:  # numerics_env sets the variables first, and the evaluations run in the rerun itself
-        config = config | {"async_eval": False}
     cmd = [sys.executable, script, *rerun_args(config, tmp, until)]
     cmd = ["qemu-x86_64", "-cpu", emulate, *cmd] if emulate else cmd
     stop, child = [], None
@@ -201,7 +217,7 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "", emulat
     def on_signal(number, _):
         stop.append(number)
         if child is not None:  # None: not started yet; kill() passes over one already reaped
-            child.kill()  # its run is thrown away: no episode to finish (its worker dies with it)
+            child.kill()  # its run is thrown away: nothing to finish
 
     previous = {sig: signal.signal(sig, on_signal) for sig in STOPS}
     try:
@@ -226,29 +242,69 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "", emulat
         if code != 0:
             print(f"verify: the rerun failed (exit {code}): {error}; nothing compared")
             return 3
-        made, again = (
-            comparable_lines(prefix, until),
-            comparable_lines(os.path.join(tmp, "results", name), until),
-        )
-        difference = first_difference(made, again)
-        result = f"identical through step {until} ({len(made)} lines)" if difference is None else "differs"
-        print(f"verify: {result}" if difference is None else f"verify: differs {difference}")
-        if difference is not None:
-            print(f"verify: the run was made on {cpus_of(record)}; this CPU is {here}")
-        if append_to:
-            append_verified(append_to, here, folder, until, result, time.perf_counter() - t0)
-        return 0 if difference is None else 1
+        other = os.path.join(tmp, "results", name)
+        said = (cpus_of(record), here, f"this CPU is {here}")
+        return compare(prefix, other, until, until, said, (folder, append_to, t0))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)  # before the handlers go: a Ctrl-C now still cleans up
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 
 
+def compare(prefix: str, other: str, until: int, log_until: int, cpus: tuple, row: tuple) -> int:
+    """The run's lines through `until` (its log's through `log_until`) against the other's: 0 identical, 1
+    not (the first difference, both values and both CPUs said). `cpus`: (the run's, the other's, how to say
+    the other's); `row`: (folder, --append_to, start time)."""
+    made, again = (comparable_lines(p, until, log_until) for p in (prefix, other))
+    difference = first_difference(made, again)
+    result = f"identical through step {until} ({len(made)} lines)" if difference is None else "differs"
+    if difference is None and log_until < until:
+        result = result[:-1] + f"; the logs through step {log_until}, where one ends)"
+    print(f"verify: {result}" if difference is None else f"verify: differs {difference}")
+    if difference is not None:
+        print(f"verify: the run was made on {cpus[0]}; {cpus[2]}")
+    folder, append_to, t0 = row
+    if append_to:
+        append_verified(append_to, cpus[1], folder, until, result, time.perf_counter() - t0)
+    return 0 if difference is None else 1
+
+
+def logged_to(prefix: str) -> int:
+    """The last step a run's log reaches (its last episode line)."""
+    with open(prefix + ".log") as f:
+        steps = [int(m[1]) for m in map(EPISODE_LINE.match, f.read().splitlines()) if m]
+    return max(steps, default=0)
+
+
+def verify_against(folder: str, other: str, until: int, append_to: str = "") -> int:
+    """The run under `folder` against another run of the same config under `other` (made elsewhere): the
+    same lines compared, the logs as far as both go. 0: identical, 1: not; bad input: a UsageError."""
+    t0 = time.perf_counter()
+    (prefix, record), (other_prefix, other_record) = run_record(folder), run_record(other)
+    for rec, what in ((record, "the run"), (other_record, "the other run")):
+        comparable_through(rec, until, what)
+    skip = lambda config: {
+        k: v for k, v in config.items() if k not in (*RERUN_SKIPS, "threads", "async_eval")
+    }
+    if (a := skip(record["config"])) != (b := skip(other_record["config"])):
+        differ = ", ".join(
+            f"{k} {a.get(k)!r} / {b.get(k)!r}" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)
+        )
+        raise UsageError(f"{other} is not a run of the same config: {differ}")
+    cpus = (cpus_of(record), cpus_of(other_record), f"the other run on {cpus_of(other_record)}")
+    print(
+        f"verify: {os.path.basename(prefix)} of {folder}, made on {cpus[0]} ({record['config']['numerics']} numerics)"
+    )
+    print(f"verify: against {other}, made on {cpus[1]}")
+    log_until = min(until, logged_to(prefix), logged_to(other_prefix))
+    return compare(prefix, other_prefix, until, log_until, cpus, (folder, append_to, t0))
+
+
 VERIFIED_COLUMNS = ("date", "cpu", "run", "until", "result", "seconds")
 
 
 def append_verified(path: str, cpu: str, run: str, until: int, result: str, seconds: float) -> None:
-    """A row of results/verified.csv: where verify.py ran, on what, and what it found."""
+    """A row of results/measurements/verified.csv: where verify.py ran, on what, and what it found."""
     new = not os.path.exists(path)
     with open(path, "a", newline="") as f:
         out = csv.writer(f)
@@ -270,7 +326,13 @@ def main(argv: list[str] | None = None) -> int:
         help="compare through this step",
     )
     parser.add_argument(
-        "--append_to", default="", metavar="CSV", help="add a row to this (results/verified.csv)"
+        "--append_to", default="", metavar="CSV", help="add a row to this (results/measurements/verified.csv)"
+    )
+    parser.add_argument(
+        "--against",
+        default="",
+        metavar="DIR",
+        help="compare with this run of the same config, made elsewhere",
     )
     parser.add_argument(
         "--emulate",
@@ -280,6 +342,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     try:
+        if args.against and args.emulate:
+            raise UsageError("--against compares two runs already made: it takes no --emulate")
+        if args.against:
+            return verify_against(args.run, args.against, args.until, args.append_to)
         return verify_run(args.run, args.until, SCRIPT, args.append_to, args.emulate)
     except UsageError as e:
         sys.stderr.write(f"verify.py: error: {e}\n")

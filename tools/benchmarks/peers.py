@@ -1,20 +1,23 @@
 #!/usr/bin/env python3
 """The learning phase of td3_ant.py beside stable-baselines3's TD3 and a plain TD3, timed in one process tree.
 
-    pip install -r requirements.txt -r benchmarks/requirements.txt
-    python benchmarks/peers.py                 # 3 interleaved reps of 3000 learning steps each
-    python benchmarks/peers.py --steps 2000 --reps 3
-    python benchmarks/peers.py --only 1 3 --reps 5   # portable (v2) against portable-v1 only
+    pip install -r requirements.txt -r tools/benchmarks/requirements.txt
+    python tools/benchmarks/peers.py                 # 3 interleaved reps of 3000 learning steps each
+    python tools/benchmarks/peers.py --steps 2000 --reps 3
+    python tools/benchmarks/peers.py --only 1 --old OLD/td3_ant.py   # this td3_ant.py against an older one
 
 Each contender runs in a process of its own, one after another, rep after rep: td3_ant.py (--numerics portable,
-its default, native and portable-v1), benchmarks/plain_td3.py's TD3 in a loop of the reference's shape, and
-stable-baselines3's TD3, installed and driven, not copied. All on AntBulletEnv-v0 with Table 1's settings:
-400-300 ReLU networks, batch 100, Adam 1e-3, one update per environment step, policy delay 2, target noise 0.2
-clipped at 0.5, exploration noise 0.1, a 1e6 buffer, one torch thread. Each takes --steps random steps, then is
-timed over the next --steps steps, which begin with one deterministic evaluation episode (td3_ant.py evaluates
-there as its log does; the others are given the same episode). Prints each one's median steps/s over the reps
-and td3_ant.py's ratio to each: per rep (the contenders of one rep ran minutes apart, under the same load) and
-the median of those per-rep ratios, the figure to quote.
+its default, and native), tools/benchmarks/plain_td3.py's TD3 in a loop of the reference's shape, and
+stable-baselines3's TD3, installed and driven, not copied; with --old, an older td3_ant.py too, under
+--old_numerics (portable-v1, gone from this td3_ant.py, runs on a copy of commit 07428e7, the last that has
+it: records.PORTABLE_V1_COMMIT); one that still has --async_eval gets --no-async_eval, so that it evaluates in
+its training process as this one does. All on AntBulletEnv-v0 with Table 1's settings: 400-300 ReLU networks,
+batch 100, Adam 1e-3, one update per environment step, policy delay 2, target noise 0.2 clipped at 0.5,
+exploration noise 0.1, a 1e6 buffer, one torch thread. Each takes --steps random steps, then is timed over the
+next --steps steps, which begin with one deterministic evaluation episode (td3_ant.py evaluates there as its
+log does; the others are given the same episode). Prints each one's median steps/s over the reps and
+td3_ant.py's ratio to each: per rep (the contenders of one rep ran minutes apart, under the same load) and the
+median of those per-rep ratios, the figure to quote.
 """
 
 import argparse
@@ -28,30 +31,39 @@ import time
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(HERE)
-sys.path.insert(0, ROOT)
-sys.path.insert(0, HERE)
-import plumbing  # noqa: E402
+TOOLS = os.path.dirname(HERE)
+ROOT = os.path.dirname(TOOLS)
+sys.path[:0] = [ROOT, TOOLS, HERE]  # td3_ant.py at the root, records, plain_td3
+import td3_ant  # noqa: E402  (its import registers AntBulletEnv-v0, pybullet's banner silenced)
+from records import cpu_label, usage_in_one_line  # noqa: E402
 
-ENV, NAME = "AntBulletEnv-v0", "TD3_AntBulletEnv-v0_0"
-CONTENDERS = {  # name -> how it is started: td3_ant.py's flags, or this file's --one
-    "td3_ant.py": ["--numerics", "portable"],
-    "td3_ant.py --numerics native": ["--numerics", "native"],
-    "td3_ant.py --numerics portable-v1": ["--numerics", "portable-v1"],
-    "plain TD3 (benchmarks/plain_td3.py)": "plain",
+ENV, NAME, SCRIPT = "AntBulletEnv-v0", "TD3_AntBulletEnv-v0_0", os.path.join(ROOT, "td3_ant.py")
+CONTENDERS = {  # name -> how it is started: a td3_ant.py and its flags, or this file's --one
+    "td3_ant.py": [SCRIPT, "--numerics", "portable"],
+    "td3_ant.py --numerics native": [SCRIPT, "--numerics", "native"],
+    "plain TD3 (tools/benchmarks/plain_td3.py)": "plain",
     "stable-baselines3 TD3": "sb3",
 }
 
 
-def td3_ant_steps_per_s(flags: list[str], steps: int) -> float:
-    """td3_ant.py's own speed column: its train CSV's steps/s over the interval after learning starts."""
+def old_contender(script: str, numerics: str) -> tuple[str, list[str]]:
+    """--old: an older td3_ant.py, started as this one is. One that still has --async_eval (its default there)
+    evaluates in the training process too, so that both time the same work."""
+    with open(script) as f:
+        in_process = ["--no-async_eval"] if "async_eval" in f.read() else []
+    name = f"old td3_ant.py ({script})" + ("" if numerics == "portable" else f" --numerics {numerics}")
+    return name, [script, "--numerics", numerics, *in_process]
+
+
+def td3_ant_steps_per_s(command: list[str], steps: int) -> float:
+    """A td3_ant.py's own speed column: its train CSV's steps/s over the interval after learning starts."""
+    script, *flags = command
     with tempfile.TemporaryDirectory(prefix="td3_peers_") as out:
         argv = ["--max_timesteps", 2 * steps, "--start_timesteps", steps, "--eval_freq", steps, "--eval_episodes",
-                1, "--no-async_eval", "--no-save_model", "--threads", 1, "--out", out, *flags]  # fmt: skip
-        done = subprocess.run([sys.executable, os.path.join(ROOT, "td3_ant.py"), *map(str, argv)],
-                              capture_output=True, text=True)  # fmt: skip
+                1, "--no-save_model", "--threads", 1, "--out", out, *flags]  # fmt: skip
+        done = subprocess.run([sys.executable, script, *map(str, argv)], capture_output=True, text=True)
         if done.returncode != 0:
-            raise RuntimeError(f"td3_ant.py {' '.join(flags)} exited {done.returncode}: {last(done.stderr)}")
+            raise RuntimeError(f"{script} {' '.join(flags)} exited {done.returncode}: {last(done.stderr)}")
         with open(os.path.join(out, "results", NAME + "_train.csv")) as f:
             return float(list(csv.DictReader(f))[-1]["steps_per_s"])
 
@@ -134,48 +146,58 @@ def one(kind: str, steps: int) -> None:
     """This process times one contender (the child's side of --one) and prints its steps/s."""
     import torch
 
-    torch.set_num_threads(1)
-    with plumbing.c_output_silenced(2):
-        import pybullet_envs_gymnasium  # noqa: F401  registers AntBulletEnv-v0
+    torch.set_num_threads(1)  # AntBulletEnv-v0 is registered already: td3_ant's import registers it
     print({"plain": plain_steps_per_s, "sb3": sb3_steps_per_s}[kind](steps))
 
 
-def timed(flags, steps: int) -> float:
-    if isinstance(flags, list):
-        return td3_ant_steps_per_s(flags, steps)
-    done = subprocess.run([sys.executable, __file__, "--one", flags, "--steps", str(steps)],
+def timed(how, steps: int) -> float:
+    """One contender's steps/s: a td3_ant.py command (script and flags), or this file's --one `how`."""
+    if isinstance(how, list):
+        return td3_ant_steps_per_s(how, steps)
+    done = subprocess.run([sys.executable, __file__, "--one", how, "--steps", str(steps)],
                           capture_output=True, text=True)  # fmt: skip
     if done.returncode != 0:
-        raise RuntimeError(f"the {flags} contender exited {done.returncode}: {last(done.stderr)}")
+        raise RuntimeError(f"the {how} contender exited {done.returncode}: {last(done.stderr)}")
     return float(last(done.stdout))
 
 
 def main() -> int:
-    parser = plumbing.usage_in_one_line(
-        argparse.ArgumentParser(description=__doc__.split("\n\n")[0]), "peers.py"
-    )
-    parser.add_argument("--steps", type=lambda t: plumbing.parse_number(t, True), default=3000,
+    parser = usage_in_one_line(argparse.ArgumentParser(description=__doc__.split("\n\n")[0]), "peers.py")
+    whole = lambda t: td3_ant.parse_number(t, True)
+    parser.add_argument("--steps", type=whole, default=3000,
                         help="random steps, then as many timed learning steps (default: 3000)")  # fmt: skip
-    parser.add_argument(
-        "--reps", type=lambda t: plumbing.parse_number(t, True), default=3, help="interleaved reps"
-    )
+    parser.add_argument("--reps", type=whole, default=3, help="interleaved reps")
     parser.add_argument("--only", nargs="+", choices=range(1, len(CONTENDERS) + 1), type=int, metavar="K",
                         help="time only these contenders, by number: " + ", ".join(
                             f"{k} {name}" for k, name in enumerate(CONTENDERS, 1)) + " (1 is always timed)")  # fmt: skip
+    parser.add_argument(
+        "--old",
+        metavar="SCRIPT",
+        help="also time this td3_ant.py, an older copy, in every rep (whatever --only says)",
+    )
+    parser.add_argument(
+        "--old_numerics",
+        default="portable",
+        choices=["portable", "portable-v1", "native"],
+        help="--old's --numerics (default: portable; portable-v1 where that script has it)",
+    )
     parser.add_argument("--one", choices=["plain", "sb3"], help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
         return one(args.one, args.steps)
+    if args.old and not os.path.isfile(args.old):
+        parser.error(f"--old {args.old}: no such file")
     chosen = {1, *(args.only or range(1, len(CONTENDERS) + 1))}
-    contenders = {name: flags for k, (name, flags) in enumerate(CONTENDERS.items(), 1) if k in chosen}
-    print(
-        f"{plumbing.cpu_label(plumbing.cpu_fields())}; {args.reps} reps of {args.steps} learning steps, one thread"
-    )
+    contenders = {name: how for k, (name, how) in enumerate(CONTENDERS.items(), 1) if k in chosen}
+    if args.old:
+        contenders.update([old_contender(args.old, args.old_numerics)])
+    cpu = cpu_label(td3_ant.machine_facts()["cpu"])
+    print(f"{cpu}; {args.reps} reps of {args.steps} learning steps, one thread")
     rates = {name: [] for name in contenders}
     try:
         for rep in range(args.reps):
-            for name, flags in contenders.items():
-                rates[name].append(timed(flags, args.steps))
+            for name, how in contenders.items():
+                rates[name].append(timed(how, args.steps))
                 print(f"rep {rep + 1}: {name} {rates[name][-1]:.1f} steps/s", flush=True)
     except RuntimeError as e:
         sys.stderr.write(f"peers.py: error: {e}\n")

@@ -2,8 +2,9 @@
 critic modules, torch.optim.Adam with its defaults, a Python loop per parameter for the Polyak update,
 and a batch sampled with numpy and turned into tensors at every update.
 
-It is the baseline of benchmarks/bench.py and the reference of tests/test_faithful.py; td3_ant.py does
-not use it.
+It is the baseline of tools/benchmarks/bench.py and peers.py and the reference of tests/test_faithful.py;
+td3_ant.py does not use it; it imports td3_ant's Batch, so its importer puts the repository's root on
+sys.path.
 """
 
 import copy

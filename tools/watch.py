@@ -1,27 +1,29 @@
 #!/usr/bin/env python3
 """Watch a trained actor: its average return over evaluation episodes, or one episode rendered to a GIF.
 
-    python watch.py --out results/runs/td3_seed0                               # 10 evaluation episodes
-    python watch.py --out results/runs/td3_seed0 --video results/ant_td3.gif   # one episode, rendered
+    python tools/watch.py --out results/runs/td3_seed0                               # 10 evaluation episodes
+    python tools/watch.py --out results/runs/td3_seed0 --video results/ant_td3.gif   # one episode, rendered
 
 It reads `<out>/models/<policy>_<env>_<seed>_actor.pth` (or --load_model's file) and evaluates it exactly
 as td3_ant.py's evaluations do (td3_ant.evaluate: deterministic actor, a fresh env seeded seed + 100), so
-with the run's numerics (its record's: portable-v2 runs on Intel and AMD CPUs with AVX2 and FMA, portable-v1
-ones on AMD CPUs, native ones on the run's CPU model) the average equals the run's evaluation of those weights. Bad input: one line on stderr,
-exit 2.
+with the run's numerics and threads (its record's: portable-v2 runs on Intel and AMD CPUs with AVX2 and FMA,
+native ones on the run's CPU model) the average equals the run's evaluation of those weights. A portable-v1
+run is refused (the td3_ant.py of commit records.PORTABLE_V1_COMMIT runs those numerics). Bad input: one
+line on stderr, exit 2.
 """
 
 import argparse
 import os
 import sys
 
-import plumbing
+from records import PORTABLE_V1_COMMIT, read_record
 
-LOADED = plumbing.numerics_of(os.environ)  # before numpy and torch load: main starts again if not the run's
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
 import torch  # noqa: E402
 
 import td3_ant  # noqa: E402
-from plumbing import UsageError, config_parser, error_line, read_record  # noqa: E402
+from td3_ant import UsageError, config_parser, error_line  # noqa: E402
 
 WATCHED = {  # td3_ant.Config's flags that watch.py takes, with their help here (None: Config's own)
     "out": "the run's folder (its models/ are read; default: .)",
@@ -36,7 +38,7 @@ WATCHED = {  # td3_ant.Config's flags that watch.py takes, with their help here 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = config_parser(td3_ant.Config, __doc__.split("\n\n")[0], "watch.py", WATCHED)
+    parser = config_parser(__doc__.split("\n\n")[0], "watch.py", WATCHED)
     parser.add_argument("--video", default="", help="render one episode to this .gif instead")
     parser.add_argument("--video_steps", type=int, default=1000, help="with --video: at most this many steps")
     parser.add_argument(
@@ -61,6 +63,18 @@ def run_config(actor: str) -> dict:
 def run_precision(actor: str) -> str:
     """The --precision the actor's run trained with; fp32 without a record."""
     return run_config(actor).get("precision", "fp32")
+
+
+def run_numerics(config: dict) -> str:
+    """The --numerics of the run of `config` (`run_config`), as its record names it; native (each library's
+    own kernels: no claim) without one, as in the records derived from runs made before numerics were."""
+    numerics = config.get("numerics", "native")
+    if numerics == "portable-v1":
+        raise UsageError(
+            "the run has --numerics portable-v1, which this td3_ant.py does not run; "
+            f"the td3_ant.py of commit {PORTABLE_V1_COMMIT} does"
+        )
+    return numerics
 
 
 def load_actor(path: str, obs_dim: int, act_dim: int) -> tuple[torch.Tensor, dict]:
@@ -105,14 +119,13 @@ def main(argv: list[str] | None = None) -> int:
         obs_dim, act_dim, _, _ = td3_ant.env_dims(cfg.env)
         actor = (cfg.load_model.removesuffix("_actor.pth") or paths.model_prefix) + "_actor.pth"
         flat, shapes = load_actor(actor, obs_dim, act_dim)
-        numerics = given.get("numerics") or plumbing.numerics_of_config(run_config(actor))
-        plumbing.restart_with_numerics(
-            LOADED, numerics, command_line=argv is None
-        )  # may start this process again
+        config = run_config(actor)  # {} without a record
+        numerics = cfg.numerics if "numerics" in given else run_numerics(config)  # cfg's: "portable" as v2
+        td3_ant.restart_with_numerics(numerics, command_line=argv is None)  # may start this process again
     except UsageError as e:
         sys.stderr.write(f"watch.py: error: {e}\n")
         return 2
-    td3_ant.configure_torch(1)  # as the run's evaluation worker computes
+    td3_ant.configure_torch(config.get("threads", 1))  # the run evaluates in its process, at its threads
     precision = given.get("precision") or run_precision(actor)
     if not args.video:
         avg = td3_ant.evaluate(flat, shapes, cfg.env, cfg.seed, cfg.eval_episodes, precision)

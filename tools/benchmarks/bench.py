@@ -1,14 +1,15 @@
 #!/usr/bin/env python3
 """How fast td3_ant.py is, as ratios against a plain TD3 timed in the same process.
 
-    python benchmarks/bench.py                  # 1 and 2 threads; about 5 minutes
-    python benchmarks/bench.py --threads 1 --updates 200
-    python benchmarks/bench.py --checkpoint results/runs/td3_seed0/checkpoints/TD3_AntBulletEnv-v0_0/state.pt
+    python tools/benchmarks/bench.py                  # 1 and 2 threads; about 5 minutes
+    python tools/benchmarks/bench.py --threads 1 --updates 200
+    python tools/benchmarks/bench.py --checkpoint results/runs/td3_seed0/checkpoints/TD3_AntBulletEnv-v0_0/state.pt
 
-Prints, per thread count: ms per update of (a) the plain TD3 of benchmarks/plain_td3.py (nn.Module critics,
-default Adam, Python Polyak loop, numpy batch converted every update) and (b) td3_ant.py's update, timed
-alternately, and their ratio; the time of the matrix products inside one td3_ant update (the floor);
-env-only steps/s of the environment; and end-to-end learning-phase steps/s of td3_ant.py itself.
+Prints, per thread count: ms per update of (a) the plain TD3 of tools/benchmarks/plain_td3.py (nn.Module
+critics, default Adam, Python Polyak loop, numpy batch converted every update) and (b) td3_ant.py's update,
+timed alternately, and their ratio; the time of the matrix products inside one td3_ant update (the floor);
+env-only steps/s of the environment; and end-to-end learning-phase steps/s of td3_ant.py itself, its
+evaluations in the training process. An older td3_ant.py is timed beside this one by peers.py --old.
 """
 
 import argparse
@@ -19,19 +20,25 @@ import tempfile
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
-sys.path.insert(0, HERE)
-import plumbing  # noqa: E402
-
-LOADED = plumbing.numerics_of(os.environ)  # before numpy and torch load: main starts again if not as asked
+TOOLS = os.path.dirname(HERE)
+sys.path[:0] = [os.path.dirname(TOOLS), TOOLS, HERE]  # td3_ant.py at the root, records, plain_td3
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-import td3_ant  # noqa: E402
+import td3_ant  # noqa: E402  (NUMERICS_LOADED: what numpy and torch loaded; main starts again if not asked)
 from plain_td3 import NumpyBuffer, PlainTD3  # noqa: E402
-from plumbing import cpu_fields, cpu_line  # noqa: E402
+from records import cpu_label  # noqa: E402
 
 OBS, ACT, BATCH, FILLED = 28, 8, 100, 100_000  # AntBulletEnv-v0's sizes, Table 1's batch
+BF16_FLAGS = ("avx512_bf16", "amx_bf16")  # a CPU with either runs bfloat16 products natively
+
+
+def cpu_line(cpu: dict) -> str:
+    """The CPU as a run's log names it, torch's CPU capability, and whether bfloat16 products are native:
+    bench outputs say what they were measured on."""
+    native = sorted(set(BF16_FLAGS) & set(cpu["flags"]))
+    bf16 = f"bf16 native ({', '.join(native)})" if native else "bf16 emulated (--precision bf16 is slower)"
+    return f"{cpu_label(cpu)}; torch CPU capability {cpu['torch_capability']}; {bf16}"
 
 
 def project_update(precision="fp32"):
@@ -98,10 +105,10 @@ def env_steps_per_s(n=3000):
     return rate
 
 
-def end_to_end_steps_per_s(async_eval: bool, start=4000, eval_freq=5000, precision="fp32", episodes=10):
+def end_to_end_steps_per_s(start=4000, eval_freq=5000, precision="fp32", episodes=10):
     """td3_ant.py's own loop with the paper's evaluations (10 episodes every 5000 steps), learning phase only:
     steps/s between the evaluations at eval_freq and 2 * eval_freq, the evaluation at eval_freq included
-    (in the worker process beside training, or in-process). A run that ends otherwise is a RuntimeError."""
+    (in the training process, as td3_ant.py evaluates). A run that ends otherwise is a RuntimeError."""
     out = tempfile.mkdtemp(prefix="td3_bench_")
     try:
         cfg = td3_ant.Config(
@@ -110,11 +117,10 @@ def end_to_end_steps_per_s(async_eval: bool, start=4000, eval_freq=5000, precisi
             eval_freq=eval_freq,
             save_model=False,
             out=out,
-            async_eval=async_eval,
             threads=torch.get_num_threads(),
             precision=precision,
             eval_episodes=episodes,
-            numerics=LOADED,
+            numerics=td3_ant.NUMERICS_LOADED,
         )
         run = td3_ant.Run(cfg, torch.device("cpu"))
         with open(os.devnull, "w") as quiet:
@@ -127,9 +133,7 @@ def end_to_end_steps_per_s(async_eval: bool, start=4000, eval_freq=5000, precisi
                 sys.stdout = stdout
         walls = {s: w for s, _, w in run.history}
         if code != 0 or 2 * eval_freq not in walls:
-            raise RuntimeError(
-                f"the {precision} end-to-end run (async_eval={async_eval}) ended with exit {code}"
-            )
+            raise RuntimeError(f"the {precision} end-to-end run ended with exit {code}")
         return eval_freq / (walls[2 * eval_freq] - walls[eval_freq])
     finally:
         shutil.rmtree(out, ignore_errors=True)
@@ -137,7 +141,10 @@ def end_to_end_steps_per_s(async_eval: bool, start=4000, eval_freq=5000, precisi
 
 def trained_update_ms(checkpoint, n=300):
     """td3_ant's update on a trained run's weights, Adam state and buffer, with denormals flushed and not."""
-    st = td3_ant.read_checkpoint(checkpoint)
+    try:  # a checkpoint of another format (an older td3_ant.py's run) or damaged: said as for --resume
+        st = td3_ant.read_checkpoint(checkpoint)
+    except td3_ant.UsageError as e:
+        raise td3_ant.UsageError(f"--checkpoint: {str(e).removeprefix('--resume: ')}") from None
     run_folder = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(checkpoint))))
     cfg = td3_ant.Config(**dict(st["config"], hidden=tuple(st["config"]["hidden"]), out=run_folder))
     with open(os.devnull, "w") as quiet:
@@ -159,14 +166,14 @@ def trained_update_ms(checkpoint, n=300):
 
 def precision_line(updates: int, rounds: int, emulated_too: bool = False) -> str:
     """--precision fp32 against bf16 on one thread: the update, its products, and the learning phase end to
-    end without evaluations (one 1-episode evaluation in the timed interval, in the worker). Skipped, with
-    why, where bf16 would not run on this CPU's own bfloat16 instructions (unless emulated_too)."""
-    if "bf16 emulated" in cpu_line(cpu_fields()) and not emulated_too:
+    end without evaluations (one 1-episode evaluation in the timed interval). Skipped, with why, where bf16
+    would not run on this CPU's own bfloat16 instructions (unless emulated_too)."""
+    if not set(BF16_FLAGS) & set(td3_ant.machine_facts()["cpu"]["flags"]) and not emulated_too:
         return (
             "1 thread: fp32 against bf16 skipped: this CPU emulates bfloat16 (bf16 runs are several times "
             "slower; --emulated_bf16 times it anyway)"
         )
-    if LOADED != "native":
+    if td3_ant.NUMERICS_LOADED != "native":
         return "1 thread: fp32 against bf16 skipped under --numerics portable (bf16 runs native): add --numerics native"
     fp32, bf16 = project_update("fp32"), project_update("bf16")
     ms_per_call(fp32, 30), ms_per_call(bf16, 30)
@@ -176,7 +183,7 @@ def precision_line(updates: int, rounds: int, emulated_too: bool = False) -> str
         t16.append(ms_per_call(bf16, updates))
     a, b = np.median(t32), np.median(t16)
     (mm32, _), (mm16, _) = matmul_ms(fp32), matmul_ms(bf16)
-    e32, e16 = (end_to_end_steps_per_s(True, precision=p, episodes=1) for p in ("fp32", "bf16"))
+    e32, e16 = (end_to_end_steps_per_s(precision=p, episodes=1) for p in ("fp32", "bf16"))
     return (
         f"1 thread: update fp32 {a:.2f} ms, bf16 {b:.2f} ms ({a / b:.2f}x; products "
         f"{mm32:.2f} -> {mm16:.2f} ms) | learning phase end to end: fp32 {e32:.0f} steps/s, bf16 {e16:.0f} "
@@ -188,7 +195,7 @@ def profile_updates(n=100):
     """Where one update's time goes, fp32 and bf16, 1 thread: the torch profiler's top operators."""
     from torch.profiler import profile
 
-    print(cpu_line(cpu_fields()))
+    print(cpu_line(td3_ant.machine_facts()["cpu"]))
     for precision in ("fp32", "bf16"):
         fn = project_update(precision)
         ms_per_call(fn, 30)
@@ -205,6 +212,9 @@ def main():
     except RuntimeError as e:  # a run that ended early: one line that names it
         sys.stderr.write(f"bench.py: error: {e}\n")
         return 1
+    except td3_ant.UsageError as e:  # bad input: a --checkpoint this td3_ant.py cannot read
+        sys.stderr.write(f"bench.py: error: {e}\n")
+        return 2
 
 
 def bench():
@@ -227,17 +237,21 @@ def bench():
         help="time fp32 against bf16 also on a CPU that emulates bfloat16 (minutes)",
     )
     parser.add_argument(
-        "--numerics", default="portable", choices=td3_ant.NUMERICS, help="as td3_ant.py's (default: portable)"
+        "--numerics",
+        default="portable",
+        choices=("portable", *td3_ant.NUMERICS_SETS),
+        help="as td3_ant.py's (default: portable)",
     )
     args = parser.parse_args()
-    plumbing.restart_with_numerics(
-        LOADED, args.numerics, command_line=True
-    )  # this process, started again if need be
+    # this process, started again if need be; named as td3_ant.NUMERICS_LOADED names it (portable-v2)
+    td3_ant.restart_with_numerics(td3_ant.numerics_named(args.numerics), command_line=True)
     if args.profile:
         td3_ant.configure_torch(1)
         return profile_updates()
+    cpu = cpu_line(td3_ant.machine_facts()["cpu"])
     print(
-        f"{cpu_line(cpu_fields())}; {LOADED} numerics; torch {torch.__version__}, {os.cpu_count()} CPUs; batch {BATCH}, 400-300, Ant sizes"
+        f"{cpu}; {td3_ant.NUMERICS_LOADED} numerics; torch {torch.__version__}, {os.cpu_count()} CPUs; "
+        f"batch {BATCH}, 400-300, Ant sizes"
     )
     print(f"env only: AntBulletEnv-v0 {env_steps_per_s():.0f} steps/s (random actions)")
     for threads in map(int, args.threads.split(",")):
@@ -252,15 +266,13 @@ def bench():
         a, b = np.median(t_plain), np.median(t_fast)
         mm, mflop = matmul_ms(fast)
         peak = gemm_gflops()
-        e2e = end_to_end_steps_per_s(async_eval=True)
-        e2e_inline = end_to_end_steps_per_s(async_eval=False)
+        e2e = end_to_end_steps_per_s()
         print(
             f"threads {threads}: speed-up (a)/(b) {a / b:.2f}x | (a) plain TD3 update {a:.2f} ms | "
             f"(b) td3_ant update {b:.2f} ms | matrix products inside (b) {mm:.2f} ms (the floor, "
             f"{100 * mm / b:.0f}% of it: {mflop:.0f} MFLOP at {mflop / mm:.0f} GFLOP/s; a 2048^3 product runs at "
             f"{peak:.0f} GFLOP/s, so {mflop / peak:.2f} ms at best) | td3_ant.py learning phase end to end, "
-            f"paper's evaluations included: {e2e:.0f} steps/s with the evaluation worker, {e2e_inline:.0f} with "
-            "--no-async_eval"
+            f"paper's evaluations included: {e2e:.0f} steps/s"
         )
     td3_ant.configure_torch(1)
     print(precision_line(args.updates, args.rounds, args.emulated_bf16))

@@ -1,13 +1,13 @@
 #!/usr/bin/env python3
 """Tables and figures of the committed runs, from their run records and CSVs alone, the same bytes each time.
 
-    python plot_results.py --run DIR       # one run's evaluations, critic loss and Q: DIR/results/<run>.png
-    python plot_results.py                 # reads results/runs/*, writes results/summary.md and the PNGs
-    python plot_results.py --readme docs/results.md --readme_main README.md   # and fills their tables
+    python tools/plot_results.py --run DIR   # one run's evaluations, critic loss and Q: DIR/results/<run>.png
+    python tools/plot_results.py             # reads results/runs/*, writes results/summary.md and the PNGs
+    python tools/plot_results.py --readme docs/results.md --readme_main README.md   # and fills their tables
 
 A folder <group>_seed<k> is a run of the Ant experiment (group td3: the paper's; the others: ablations), a
-folder <env>_<variant>_seed<k> one of the Bullet suite (`sweep.py --envs`). docs/results.md says what each
-table means.
+folder <env>_<variant>_seed<k> one of the Bullet suite (`tools/sweep.py --envs`). docs/results.md says what
+each table means.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import sys
 
 import numpy as np
 
-from plumbing import cpu_label, hms, machine_of_prose, read_csvs, read_record
+from records import cpu_label, read_csvs, read_record
 from sweep import VARIANTS
 
 PAPER = {"max": 2364.48, "max_step": 450323, "final": 2271.71, "after_random": 139.58}
@@ -37,7 +37,8 @@ BUDGETS = {500_000: "5e5", 1_000_000: "1e6"}  # the suite's tables at each: the 
 QUARTER = 250_000  # the quarter tables' width: the evaluations at steps in (k * QUARTER, (k + 1) * QUARTER]
 # The TD3 author's code (sfujim/TD3) with its defaults, run on pybullet by the fork github.com/georgesung/TD3
 # (learning_curves/*.npy, 10 seeds): mean +- sample std of the final evaluation (fujimoto) and of the last 10
-# (fujimoto_last10), at 5e5 and 1e6 steps (benchmarks/references.py); other published results: docs/results.md.
+# (fujimoto_last10), at 5e5 and 1e6 steps (tools/benchmarks/references.py); other published results:
+# docs/results.md.
 REFERENCES = {
     "AntBulletEnv-v0": {"fujimoto": {500_000: (1975, 597), 1_000_000: (2712, 222)}, "fujimoto_last10": {500_000: (1838, 640), 1_000_000: (2704, 237)}},
     "HalfCheetahBulletEnv-v0": {"fujimoto": {500_000: (1755, 592), 1_000_000: (2165, 528)}, "fujimoto_last10": {500_000: (1733, 581), 1_000_000: (2143, 543)}},
@@ -46,9 +47,14 @@ REFERENCES = {
 }  # fmt: skip
 REFERENCE_SEEDS = 10  # georgesung/TD3's seeds, of which REFERENCES' fujimoto entries are mean and std
 FUJIMOTO = "TD3 author's code on pybullet (georgesung/TD3, 10 seeds)"
+VERIFIED = os.path.join("measurements", "verified.csv")  # verify.py --append_to's rows, beside --runs
+# verified.csv names each CPU as verify.py printed it, records.cpu_label's long form (an emulated CPU: qemu's
+# name, no ids): the model name, then its vendor and ids, or "model unknown"
+IDS = r"family (?P<family>\d+) model (?P<model>\d+) stepping \d+"
+CPU_SAID = re.compile(rf"(?P<model_name>.+) \((?:\S+ (?:{IDS}|model unknown), [^()]*|model unknown)\)")
 SUMMARY_HEAD = (
-    "# Results\n\nMade by `python plot_results.py` from the CSVs under `results/runs/`; what the tables mean:"
-    " [../docs/results.md](../docs/results.md#the-generated-tables).\n\n"
+    "# Results\n\nMade by `python tools/plot_results.py` from the CSVs under `results/runs/`; what the tables"
+    " mean: [../docs/results.md](../docs/results.md#the-generated-tables).\n\n"
 )
 
 
@@ -124,6 +130,13 @@ def mean_std(values, more: str = "") -> str:
 
 def fmt_ref(ref: tuple | None) -> str:
     return "-" if ref is None else f"{ref[0]} +- {ref[1]}"
+
+
+def hms(seconds: float) -> str:
+    """h:mm:ss, hours past 24 too, rounded to the second: the wall time column (here, not td3_ant.py's:
+    the tables load no torch)."""
+    s = int(round(seconds))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
 
 
 def n_seeds(n: int) -> str:
@@ -230,18 +243,27 @@ def ant_readme_markdown(groups: dict[str, list[dict]]) -> str:
 
 
 def verified_markdown(path: str) -> str:
-    """README.md's line on where `verify.py` found committed runs identical: results/verified.csv's rows, per
-    CPU model (its family and model number), each run with the step it was checked through."""
+    """README.md's line on where `verify.py` found committed runs identical: the rows of
+    results/measurements/verified.csv, per CPU model (its family and model number), each run with the step it
+    was checked through."""
     found: dict[tuple[bool, str], list[str]] = {}
     for r in csv.DictReader(open(path)):
         held = r["result"].startswith("identical")
         where = r["run"].rstrip("/").removeprefix("results/").removeprefix("runs/")  # runs_portable_v1/...
-        cpu = machine_of_prose({"cpu": r["cpu"]})["cpu"]  # verified.csv names the CPU as verify.py said it
-        runs = found.setdefault((held, cpu_label(cpu, short=True)), [])
+        runs = found.setdefault((held, verified_cpu(r["cpu"])), [])
         runs.append(where + (f" to step {int(r['until']):,}" if held else ""))
     said = lambda held: "; ".join(f"{cpu}: {', '.join(runs)}" for (h, cpu), runs in found.items() if h == held)  # fmt: skip
     text = f"`verify.py` found runs identical on {said(True) or 'no CPU yet'}"
     return text + (f"; and a difference on {said(False)}" if said(False) else "") + ".\n"
+
+
+def verified_cpu(said: str) -> str:
+    """A verified.csv CPU as the tables name it (cpu_label's short form): "AMD EPYC family 26 model 2"; an
+    emulated one as verify.py said it."""
+    if not (m := CPU_SAID.fullmatch(said)):
+        return said
+    ids = {k: int(v) if v else None for k, v in m.groupdict().items() if k != "model_name"}
+    return cpu_label({"model_name": m["model_name"], **ids}, short=True)
 
 
 # ---------------------------------------------------------------------------- the Bullet suite
@@ -564,7 +586,7 @@ def main(argv=None) -> int:
             "summary": (args.readme, text),
             "ant-readme": (args.readme_main, ant_readme_markdown(groups)),
         }
-        verified = os.path.join(os.path.dirname(os.path.abspath(args.runs)), "verified.csv")
+        verified = os.path.join(os.path.dirname(os.path.abspath(args.runs)), VERIFIED)
         if os.path.exists(verified):
             blocks["verified"] = (args.readme_main, verified_markdown(verified))
         print(text, end="")
