@@ -43,17 +43,11 @@ PORTABLE = {
     "OPENBLAS_CORETYPE": "Haswell",  # numpy's OpenBLAS (np.linalg.norm in the envs' rewards)
 }
 
-
-def numerics_of(environ) -> str:
-    """The numerics numpy and torch load with under `environ`: portable-v2, native, or mixed."""
-    if all(environ.get(k) == v for k, v in PORTABLE.items()):
-        return "portable-v2"
-    return "native" if not any(k in environ for k in PORTABLE) else "mixed"
-
-
-if __name__ == "__main__" and not any(
-    a.startswith(("--numerics", "--precision", "--resume")) for a in sys.argv
-):
+numerics_of = lambda environ: (  # the numerics numpy and torch load with under `environ`
+    "portable-v2" if all(environ.get(k) == v for k, v in PORTABLE.items())
+    else "native" if not any(k in environ for k in PORTABLE) else "mixed"
+)  # fmt: skip
+if __name__ == "__main__" and not re.search(r"--(numerics|precision|resume)\b", " ".join(sys.argv)):
     os.environ.update(PORTABLE)  # the default, set here; other numerics start again (`restart_with_numerics`)
 NUMERICS_LOADED = numerics_of(os.environ)
 import gymnasium as gym  # noqa: E402
@@ -413,8 +407,26 @@ def numerics_env(numerics: str, environ) -> dict:
     return {k: v for k, v in environ.items() if k not in PORTABLE} | NUMERICS_SETS[numerics_named(numerics)]
 
 
-class UsageError(ValueError):
-    """Bad input, refused before anything is written: one line on stderr, exit 2."""
+class UsageError(ValueError):  # bad input, refused before anything is written: one line on stderr, exit 2
+    pass
+
+
+class ExitError(Exception):  # ends the program: `td3_ant.py: <label>: <message>` on stderr, exit `code`
+    code, label = 1, "error"
+
+
+class DivergedError(ExitError):  # a loss or an action went non-finite: the last good checkpoint is kept
+    code, label = 3, "diverged"
+
+
+class Stopped(BaseException):  # SIGINT or SIGTERM (its number): exit 128 + it; no `except Exception` takes it
+    pass
+
+
+def error_line(e: BaseException) -> str:
+    """An exception as one line: its type and the first line of its message."""
+    text = str(e).strip().splitlines()
+    return f"{type(e).__name__}: {text[0][:200]}" if text else type(e).__name__
 
 
 def save_models(agent: TD3, prefix: str) -> None:
@@ -487,9 +499,8 @@ def make_env(env_id: str, render_mode: str | None = None) -> gym.Env:
 
 def env_dims(env_id: str) -> tuple[int, int, np.ndarray, np.ndarray]:
     """(observation size, action size, action low, action high) of an env, made once to look."""
-    probe = make_env(env_id)
+    (probe := make_env(env_id)).close()
     obs, act = probe.observation_space, probe.action_space
-    probe.close()
     return math.prod(obs.shape), math.prod(act.shape), act.low.astype(np.float32), act.high.astype(np.float32)
 
 
@@ -503,10 +514,8 @@ def fresh_env(env_id: str, seed: int, render_mode: str | None = None) -> tuple[g
 
 def evaluate(actor_flat, shapes, env_id, seed, episodes, precision="fp32", on_step=None, stop=None) -> float:
     """Mean return of the deterministic actor over `episodes` episodes of a fresh env seeded seed + 100.
-    `on_step(env, steps)` (tools/watch.py's video) runs before each step, True ends it; `stop()` too, and
-    raises to end it (a SIGINT or SIGTERM)."""
-    dtype = torch.bfloat16 if precision == "bf16" else torch.float32  # as the run acts
-    actor = in_precision(views(actor_flat, shapes), dtype)
+    `on_step(env, steps)` (tools/watch.py's video) runs before each step, True ends it; `stop()` raises to."""
+    actor = in_precision(views(actor_flat, shapes), torch.bfloat16 if precision == "bf16" else torch.float32)
     env, obs = fresh_env(env_id, seed + 100, render_mode="rgb_array" if on_step else None)
     low, high = torch.as_tensor(np.stack((env.action_space.low, env.action_space.high)), dtype=torch.float32)
     total = 0.0
@@ -587,23 +596,15 @@ def machine_facts(cpuinfo: str = "/proc/cpuinfo") -> dict:
     mkl = re.search(r"Math Kernel Library Version ([\d.]+)", torch.__config__.show())
     with open(__file__, "rb") as f:
         script = hashlib.sha256(f.read()).hexdigest()[:12]
-    cpu = {
-        "vendor": info.get("vendor_id", "unknown"),
-        "model_name": info.get("model name", "unknown"),
-        "family": number("cpu family"),
-        "model": number("model"),
-        "stepping": number("stepping"),
-        "flags": [f for f in NUMBER_FLAGS if f in info.get("flags", "").split()],
-        "machine": platform.machine() or "unknown",
-        "torch_capability": torch.backends.cpu.get_cpu_capability(),
-    }
-    libraries = {
-        "torch": str(torch.__version__),
-        "mkl": mkl[1] if mkl else "none",
-        "numpy": np.__version__,
-        "libc": " ".join(platform.libc_ver()).strip() or "unknown libc",
-    }
-    return {"cpu": cpu, "libraries": libraries, "script_sha256": script}  # fmt: skip
+    # fmt: off
+    cpu = dict(vendor=info.get("vendor_id", "unknown"), model_name=info.get("model name", "unknown"),
+               family=number("cpu family"), model=number("model"), stepping=number("stepping"),
+               flags=[f for f in NUMBER_FLAGS if f in info.get("flags", "").split()],
+               machine=platform.machine() or "unknown", torch_capability=torch.backends.cpu.get_cpu_capability())
+    libraries = dict(torch=str(torch.__version__), mkl=mkl[1] if mkl else "none", numpy=np.__version__,
+                     libc=" ".join(platform.libc_ver()).strip() or "unknown libc")
+    # fmt: on
+    return {"cpu": cpu, "libraries": libraries, "script_sha256": script}
 
 
 def header_lines(facts: dict, cfg: Config) -> list[str]:
@@ -658,13 +659,10 @@ def atomic_write(path: str, write) -> None:
     tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp{os.getpid()}")
     try:
         with open(tmp, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
+            write(f), f.flush(), os.fsync(f.fileno())
         os.replace(tmp, path)
         fd = os.open(folder, os.O_RDONLY)  # the rename itself reaches the disk
-        os.fsync(fd)
-        os.close(fd)
+        os.fsync(fd), os.close(fd)
     except BaseException as e:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -945,9 +943,7 @@ def run_training(run: Run) -> int:
             if changed := [k for k, v in run.facts.items() if run.machines[-1].get(k) != v]:
                 more += f"; its {', '.join(changed)} changed since the checkpoint, so not necessarily bit-identical"
                 run.machines.append(dict(from_step=run.t) | run.facts)
-            run.log_line(
-                f"# resumed at step {run.t} from {run.paths.state}; to step {cfg.max_timesteps}{more}"
-            )
+            run.log_line(f"# resumed at step {run.t} from {run.paths.state}; to step {cfg.max_timesteps}{more}")  # fmt: skip
             write_record(run, "running")
         else:
             for line in header_lines(run.facts, cfg):
@@ -980,38 +976,15 @@ def run_training(run: Run) -> int:
 
 
 def write_failure(e: OSError, cfg: Config | None) -> str:
-    """A refused write (a full disk) as one line: the file, the cause, what to do. Writes are atomic: the last
-    checkpoint is whole, and the run continues from it (before its first one, it starts again)."""
+    """A refused write (a full disk) as one line. Writes are atomic: the last checkpoint is whole."""
     resume = cfg and os.path.exists(RunPaths(cfg).state) and resume_command(cfg)
     then = f"continue with: {resume}" if resume else "start the run again (it has no checkpoint yet)"
-    return (
-        f"cannot write {e.filename}: {(e.strerror or error_line(e)).lower()}; free space there, then {then}"
-    )
+    return f"cannot write {e.filename}: {(e.strerror or error_line(e)).lower()}; free space there, then {then}"  # fmt: skip
 
 
 def record_failure(run: Run, reason: str, status: str = "failed") -> None:
     with contextlib.suppress(OSError):  # unless the disk refuses that too
         write_record(run, status, reason)
-
-
-class ExitError(Exception):  # ends the program: `td3_ant.py: <label>: <message>` on stderr, exit `code`
-    code, label = 1, "error"
-
-
-class DivergedError(ExitError):  # a loss or an action went non-finite: the last good checkpoint is kept
-    code, label = 3, "diverged"
-
-
-class Stopped(
-    BaseException
-):  # SIGINT or SIGTERM (its number): exit 128 + that number; no `except Exception` takes it
-    pass
-
-
-def error_line(e: BaseException) -> str:
-    """An exception as one line: its type and the first line of its message."""
-    text = str(e).strip().splitlines()
-    return f"{type(e).__name__}: {text[0][:200]}" if text else type(e).__name__
 
 
 # ---------------------------------------------------------------------------- command line
@@ -1098,8 +1071,7 @@ def restart_with_numerics(numerics: str, command_line: bool) -> None:
 
 
 def configure_torch(threads: int) -> None:
-    """Threads (a log repeats per count), and flush-to-zero: denormals in trained weights and Adam's moments
-    slow the update (docs/performance.md), and TD3 cannot notice them."""
+    """Threads (a log repeats per count), and flush-to-zero: denormals slow the update, TD3 cannot notice them."""
     torch.set_num_threads(threads)
     torch.set_flush_denormal(True)
 

@@ -1,5 +1,6 @@
-"""What an exact resume after a stop relies on in the envs: a fresh env reset twice is the env the run went
-on in, for the Bullet suite and Pendulum (the Ant's first reset of a fresh env gives another observation)."""
+"""The envs' facts behind `Run.new_episode`: a reused env after reset(seed) is not a fresh one after
+reset(seed) (the Ant's first observation differs), so a run rebuilds its env after each checkpoint, where a
+resume starts; a fresh env reset twice is the reused one, for the Bullet suite and Pendulum."""
 
 import numpy as np
 import pytest

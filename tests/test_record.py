@@ -20,7 +20,7 @@ NAME = "TD3_Pendulum-v1_0"
 
 def test_the_tools_read_the_record_not_the_log(tmp_path, capsys):
     out = str(tmp_path / "bf16_seed0")
-    assert run_cli(*RUN, "--precision", "bf16", "--out", out).returncode == 0  # native: its own process
+    assert run_cli(*RUN, "--precision", "bf16", "--out", out).returncode == 0  # native: a command of its own
     os.unlink(os.path.join(out, "results", NAME + ".log"))  # the log is for people: nothing reads it
     made = record(out, NAME)
     assert made["status"] == "finished" and made["config"]["precision"] == "bf16"

@@ -112,13 +112,13 @@ def test_sigterm_stops_every_run_with_a_checkpoint_and_prints_the_command_to_con
     pid = stopped_pid()
     proc.send_signal(signal.SIGTERM)  # the sweep asks its runs to stop ...
     wait_for(lambda: pending_sigterm(pid), "the sweep told the run to stop")
-    os.kill(pid, signal.SIGCONT)  # ... and the run, going on, takes that SIGTERM at step 600, finishing
-    # its episode first (the Ant's ends at step 1162) so that the resume goes on exactly
+    os.kill(pid, signal.SIGCONT)  # ... and the run, going on, takes that SIGTERM at step 600 and ends there:
+    # its resume goes on from its last checkpoint
     stdout, _ = proc.communicate(timeout=300)
     assert proc.returncode == 143, stdout
     assert f"Continue with: python tools/sweep.py {' '.join(map(str, args))}" in stdout
     log = (out / "td3_seed0" / "results" / "TD3_AntBulletEnv-v0_0.log").read_text()
-    assert "# stopped by SIGTERM at step 1162;" in log
+    assert "# stopped by SIGTERM at step 600; --resume goes on from the checkpoint at step " in log
 
 
 def test_a_stop_cancels_only_the_tasks_that_run_no_td3_ant_py(tmp_path):

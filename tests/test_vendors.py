@@ -1,7 +1,7 @@
 """--numerics portable-v2 gives the same bits on Intel and AMD CPUs: tests/vendor_workload.py (Ant's products:
 updates with critic and actor steps, act(), two short evaluations) run natively and under qemu-user's
-emulated Haswell (an Intel CPU with AVX2 and FMA) and EPYC-Rome (an AMD one). The control: under
-portable-v1 this CPU and the other vendor's emulated one differ, so the emulator does show what a vendor
+emulated Haswell (an Intel CPU with AVX2 and FMA) and EPYC-Rome (an AMD one). The control: under native
+numerics this CPU and the other vendor's emulated one differ, so the emulator does show what a vendor
 changes."""
 
 import os
@@ -45,9 +45,9 @@ def test_portable_v2_is_bit_identical_natively_and_on_emulated_intel_and_amd_cpu
         "native": start("portable-v2", None, 2),
         "Haswell": start("portable-v2", "Haswell", 2),
         "EPYC-Rome": start("portable-v2", "EPYC-Rome", 2),
-        # the control, act() and the evaluations under portable-v1: natively and on the other vendor's CPU
-        "v1 native": start("portable-v1", None, 0),
-        "v1 other": start("portable-v1", "EPYC-Rome" if HOST == "GenuineIntel" else "Haswell", 0),
+        # the control, act() and the evaluations under native numerics: here and on the other vendor's CPU
+        "control here": start("native", None, 0),
+        "control other": start("native", "EPYC-Rome" if HOST == "GenuineIntel" else "Haswell", 0),
     }
     found = outputs(runs)
     native = found["native"]
@@ -58,6 +58,6 @@ def test_portable_v2_is_bit_identical_natively_and_on_emulated_intel_and_amd_cpu
     assert [x.split(":")[0] for x in native[2:4]] == ["update 1", "update 2"] and len(native[3].split()) == 5
     assert found["Haswell"] == native
     assert found["EPYC-Rome"] == native
-    control = [found[f"v1 {cpu}"] for cpu in ("native", "other")]
-    assert control[0][0] == "numerics portable-v1, vendor-neutral products: False"
+    control = [found[f"control {cpu}"] for cpu in ("here", "other")]
+    assert control[0][0] == "numerics native, vendor-neutral products: False"
     assert control[0][-2].startswith("act: ") and control[0][-2] != control[1][-2]  # MKL's one-row products

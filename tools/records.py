@@ -11,7 +11,13 @@ import platform
 import signal
 
 EVALUATION_COLUMNS = {"timesteps": int, "avg_reward": float, "wall_seconds": float}  # a run's CSV
-TRAIN_COLUMNS = {"timesteps": int, "critic_loss": float, "actor_loss": float, "q_mean": float, "steps_per_s": float}
+TRAIN_COLUMNS = {
+    "timesteps": int,
+    "critic_loss": float,
+    "actor_loss": float,
+    "q_mean": float,
+    "steps_per_s": float,
+}
 NUMBER_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16")  # td3_ant.NUMBER_FLAGS, for the labels
 PORTABLE_V1_COMMIT = "07428e7"  # the last commit whose td3_ant.py runs --numerics portable-v1
 
@@ -24,7 +30,11 @@ def read_record(results_prefix: str) -> dict | None:
             record = json.load(f)
     except (OSError, ValueError):  # half a file cannot be (atomic writes): none, or not ours
         return None
-    return record if isinstance(record, dict) and str(record.get("format", "")).startswith("td3_ant-run-") else None
+    return (
+        record
+        if isinstance(record, dict) and str(record.get("format", "")).startswith("td3_ant-run-")
+        else None
+    )
 
 
 def read_csvs(results_prefix: str) -> tuple[list[dict], list[dict]]:
@@ -39,9 +49,13 @@ def read_csvs(results_prefix: str) -> tuple[list[dict], list[dict]]:
         with open(results_prefix + suffix) as f:
             header, *lines = f.read().splitlines()
         if header.split(",") != list(columns):
-            raise ValueError(f"{results_prefix}{suffix} has the columns {header!r}, not {','.join(columns)!r}")
+            raise ValueError(
+                f"{results_prefix}{suffix} has the columns {header!r}, not {','.join(columns)!r}"
+            )
         kinds = list(columns.items())
-        tables.append([{k: kind(x) if x else None for (k, kind), x in zip(kinds, s.split(","))} for s in lines])
+        tables.append(
+            [{k: kind(x) if x else None for (k, kind), x in zip(kinds, s.split(","))} for s in lines]
+        )
     return tables[0], tables[1]
 
 
@@ -54,7 +68,11 @@ def cpu_label(cpu: dict, short: bool = False) -> str:
         return f"{name} ({cpu['torch_capability']})" if cpu.get("torch_capability") else name
     if not known and not cpu.get("flags") and cpu.get("vendor", "unknown") == "unknown":
         return f"{cpu['model_name']} (model unknown)"
-    ids = f"family {cpu['family']} model {cpu['model']} stepping {cpu['stepping']}" if known else "model unknown"
+    ids = (
+        f"family {cpu['family']} model {cpu['model']} stepping {cpu['stepping']}"
+        if known
+        else "model unknown"
+    )
     flags = " ".join(cpu.get("flags", [])) or "none of " + "/".join(NUMBER_FLAGS)
     return f"{cpu['model_name']} ({cpu.get('vendor', 'unknown')} {ids}, {flags})"
 
@@ -86,7 +104,9 @@ def openblas_core() -> str:
 
     import numpy
 
-    found = glob.glob(os.path.join(os.path.dirname(numpy.__file__), os.pardir, "numpy.libs", "libscipy_openblas*"))
+    found = glob.glob(
+        os.path.join(os.path.dirname(numpy.__file__), os.pardir, "numpy.libs", "libscipy_openblas*")
+    )
     try:
         corename = ctypes.CDLL(found[0]).scipy_openblas_get_corename64_
     except (IndexError, OSError, AttributeError):

@@ -470,7 +470,7 @@ def watch_grid(todo: list[Job], args, argv: list[str], show) -> int:
 
 
 def stop_grid(pending: list, refs: dict, stop_file: str, sweep_id: str) -> None:
-    """The stop file tells each running run to checkpoint and stop; wait for them. A task waiting in Ray's
+    """The stop file tells each running run to stop (it goes on from its last checkpoint); wait for them. A task waiting in Ray's
     queue for a CPU (on a cluster that other work fills) would wait for one: it is cancelled, whether it
     never ran or is the retry of an attempt that ended (its td3_ant.py died, or its node was lost). A task
     checks the stop file after noting its attempt (wait_for_lock) and the attempts are read after the stop

@@ -9,10 +9,10 @@ It reruns td3_ant.py (the repository's) with the run record's config, numerics a
 folder, to step N, and compares its episode and evaluation lines and its CSV rows with the run's; --against
 compares a run made elsewhere instead, its log as far as both logs go. Exit 0:
 identical, 1: they differ (the first difference is printed), 3: the rerun failed, 128 + n: stopped by
-signal n (the rerun ends at once: emulated, its episode could take hours); bad input: one line on stderr,
-exit 2. --append_to results/measurements/verified.csv adds a row for the README's verified block. With --emulate MODEL
-the rerun runs under `qemu-x86_64 -cpu MODEL` (Debian's qemu-user), its evaluations in its own process (a
-child process would leave the emulator).
+signal n (the rerun is killed at once: it is thrown away); bad input: one line on stderr, exit 2.
+--append_to results/measurements/verified.csv adds a row for the README's verified block. With --emulate
+MODEL the rerun runs under `qemu-x86_64 -cpu MODEL` (Debian's qemu-user), the numerics' variables set
+before it starts (a restart would leave the emulator).
 """
 
 from __future__ import annotations

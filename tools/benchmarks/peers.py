@@ -10,10 +10,10 @@ Each contender runs in a process of its own, one after another, rep after rep: t
 its default, and native), tools/benchmarks/plain_td3.py's TD3 in a loop of the reference's shape, and
 stable-baselines3's TD3, installed and driven, not copied; with --old, an older td3_ant.py too, under
 --old_numerics (portable-v1, gone from this td3_ant.py, runs on a copy of commit 07428e7, the last that has
-it: records.PORTABLE_V1_COMMIT); one that still has --async_eval gets --no-async_eval, so that it evaluates in
-its training process as this one does. All on AntBulletEnv-v0 with Table 1's settings: 400-300 ReLU networks,
-batch 100, Adam 1e-3, one update per environment step, policy delay 2, target noise 0.2 clipped at 0.5,
-exploration noise 0.1, a 1e6 buffer, one torch thread. Each takes --steps random steps, then is timed over the
+it: records.PORTABLE_V1_COMMIT), with its own defaults (an evaluation worker where it has one). All on
+AntBulletEnv-v0 with Table 1's settings: 400-300 ReLU networks, batch 100, Adam 1e-3, one update per
+environment step, policy delay 2, target noise 0.2 clipped at 0.5, exploration noise 0.1, a 1e6 buffer, one
+torch thread. Each takes --steps random steps, then is timed over the
 next --steps steps, which begin with one deterministic evaluation episode (td3_ant.py evaluates there as its
 log does; the others are given the same episode). Prints each one's median steps/s over the reps and
 td3_ant.py's ratio to each: per rep (the contenders of one rep ran minutes apart, under the same load) and the
@@ -47,12 +47,10 @@ CONTENDERS = {  # name -> how it is started: a td3_ant.py and its flags, or this
 
 
 def old_contender(script: str, numerics: str) -> tuple[str, list[str]]:
-    """--old: an older td3_ant.py, started as this one is. One that still has --async_eval (its default there)
-    evaluates in the training process too, so that both time the same work."""
-    with open(script) as f:
-        in_process = ["--no-async_eval"] if "async_eval" in f.read() else []
+    """--old: an older td3_ant.py with its own defaults (an evaluation worker process, where it has one):
+    what a user of it ran."""
     name = f"old td3_ant.py ({script})" + ("" if numerics == "portable" else f" --numerics {numerics}")
-    return name, [script, "--numerics", numerics, *in_process]
+    return name, [script, "--numerics", numerics]
 
 
 def td3_ant_steps_per_s(command: list[str], steps: int) -> float:
