@@ -15,12 +15,15 @@ import argparse
 import contextlib
 import dataclasses
 import difflib
+import errno
 import fcntl
 import hashlib
+import importlib.util
 import io
 import json
 import math
 import os
+import pathlib
 import pickle
 import platform
 import re
@@ -29,7 +32,6 @@ import sys
 import time
 import warnings
 from collections import namedtuple
-from typing import NamedTuple
 
 # ============================================================================ numerics
 # MKL, torch, numpy, oneDNN and OpenBLAS pick their kernels by CPU as they load. --numerics portable
@@ -98,7 +100,7 @@ class Config:
     numerics: str = flag(None, "portable (portable-v2): the same log on Intel and AMD x86-64 CPUs with AVX2 "
                          "and FMA; native: each CPU's own kernels (default: portable; native for bf16)",
                          choices=("portable", "portable-v2", "native"))  # fmt: skip
-    # runtime options: they change where and how fast a run goes, never what it computes
+    # runtime options: where and how a run goes; a resume takes them anew (but load_model, its start)
     out: str = flag(".", "folder of the run: results/, models/ and checkpoints/ go under it", runtime=True)
     resume: bool = flag(False, "continue the run under --out from its latest checkpoint", runtime=True)
     threads: int = flag(1, "torch CPU threads, 1 to the CPU count (a log repeats per count)", runtime=True)
@@ -141,14 +143,7 @@ RANGES = [  # (holds, message formatted with c=the config): the first that fails
 
 
 # ============================================================================ replay buffer
-class Batch(NamedTuple):
-    """Transitions, in the one order the buffer stores them and the update takes them."""
-
-    s: torch.Tensor
-    a: torch.Tensor
-    r: torch.Tensor
-    not_done: torch.Tensor
-    s2: torch.Tensor
+Batch = namedtuple("Batch", "s a r not_done s2")  # transitions, in the order the buffer stores them
 
 
 row_width = lambda obs_dim, act_dim: 2 * obs_dim + act_dim + 2  # floats per row: [s | a | r | not_done | s']
@@ -211,9 +206,6 @@ class FlatParams:
 
     def frozen_copy(self) -> FlatParams:
         return FlatParams({k: v.detach().clone() for k, v in self.p.items()}, trainable=False)
-
-    def zero_grad(self) -> None:
-        self.grad.zero_()
 
     @torch.no_grad()
     def lerp_(self, source: FlatParams, weight: float) -> None:
@@ -342,7 +334,7 @@ class TD3:
         critic, sa = self.cast(self.critic), torch.cat((batch.s, batch.a), 1)
         q = [critic_forward(critic, sa, c) for c in range(self.n_critics)]
         critic_loss = sum(F.mse_loss(q_c, y) for q_c in q)
-        self.critic.zero_grad()
+        self.critic.grad.zero_()
         critic_loss.backward()
         self.critic_opt.step()
         self.updates += 1
@@ -351,7 +343,7 @@ class TD3:
             # delayed policy update: the actor maximises Q1(s, actor(s))
             pi = actor_forward(self.cast(self.actor), batch.s, self.scale, self.shift)
             actor_loss = -critic_forward(self.cast(self.critic), torch.cat((batch.s, pi), 1), 0).mean()
-            self.actor.zero_grad()
+            self.actor.grad.zero_()
             actor_loss.backward(inputs=list(self.actor.p.values()))  # no weight gradients through the critic
             self.actor_opt.step()
             # the targets follow slowly: theta' <- tau * theta + (1 - tau) * theta'
@@ -447,13 +439,15 @@ def load_models(agent: TD3, prefix: str) -> None:
             tensors = load_file(path)
             if not isinstance(tensors, dict) or set(tensors) != set(net.shapes):
                 raise ValueError(f"{path} does not hold this network's parameters")
-            for k, v in ((k, v) for k, v in tensors.items() if tuple(v.shape) != net.shapes[k]):
-                raise ValueError(f"{path}: {k} has shape {tuple(v.shape)}, this env needs {net.shapes[k]}")
+            for k, v in ((k, v) for k, v in tensors.items() if getattr(v, "shape", None) != net.shapes[k]):
+                raise ValueError(
+                    f"{path}: {k} has shape {tuple(getattr(v, 'shape', ()))}, this env needs {net.shapes[k]}"
+                )
             net.flat.detach().copy_(torch.cat([tensors[k].reshape(-1) for k in net.shapes]))
         if os.path.isfile(path := f"{prefix}_{name}_optimizer.pth"):
             try:
                 getattr(agent, name + "_opt").load_state_dict(load_file(path))
-            except (KeyError, RuntimeError) as e:
+            except (KeyError, RuntimeError, TypeError, ValueError) as e:
                 raise ValueError(f"{path} does not fit ({error_line(e)})") from None
     agent.actor_target.flat.copy_(agent.actor.flat)
     agent.critic_target.flat.copy_(agent.critic.flat)
@@ -625,7 +619,7 @@ def header_lines(facts: dict, cfg: Config) -> list[str]:
 def memory_free(proc: str = "/proc", cgroups: str = "/sys/fs/cgroup") -> int | None:
     """Bytes this process can have: the least of MemAvailable and, up its cgroup (v2: a container, a job),
     each memory.max less what is used and cannot be dropped; None where not known."""
-    read, free = lambda *path: open(os.path.join(*path)).read(), []  # noqa: SIM115
+    read, free = lambda *path: pathlib.Path(*path).read_text(), []
     with contextlib.suppress(OSError, ValueError, IndexError):
         free += [int(x.split()[1]) * 1024 for x in read(proc, "meminfo").splitlines() if x.startswith("MemAvailable:")]  # fmt: skip
         parts = [p for p in read(proc, "self", "cgroup").split("0::", 1)[1].split()[0].split("/") if p]
@@ -731,7 +725,7 @@ def save_checkpoint(run: Run, status: str = "running") -> float:
     `status`. Returns its seconds."""
     t0, buffer, paths, agent = time.perf_counter(), run.buffer, run.paths, run.agent
     run.stats.check(run.t)  # never save diverged weights
-    run.flush_tensorboard()
+    _ = run.tensorboard and run.tensorboard.flush()  # what a resume keeps: it purges the steps after this
     os.makedirs(paths.chunks, exist_ok=True)
     if buffer.count > run.saved_count:
         start = max(run.saved_count, buffer.count - buffer.capacity)
@@ -831,7 +825,6 @@ class Run:
         self.elapsed_before, self._t0 = 0.0, time.perf_counter()
         self.log = self.lock = self.stop_signal = self.resumed = self.tensorboard = None
         self.checkpoint_due = False
-        self.tb_events: list[tuple] = []  # (tag, value, step), written to TensorBoard at each checkpoint
 
     def elapsed(self) -> float:
         return self.elapsed_before + time.perf_counter() - self._t0
@@ -878,7 +871,7 @@ class Run:
         self.log_line(
             f"Total Timesteps: {self.t} Episode Num: {self.episode_num} Reward: {self.episode_reward:.6f}"
         )
-        self.tb_events.append(("train/episode_return", self.episode_reward, self.t))
+        self.scalars({"train/episode_return": self.episode_reward}, self.t)
 
     def evaluate(self) -> None:
         """The deterministic policy's mean return, here and now, beside the interval's training means."""
@@ -887,9 +880,13 @@ class Run:
         if cfg.save_model:
             os.makedirs(os.path.dirname(self.paths.model_prefix), exist_ok=True)
             save_models(self.agent, self.paths.model_prefix)
-        actor = self.agent.actor
-        avg = evaluate(actor.flat.detach(), actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes, cfg.precision,
-                       stop=self.stop_if_asked)  # fmt: skip
+        actor, threads = self.agent.actor, torch.get_num_threads()
+        torch.set_num_threads(1)  # an evaluation is one row at a time: the same for any --threads
+        try:
+            avg = evaluate(actor.flat.detach(), actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes, cfg.precision,
+                           stop=self.stop_if_asked)  # fmt: skip
+        finally:
+            torch.set_num_threads(threads)
         before = self.history[-1] if self.history else Evaluation(0, None, 0.0)
         rate = (
             (step - before.timesteps) / max(wall - before.wall_seconds, 1e-9)
@@ -902,7 +899,7 @@ class Run:
         progress = progress_line(step, cfg.max_timesteps, wall, rate, means)
         for text in ("-" * 39, f"Average Reward over the Evaluation Step: {avg:.6f}", "-" * 39, progress):
             self.log_line(text)
-        self.tb_events += [(tag, v, step) for tag, v in zip(TB_TAGS, (avg, *means, rate)) if v is not None]
+        self.scalars(dict(zip(TB_TAGS, (avg, *means, rate))), step)
         self.checkpoint_due = True
 
     def write_results(self) -> None:
@@ -914,12 +911,9 @@ class Run:
         atomic_write(self.paths.train_csv, lambda f: f.write(f"{train_header}\n{train}".encode()))
         atomic_write(self.paths.npy, lambda f: np.save(f, np.array([r for _, r, _ in self.history])))
 
-    def flush_tensorboard(self) -> None:
-        if self.tensorboard is not None:  # a resume purges what was written after its checkpoint
-            for tag, value, step in self.tb_events:
-                self.tensorboard.add_scalar(tag, value, step)
-            self.tensorboard.flush()
-        self.tb_events = []
+    def scalars(self, values: dict, step: int) -> None:  # to TensorBoard, where asked; None: no update
+        for tag, value in ((k, v) for k, v in values.items() if self.tensorboard and v is not None):
+            self.tensorboard.add_scalar(tag, value, step)
 
 
 def run_training(run: Run) -> int:
@@ -935,7 +929,8 @@ def run_training(run: Run) -> int:
         if cfg.tensorboard:
             from torch.utils.tensorboard import SummaryWriter  # imported only when asked: slow to import
 
-            run.tensorboard = SummaryWriter(run.paths.tensorboard, purge_step=run.t + 1 if resumed else None)
+            purge = (run.t + 1 if run.history else 0) if resumed else None  # what came after the checkpoint
+            run.tensorboard = SummaryWriter(run.paths.tensorboard, purge_step=purge)
         if resumed:
             more = "" if resumed["steps"] == cfg.max_timesteps else f" (extended from {resumed['steps']})"
             if resumed["threads"] != cfg.threads:
@@ -944,6 +939,7 @@ def run_training(run: Run) -> int:
                 more += f"; its {', '.join(changed)} changed since the checkpoint, so not necessarily bit-identical"
                 run.machines.append(dict(from_step=run.t) | run.facts)
             run.log_line(f"# resumed at step {run.t} from {run.paths.state}; to step {cfg.max_timesteps}{more}")  # fmt: skip
+            run.write_results()  # as the checkpoint has them: evaluations after it are made again
             write_record(run, "running")
         else:
             for line in header_lines(run.facts, cfg):
@@ -959,8 +955,9 @@ def run_training(run: Run) -> int:
     except Stopped as e:  # the run goes on from its last checkpoint, as after a kill
         name, kept = signal.Signals(e.args[0]).name, run.saved_step
         stopped = f"stopped by {name} at step {run.t}; --resume goes on from the checkpoint at step {kept}"
-        run.log_line(f"# {stopped}. Continue with: {resume_command(cfg)}")
         record_failure(run, stopped, "stopped")
+        with contextlib.suppress(OSError):
+            run.log_line(f"# {stopped}. Continue with: {resume_command(cfg)}")
         return 128 + e.args[0]
     except Exception as e:  # diverged, the disk refused a write, or the unforeseen (its traceback kept)
         failure = e if not isinstance(e, OSError) else ExitError(write_failure(e, cfg))
@@ -971,15 +968,17 @@ def run_training(run: Run) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        for closing in (run.env, run.tensorboard, run.log):
-            _ = closing is not None and closing.close()
+        for closing in (c for c in (run.env, run.tensorboard, run.log) if c is not None):
+            with contextlib.suppress(OSError):  # a full disk was said already
+                closing.close()
 
 
 def write_failure(e: OSError, cfg: Config | None) -> str:
     """A refused write (a full disk) as one line. Writes are atomic: the last checkpoint is whole."""
     resume = cfg and os.path.exists(RunPaths(cfg).state) and resume_command(cfg)
     then = f"continue with: {resume}" if resume else "start the run again (it has no checkpoint yet)"
-    return f"cannot write {e.filename}: {(e.strerror or error_line(e)).lower()}; free space there, then {then}"  # fmt: skip
+    free = "free space there, then " if e.errno == errno.ENOSPC else ""
+    return f"cannot write {e.filename or 'a file'}: {(e.strerror or error_line(e)).lower()}; {free}{then}"
 
 
 def record_failure(run: Run, reason: str, status: str = "failed") -> None:
@@ -1040,7 +1039,7 @@ def config_for_resume(cfg: Config, given: dict, saved_state: dict) -> Config:
     """The checkpoint's config; given flags must agree, except runtime ones and a larger --max_timesteps."""
     try:
         saved = dict(saved_state["config"], hidden=tuple(saved_state["config"]["hidden"]))
-        merged = Config(**(saved | {k: getattr(cfg, k) for k in RUNTIME}))
+        merged = Config(**(saved | {k: getattr(cfg, k) for k in RUNTIME if k != "load_model"}))
     except (KeyError, TypeError, ValueError) as e:  # a UsageError among them
         raise UsageError(f"--resume: the checkpoint's config is damaged ({error_line(e)})") from None
     for name, value in given.items():
@@ -1062,10 +1061,17 @@ MACHINE_CHECKS = [  # (holds, message): what a valid Config needs of this machin
 
 
 def restart_with_numerics(numerics: str, command_line: bool) -> None:
-    """numpy and torch read the numerics' variables as they load: a command loaded with others starts again."""
-    if NUMERICS_LOADED != numerics and command_line:
+    """numpy and torch read the numerics' variables as they load: a command loaded with others starts again,
+    once (TD3_ANT_RESTARTED)."""
+    if (numerics := numerics_named(numerics)) == NUMERICS_LOADED:
+        return
+    if command_line and os.environ.get("TD3_ANT_RESTARTED") != numerics:
         sys.stdout.flush()
-        os.execve(sys.executable, sys.orig_argv, numerics_env(numerics, os.environ))
+        os.execve(
+            sys.executable,
+            sys.orig_argv,
+            numerics_env(numerics, os.environ) | {"TD3_ANT_RESTARTED": numerics},
+        )
     if NUMERICS_LOADED != numerics:
         raise UsageError(f"--numerics {numerics}: numpy and torch were loaded with {NUMERICS_LOADED} here; run td3_ant.py as a command")  # fmt: skip
 
@@ -1103,6 +1109,8 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:  # the disk refused a write: every write is atomic, so the last checkpoint is intact
         sys.stderr.write(f"td3_ant.py: error: {write_failure(e, cfg)}\n")
         return 1
+    except KeyboardInterrupt:  # before the run's own handlers: nothing written yet
+        return 130
     finally:
         _ = run is not None and run.lock is not None and os.close(run.lock)
 
@@ -1110,6 +1118,8 @@ def main(argv: list[str] | None = None) -> int:
 def prepare(run: Run, saved: dict | None) -> None:
     """What can refuse the run comes before its first write: --load_model, --out, the lock, a run there."""
     cfg, paths = run.cfg, run.paths
+    if cfg.tensorboard and importlib.util.find_spec("tensorboard") is None:
+        raise UsageError("--tensorboard needs the tensorboard package (pip install tensorboard)")
     if saved is None and cfg.load_model:
         prefix = cfg.load_model.removesuffix("_actor.pth")
         try:

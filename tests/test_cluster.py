@@ -322,7 +322,10 @@ def test_a_stop_while_the_runs_wait_for_a_busy_cluster_ends_the_sweep_without_th
             if proc is not None and proc.poll() is None:
                 proc.kill()
                 proc.wait()
-    assert driver.returncode == 128 + signal.SIGTERM and "stopped: every run checkpointed" in stdout, stderr
+    assert (
+        driver.returncode == 128 + signal.SIGTERM
+        and "stopped: a run goes on from its last checkpoint" in stdout
+    ), stderr
     assert not os.path.exists(out / f"{ENV}_td3_seed0" / "results")  # it never started
 
 
@@ -367,7 +370,10 @@ def test_a_stop_while_a_lost_nodes_retry_waits_for_a_busy_cluster_ends_the_sweep
                 proc.kill()
                 proc.wait()
         shutil.rmtree(tmp, ignore_errors=True)
-    assert driver.returncode == 128 + signal.SIGTERM and "stopped: every run checkpointed" in stdout, stderr
+    assert (
+        driver.returncode == 128 + signal.SIGTERM
+        and "stopped: a run goes on from its last checkpoint" in stdout
+    ), stderr
     assert again.returncode == 0, again.stdout + again.stderr
     assert f"{name}: continues from its checkpoint" in again.stdout
     log = open(os.path.join(out, name, "results", f"TD3_{ENV}_0.log")).read()

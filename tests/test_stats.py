@@ -120,7 +120,7 @@ def test_tensorboard_has_each_tag_and_step_once_after_a_sigkill_between_its_flus
     folder = os.path.join(out, "checkpoints", NAME)
     assert [n for n in os.listdir(folder) if n.startswith(".state.pt.tmp")]  # killed inside a state.pt write
     saved = td3_ant.read_checkpoint(os.path.join(folder, "state.pt"))["t"]
-    assert saved == {21: 0, 51: 1600}[write]  # the checkpoint before the one being written
+    assert saved == {18: 0, 48: 1600}[write]  # the checkpoint before the one being written
     flushed = scalars(out)
     # the flush before the kill wrote events past the checkpoint resumed from: the resume writes them again
     assert max(s for events in flushed.values() for s, _ in events) > saved

@@ -24,17 +24,13 @@ PORTABLE_V1_COMMIT = "07428e7"  # the last commit whose td3_ant.py runs --numeri
 
 def read_record(results_prefix: str) -> dict | None:
     """The run record <results_prefix>.json: what the tools read of a run (its log is for people). None if
-    there is none, or it is not a td3_ant.py record."""
+    there is none, or it is not a td3_ant-run-v2 record (every committed run has one)."""
     try:
         with open(results_prefix + ".json") as f:
             record = json.load(f)
     except (OSError, ValueError):  # half a file cannot be (atomic writes): none, or not ours
         return None
-    return (
-        record
-        if isinstance(record, dict) and str(record.get("format", "")).startswith("td3_ant-run-")
-        else None
-    )
+    return record if isinstance(record, dict) and record.get("format") == "td3_ant-run-v2" else None
 
 
 def read_csvs(results_prefix: str) -> tuple[list[dict], list[dict]]:

@@ -126,7 +126,7 @@ def run_task(flags: list[str], lock: str, stop_file: str, script: str, sweep_id:
     """In a Ray worker: note this attempt in the run's folder (the driver names retries from it), wait
     until no process holds the run (a retry follows a lost worker only once its td3_ant.py is gone), then
     run it, resuming when it has a checkpoint; when `stop_file` appears (the sweep was stopped), SIGTERM
-    it: it checkpoints and stops, and a run not started yet is not started. Returns td3_ant.py's exit
+    it: it stops at its next step (its last checkpoint kept), and a run not started yet is not started. Returns td3_ant.py's exit
     status; raises RunDied (retried) if its process died, RunRefused (not retried) if it refused the run
     or diverged (exit 2 or 3: a retry would do the same)."""
     import ray
@@ -444,7 +444,7 @@ def watch_grid(todo: list[Job], args, argv: list[str], show) -> int:
         if stop:
             stop_grid(pending, refs, stop_file, sweep_id)
             print(
-                f"stopped: every run checkpointed. Continue with: python tools/sweep.py {' '.join(argv)}",
+                f"stopped: a run goes on from its last checkpoint. Continue with: python tools/sweep.py {' '.join(argv)}",
                 file=show,
             )
             return 128 + stop[0]

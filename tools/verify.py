@@ -135,12 +135,12 @@ def comparable_lines(prefix: str, until: int, log_until: int | None = None) -> l
     return lines + [(r["timesteps"], "train csv " + ",".join(cell(r[c]) for c in columns)) for r in trains]
 
 
-def first_difference(made: list, again: list) -> str | None:
-    """The first line where `again` is not `made`, both values; None if they are the same."""
+def first_difference(made: list, again: list, where: str = "here") -> str | None:
+    """The first line where `again` (made `where`) is not `made`, both values; None if they are the same."""
     for k in range(max(len(made), len(again))):
         a, b = (x[k] if k < len(x) else (None, "(no line)") for x in (made, again))
         if a != b:
-            return f"at step {(a[0] if a[0] is not None else b[0])}: the run has {a[1]!r}, here {b[1]!r}"
+            return f"at step {(a[0] if a[0] is not None else b[0])}: the run has {a[1]!r}, {where} {b[1]!r}"
     return None
 
 
@@ -197,7 +197,7 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "", emulat
     facts, t0 = machine_facts(), time.perf_counter()
     info, libraries = facts["cpu"], facts["libraries"]
     here = cpu_label(info)
-    if emulate:  # the rerun runs on the emulated CPU: its child processes would leave qemu, so it has none
+    if emulate:  # the rerun runs on the emulated CPU
         here, info = emulated_cpu(emulate)
     config, name = record["config"], os.path.basename(prefix)
     numerics = config["numerics"]
@@ -251,12 +251,14 @@ def verify_run(folder: str, until: int, script: str, append_to: str = "", emulat
             signal.signal(sig, handler)
 
 
-def compare(prefix: str, other: str, until: int, log_until: int, cpus: tuple, row: tuple) -> int:
+def compare(
+    prefix: str, other: str, until: int, log_until: int, cpus: tuple, row: tuple, where="here"
+) -> int:
     """The run's lines through `until` (its log's through `log_until`) against the other's: 0 identical, 1
     not (the first difference, both values and both CPUs said). `cpus`: (the run's, the other's, how to say
     the other's); `row`: (folder, --append_to, start time)."""
     made, again = (comparable_lines(p, until, log_until) for p in (prefix, other))
-    difference = first_difference(made, again)
+    difference = first_difference(made, again, where)
     result = f"identical through step {until} ({len(made)} lines)" if difference is None else "differs"
     if difference is None and log_until < until:
         result = result[:-1] + f"; the logs through step {log_until}, where one ends)"
@@ -284,7 +286,7 @@ def verify_against(folder: str, other: str, until: int, append_to: str = "") -> 
     for rec, what in ((record, "the run"), (other_record, "the other run")):
         comparable_through(rec, until, what)
     skip = lambda config: {
-        k: v for k, v in config.items() if k not in (*RERUN_SKIPS, "threads", "async_eval")
+        k: v for k, v in config.items() if k not in (*RERUN_SKIPS, "threads", "async_eval", "max_timesteps")
     }
     if (a := skip(record["config"])) != (b := skip(other_record["config"])):
         differ = ", ".join(
@@ -297,7 +299,7 @@ def verify_against(folder: str, other: str, until: int, append_to: str = "") -> 
     )
     print(f"verify: against {other}, made on {cpus[1]}")
     log_until = min(until, logged_to(prefix), logged_to(other_prefix))
-    return compare(prefix, other_prefix, until, log_until, cpus, (folder, append_to, t0))
+    return compare(prefix, other_prefix, until, log_until, cpus, (folder, append_to, t0), "the other")
 
 
 VERIFIED_COLUMNS = ("date", "cpu", "run", "until", "result", "seconds")

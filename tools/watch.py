@@ -67,11 +67,11 @@ def run_precision(actor: str) -> str:
 
 def run_numerics(config: dict) -> str:
     """The --numerics of the run of `config` (`run_config`), as its record names it; native (each library's
-    own kernels: no claim) without one, as in the records derived from runs made before numerics were."""
+    own kernels: no claim) without a record."""
     numerics = config.get("numerics", "native")
-    if numerics == "portable-v1":
+    if numerics not in ("portable-v2", "native"):
         raise UsageError(
-            "the run has --numerics portable-v1, which this td3_ant.py does not run; "
+            f"the run has --numerics {numerics}, which this td3_ant.py does not run; "
             f"the td3_ant.py of commit {PORTABLE_V1_COMMIT} does"
         )
     return numerics

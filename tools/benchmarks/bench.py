@@ -34,8 +34,8 @@ BF16_FLAGS = ("avx512_bf16", "amx_bf16")  # a CPU with either runs bfloat16 prod
 
 
 def cpu_line(cpu: dict) -> str:
-    """The CPU as a run's log names it, torch's CPU capability, and whether bfloat16 products are native:
-    bench outputs say what they were measured on."""
+    """The CPU, torch's CPU capability, and whether bfloat16 products are native: bench outputs say what
+    they were measured on."""
     native = sorted(set(BF16_FLAGS) & set(cpu["flags"]))
     bf16 = f"bf16 native ({', '.join(native)})" if native else "bf16 emulated (--precision bf16 is slower)"
     return f"{cpu_label(cpu)}; torch CPU capability {cpu['torch_capability']}; {bf16}"
