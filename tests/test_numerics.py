@@ -54,6 +54,7 @@ def test_a_command_started_without_the_variables_starts_again_with_them(tmp_path
     assert made["config"]["numerics"] == "portable-v2" and made["libraries"]["mkl"] != "none"
 
 
+@pytest.mark.slow
 def test_a_native_run_names_its_cpu_exactly_and_its_resume_keeps_its_numerics(tmp_path):
     """The header and record name the CPU exactly; a resume that would switch the numerics is refused and
     leaves the run as it was."""
@@ -89,6 +90,7 @@ def test_a_native_run_names_its_cpu_exactly_and_its_resume_keeps_its_numerics(tm
     assert record(out, PENDULUM_NAME)["config"]["numerics"] == "native"
 
 
+@pytest.mark.slow
 def test_a_checkpoint_of_an_older_format_is_refused_in_one_line(tmp_path):
     """A checkpoint made by an older td3_ant.py (its format is not the current one) is refused, the run left
     as it was."""

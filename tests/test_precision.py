@@ -93,6 +93,7 @@ def watch(*args):
     return subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300)
 
 
+@pytest.mark.slow
 def test_watch_finds_a_runs_bf16_by_itself_and_averages_its_last_evaluation(bf16_run):
     last = rewards(bf16_run, NAME)[-1][1]  # the models/ files hold the weights of the last evaluation
     r = watch("--out", bf16_run, "--env", "Pendulum-v1", "--eval_episodes", "1")

@@ -82,6 +82,7 @@ def test_exploration_stays_inside_the_action_bounds_and_uses_all_of_them(tmp_pat
     assert (actions[200:].abs() == 2).any()  # the noisy actions were clipped at the bounds
 
 
+@pytest.mark.slow
 def test_no_save_model_writes_no_models_and_wall_seconds_grow(tmp_path):
     out = str(tmp_path / "run")
     assert run_cli(*TINY, "--max_timesteps", "1000", "--out", out, "--no-save_model").returncode == 0

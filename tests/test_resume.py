@@ -78,6 +78,7 @@ def checkpoint_step(out, name=NAME):
     return td3_ant.read_checkpoint(os.path.join(out, "checkpoints", name, "state.pt"))["t"]
 
 
+@pytest.mark.slow
 def test_the_same_seed_twice_gives_the_same_csv_and_log(baseline, tmp_path):
     out = str(tmp_path / "again")
     assert run_cli(*TINY, "--out", out).returncode == 0
@@ -97,6 +98,7 @@ def test_a_checkpoint_follows_every_evaluation_at_the_next_episode_end(baseline)
     assert saved == expected and saved
 
 
+@pytest.mark.slow
 def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(baseline, tmp_path):
     """Killed after the periodic checkpoint of step 1162 (the soak below kills before it too)."""
     out, kill_at = str(tmp_path / "run"), 1500
@@ -147,6 +149,7 @@ def test_the_ring_buffer_wrapping_across_checkpoints_resumes_exactly(tmp_path):
     assert same_run(cut, whole, PENDULUM_NAME)
 
 
+@pytest.mark.slow
 def test_the_checkpoint_keeps_exactly_the_chunk_files_of_its_chunk_list_each_the_rows_since_the_last_save(
     tmp_path,
 ):
@@ -199,6 +202,7 @@ def resumed_with_two_threads(tmp_path_factory):
     return out, [tuple(x) for x in before], st, stdout
 
 
+@pytest.mark.slow
 def test_wall_seconds_keep_growing_across_a_sigkill_and_resume(resumed_with_two_threads):
     out, before, st, _ = resumed_with_two_threads
     # every evaluation before the kill was launched before the checkpoint the resume continues from
@@ -211,6 +215,7 @@ def test_wall_seconds_keep_growing_across_a_sigkill_and_resume(resumed_with_two_
     assert walls[4][1] > st["elapsed"] and st["elapsed"] - DAY > before[-1][1]
 
 
+@pytest.mark.slow
 def test_a_resume_with_another_threads_count_says_it_is_not_bit_identical(resumed_with_two_threads):
     out, _, st, stdout = resumed_with_two_threads
     with open(os.path.join(out, "results", PENDULUM_NAME + ".log")) as f:
@@ -220,6 +225,7 @@ def test_a_resume_with_another_threads_count_says_it_is_not_bit_identical(resume
     assert resumed[0].endswith("; to step 2000; saved with --threads 1, so not bit-identical")
 
 
+@pytest.mark.slow
 def test_resume_needs_only_the_run_name_and_out(baseline, tmp_path):
     out = copy_of(baseline, tmp_path)  # made with --hidden 32 32 --batch_size 32: not repeated here
     r = run_cli("--out", out, "--resume", "--max_timesteps", "2500")
@@ -291,6 +297,7 @@ def test_a_bad_checkpoint_is_refused_and_nothing_overwritten(baseline, tmp_path,
     assert digest(out) == before
 
 
+@pytest.mark.slow
 def test_divergence_stops_with_exit_3_and_keeps_the_last_good_checkpoint(tmp_path):
     out = str(tmp_path / "run")
     r = run_cli(*TINY, "--lr", "1e30", "--out", out)
@@ -365,6 +372,7 @@ def test_a_kill_inside_the_first_checkpoint_write_starts_again_cleanly(baseline,
     assert same_run(out, baseline)
 
 
+@pytest.mark.slow
 def test_results_without_a_checkpoint_are_never_overwritten(baseline, tmp_path):
     """A clone of committed results has CSV and log but no checkpoint: still a run, kept."""
     out = copy_of(baseline, tmp_path)

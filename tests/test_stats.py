@@ -79,6 +79,7 @@ def test_the_train_csv_and_progress_lines_have_one_row_per_evaluation(tb_run):
     assert len(progress) == 5 and all("| critic loss " in x and "| Q " in x for x in progress[2:])
 
 
+@pytest.mark.slow
 def test_tensorboard_holds_the_csv_and_log_values_at_the_evaluation_and_episode_steps(tb_run):
     out, _ = tb_run
     tags = scalars(out)
