@@ -57,7 +57,6 @@ def stopped(proc):
 SHORTER = [*PENDULUM, "--max_timesteps", "1000"]  # a run to hold its lock: no more steps needed
 
 
-@pytest.mark.slow
 def test_a_second_run_while_the_first_holds_the_lock_is_refused_naming_the_first_ones_pid(tmp_path):
     out = str(tmp_path / "run")
     # the first run stops itself inside its first atomic write (its step-0 state): it holds the lock, and no
