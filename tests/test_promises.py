@@ -129,7 +129,7 @@ def said(path: str) -> str:
 def test_each_committed_agent_evaluation_is_its_runs_last_evaluation_and_each_gif_is_linked():
     """watch.py's outputs under results/: <name>_eval.txt is the run's final evaluation (its CSV's last row),
     <name>_video.txt names a GIF that exists; docs/results.md shows the GIF and quotes both numbers."""
-    runs = {"ant_td3": ("runs_portable_v1/td3_seed0", "TD3_AntBulletEnv-v0_0")}  # under results/
+    runs = {"ant_td3": ("runs/td3_seed0", "TD3_AntBulletEnv-v0_0")}  # under results/
     for name in os.listdir(os.path.join(ROOT, "results")):
         if m := re.fullmatch(r"suite_(.+)_(eval|video)\.txt", name):
             runs[f"suite_{m[1]}"] = (f"runs/{m[1]}_td3_seed0", f"TD3_{m[1]}_0")
