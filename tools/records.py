@@ -10,14 +10,6 @@ import os
 import platform
 import signal
 
-EVALUATION_COLUMNS = {"timesteps": int, "avg_reward": float, "wall_seconds": float}  # a run's CSV
-TRAIN_COLUMNS = {
-    "timesteps": int,
-    "critic_loss": float,
-    "actor_loss": float,
-    "q_mean": float,
-    "steps_per_s": float,
-}
 NUMBER_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16")  # td3_ant.NUMBER_FLAGS, for the labels
 PORTABLE_V1_COMMIT = "07428e7"  # the last commit whose td3_ant.py runs --numerics portable-v1
 
@@ -34,24 +26,20 @@ def read_record(results_prefix: str) -> dict | None:
 
 
 def read_csvs(results_prefix: str) -> tuple[list[dict], list[dict]]:
-    """A run's evaluations (<prefix>.csv) and its training rows per interval (_train.csv; missing: none), each
-    cell as its column's type, an empty one None (no update in it). An OSError if the evaluations CSV is
-    missing, a ValueError if it is not one td3_ant.py wrote."""
+    """A run's evaluations (<prefix>.csv) and its training rows per interval (_train.csv; missing: none), by
+    their headers, each cell a number (timesteps whole), an empty one None (no update in it). An OSError if
+    the evaluations CSV is missing, a ValueError if it is not one td3_ant.py wrote."""
+    number = lambda column, cell: None if not cell else int(cell) if column == "timesteps" else float(cell)
     tables = []
-    for suffix, columns in ((".csv", EVALUATION_COLUMNS), ("_train.csv", TRAIN_COLUMNS)):
+    for suffix, needs in ((".csv", "avg_reward"), ("_train.csv", "critic_loss")):
         if suffix == "_train.csv" and not os.path.exists(results_prefix + suffix):
             tables.append([])
             continue
         with open(results_prefix + suffix) as f:
             header, *lines = f.read().splitlines()
-        if header.split(",") != list(columns):
-            raise ValueError(
-                f"{results_prefix}{suffix} has the columns {header!r}, not {','.join(columns)!r}"
-            )
-        kinds = list(columns.items())
-        tables.append(
-            [{k: kind(x) if x else None for (k, kind), x in zip(kinds, s.split(","))} for s in lines]
-        )
+        if (columns := header.split(","))[0] != "timesteps" or needs not in columns:
+            raise ValueError(f"{results_prefix}{suffix} has the columns {header!r}: not a td3_ant.py CSV")
+        tables.append([{k: number(k, x) for k, x in zip(columns, row.split(","))} for row in lines])
     return tables[0], tables[1]
 
 
