@@ -1,13 +1,17 @@
 #!/usr/bin/env python3
 """Twin-Delayed DDPG (TD3) on pybullet's AntBulletEnv-v0, in one file, with the paper's Table 1.
 
+The paper: "Twin-Delayed DDPG: A Deep Reinforcement Learning Technique to Model a Continuous Movement of an
+Intelligent Robot Agent"; TD3 itself: Fujimoto, van Hoof and Meger, "Addressing Function Approximation Error
+in Actor-Critic Methods" (ICML 2018).
+
     python td3_ant.py --seed 0              # the paper's experiment: 5e5 steps on AntBulletEnv-v0
     python td3_ant.py --seed 0 --resume     # continue it after a stop or a kill, bit for bit
     python tools/verify.py results/runs/td3_seed0 --until 20000   # make a recorded run again and compare
 
 Start reading at `Config`: the algorithm reads top to bottom down to `train`, Algorithm 1; below `# ===
 machinery`, what stores, evaluates, logs and checkpoints a run. It runs copied alone (torch, numpy,
-gymnasium, pybullet_envs_gymnasium; tensorboard for --tensorboard)."""
+gymnasium, pybullet_envs_gymnasium; tensorboard for --tensorboard); it runs on the CPU."""
 
 from __future__ import annotations
 
@@ -34,24 +38,41 @@ import warnings
 from collections import namedtuple
 
 # ============================================================================ numerics
-# MKL, torch, numpy, oneDNN and OpenBLAS pick their kernels by CPU as they load. --numerics portable
-# (portable-v2) holds each to one choice and `linear` reshapes the products that still differ, so that a run's
-# log is the same on Intel and AMD x86-64 CPUs with AVX2 and FMA (docs/algorithm.md#reproducibility).
+# MKL, torch, numpy, oneDNN and OpenBLAS pick their kernels by CPU as they load. The portable numerics hold
+# each to one choice and `linear` reshapes the products that still differ, so that a run's log is the same on
+# Intel and AMD x86-64 CPUs with AVX2 and FMA (docs/algorithm.md#reproducibility). Runs record its version.
 PORTABLE = {
-    "MKL_CBWR": "AVX2,STRICT",  # MKL's strict AVX2 branch on Intel gives AMD's bits for all but skinny products
+    "MKL_CBWR": "AVX2,STRICT",  # MKL's strict AVX2 branch on Intel: AMD's bits for all but skinny products
     "ATEN_CPU_CAPABILITY": "avx2",  # torch's own kernels: sums and means, randn, tanh, Adam
     "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",  # numpy's AVX-512 loops (the envs' sin, cos)
     "ONEDNN_MAX_CPU_ISA": "AVX2",  # oneDNN, behind some of torch's products
     "OPENBLAS_CORETYPE": "Haswell",  # numpy's OpenBLAS (np.linalg.norm in the envs' rewards)
 }
+# --numerics: the variables each sets; "portable" is the short name of portable-v2, the name runs record
+NUMERICS = {"portable": PORTABLE, "portable-v2": PORTABLE, "native": {}}
 
-numerics_of = lambda environ: (  # the numerics numpy and torch load with under `environ`
-    "portable-v2" if all(environ.get(k) == v for k, v in PORTABLE.items())
-    else "native" if not any(k in environ for k in PORTABLE) else "mixed"
-)  # fmt: skip
-if __name__ == "__main__" and not re.search(r"--(numerics|precision|resume)\b", " ".join(sys.argv)):
-    os.environ.update(PORTABLE)  # the default, set here; other numerics start again (`restart_with_numerics`)
-NUMERICS_LOADED = numerics_of(os.environ)
+
+def numerics_asked(argv: list[str]) -> str:
+    """The numerics a command line asks for, read before numpy and torch load: --numerics; without it, native
+    for --precision bf16 and portable otherwise. An unknown name reads as the default (Config refuses it)."""
+    asked = {}
+    for i, arg in enumerate(argv):
+        name, equals, value = arg.partition("=")
+        if name in ("--numerics", "--precision"):
+            asked[name] = value if equals else " ".join(argv[i + 1 : i + 2])
+    default = "native" if asked.get("--precision") == "bf16" else "portable"
+    return asked["--numerics"] if asked.get("--numerics") in NUMERICS else default
+
+
+# numpy and torch read these variables once, as they load, so a command sets what its flags ask for first.
+# Only a --resume can learn later (from its checkpoint) that its run needs others: it starts again, once.
+RESTARTED_WITH = os.environ.pop(
+    "TD3_ANT_NUMERICS", None
+)  # set by `restart_with_numerics` for the new process
+if __name__ == "__main__":
+    for name in PORTABLE:
+        os.environ.pop(name, None)
+    os.environ.update(NUMERICS[RESTARTED_WITH or numerics_asked(sys.argv[1:])])
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
@@ -67,8 +88,8 @@ PRESETS = {  # --policy: what policy_noise, policy_freq and twin are when not gi
 }
 
 
-def flag(default, doc, **kw):
-    """A Config field and its command-line flag: `doc` is its --help (`config_parser`)."""
+def option(default, doc: str, **kw):
+    """A Config field and its command-line flag: `doc` is its --help, `kw` argparse's (`config_parser`)."""
     return dataclasses.field(default=default, metadata={"help": doc, **kw})
 
 
@@ -77,35 +98,46 @@ class Config:
     """Every knob of a run, valid as made: `Config()` is the paper's Table 1 TD3 (TD3's paper where Table 1
     is silent), `Config(policy="DDPG")` the DDPG-style preset; explicit values win over the preset."""
 
-    env: str = flag("AntBulletEnv-v0", "gymnasium id of the environment (any Box action space)")
-    seed: int = flag(0, "random seed of torch, numpy and the environments, 0 to 2**31 - 1")
-    start_timesteps: int = flag(10_000, "steps of uniform random actions before learning starts")
-    eval_freq: int = flag(5_000, "evaluate the deterministic policy every this many steps")
-    max_timesteps: int = flag(500_000, "total environment steps of the run")
-    save_model: bool = flag(True, "write the actor/critic weights under models/ at every evaluation")
-    expl_noise: float = flag(0.1, "std of the Gaussian exploration noise, times max_action")
-    batch_size: int = flag(100, "transitions per update")
-    discount: float = flag(0.99, "discount factor gamma")
-    tau: float = flag(0.005, "target network update rate (Polyak averaging)")
-    policy_noise: float = flag(None, "std of the target policy smoothing noise, times max_action (TD3: 0.2)")
-    noise_clip: float = flag(0.5, "clip of the target policy smoothing noise, times max_action")
-    policy_freq: int = flag(None, "delayed policy updates: actor and targets every this many critic updates")
-    twin: bool = flag(None, "twin critics, the target takes their minimum (TD3: on; --no-twin: one critic)")
-    buffer_size: int = flag(1_000_000, "replay buffer capacity (the paper's STEP 1 says 20000, TD3 1e6)")
-    lr: float = flag(1e-3, "Adam learning rate of actor and critics")
-    eval_episodes: int = flag(10, "episodes per evaluation")
-    policy: str = flag("TD3", "TD3, or DDPG (one critic, policy_noise 0, policy_freq 1)", choices=PRESETS)
-    hidden: tuple = flag((400, 300), "hidden layer sizes of actor and critics", metavar=("H1", "H2"))
-    precision: str = flag("fp32", "fp32, or bf16 for the middle layers' products", choices=["fp32", "bf16"])
-    numerics: str = flag(None, "portable (portable-v2): the same log on Intel and AMD x86-64 CPUs with AVX2 "
-                         "and FMA; native: each CPU's own kernels (default: portable; native for bf16)",
-                         choices=("portable", "portable-v2", "native"))  # fmt: skip
-    # runtime options: where and how a run goes; a resume takes them anew (but load_model, its start)
-    out: str = flag(".", "folder of the run: results/, models/ and checkpoints/ go under it", runtime=True)
-    resume: bool = flag(False, "continue the run under --out from its latest checkpoint", runtime=True)
-    threads: int = flag(1, "torch CPU threads, 1 to the CPU count (a log repeats per count)", runtime=True)
-    load_model: str = flag("", "start from saved weights: a models/ file prefix, or 'default'", runtime=True)
-    tensorboard: bool = flag(False, "also write TensorBoard events under <out>/tensorboard/", runtime=True)
+    env: str = option("AntBulletEnv-v0", "gymnasium id of the environment (any Box action space)")
+    seed: int = option(0, "random seed of torch, numpy and the environments, 0 to 2**31 - 1")
+    start_timesteps: int = option(10_000, "steps of uniform random actions before learning starts")
+    eval_freq: int = option(5_000, "evaluate the deterministic policy every this many steps")
+    max_timesteps: int = option(500_000, "total environment steps of the run")
+    save_model: bool = option(True, "write the actor/critic weights under models/ at every evaluation")
+    expl_noise: float = option(0.1, "std of the Gaussian exploration noise, times max_action")
+    batch_size: int = option(100, "transitions per update")
+    discount: float = option(0.99, "discount factor gamma")
+    tau: float = option(0.005, "target network update rate (Polyak averaging)")
+    policy_noise: float = option(
+        None, "std of the target policy smoothing noise, times max_action (TD3: 0.2)"
+    )
+    noise_clip: float = option(0.5, "clip of the target policy smoothing noise, times max_action")
+    policy_freq: int = option(
+        None, "delayed policy updates: actor and targets every this many critic updates"
+    )
+    twin: bool = option(None, "twin critics, the target takes their minimum (TD3: on; --no-twin: one critic)")
+    buffer_size: int = option(1_000_000, "replay buffer capacity (the paper's STEP 1 says 20000, TD3 1e6)")
+    lr: float = option(1e-3, "Adam learning rate of actor and critics")
+    eval_episodes: int = option(10, "episodes per evaluation")
+    policy: str = option("TD3", "TD3, or DDPG (one critic, policy_noise 0, policy_freq 1)", choices=PRESETS)
+    hidden: tuple = option((400, 300), "hidden layer sizes of actor and critics", metavar=("H1", "H2"))
+    precision: str = option("fp32", "fp32, or bf16 for the middle layers' products", choices=["fp32", "bf16"])
+    numerics: str = option(
+        None,
+        "portable (portable-v2): the same log on Intel and AMD x86-64 CPUs with AVX2 and FMA; native: each "
+        "CPU's own kernels (default: portable; native for bf16)",
+        choices=NUMERICS,
+    )
+    # Runtime options say how this command runs, not what the run is: a resume takes them from its own
+    # command line, not from the checkpoint (load_model aside: it is the run's start). --threads is one:
+    # a resume with another count goes on, and its log line says it is no longer bit-identical.
+    out: str = option(".", "folder of the run: results/, models/ and checkpoints/ go under it", runtime=True)
+    resume: bool = option(False, "continue the run under --out from its latest checkpoint", runtime=True)
+    threads: int = option(1, "torch CPU threads, 1 to the CPU count (a log repeats per count)", runtime=True)
+    load_model: str = option(
+        "", "start from saved weights: a models/ file prefix, or 'default'", runtime=True
+    )
+    tensorboard: bool = option(False, "also write TensorBoard events under <out>/tensorboard/", runtime=True)
 
     def __post_init__(self):
         if self.policy not in PRESETS:
@@ -116,49 +148,31 @@ class Config:
         self.hidden = tuple(self.hidden)
         if self.numerics is None:  # bfloat16 products are each CPU's own: portable holds for fp32
             self.numerics = "native" if self.precision == "bf16" else "portable"
-        self.numerics = numerics_named(self.numerics)  # recorded by version: portable-v2
-        for message in (message for holds, message in RANGES if not holds(self)):
-            raise UsageError(message.format(c=self))
-
-
-POSITIVE = (
-    "start_timesteps eval_freq max_timesteps batch_size buffer_size eval_episodes policy_freq lr threads"
-)
-NONNEG = "seed expl_noise policy_noise noise_clip"
-RANGES = [  # (holds, message formatted with c=the config): the first that fails is the error
-    *((lambda c, n=n: getattr(c, n) > 0, f"--{n} must be positive, got {{c.{n}}}") for n in POSITIVE.split()),
-    *((lambda c, n=n: getattr(c, n) >= 0, f"--{n} must be >= 0, got {{c.{n}}}") for n in NONNEG.split()),
-    (lambda c: c.start_timesteps <= c.max_timesteps,
-     "--start_timesteps ({c.start_timesteps}) exceeds --max_timesteps ({c.max_timesteps})"),
-    (lambda c: c.batch_size <= c.buffer_size,
-     "--batch_size ({c.batch_size}) exceeds --buffer_size ({c.buffer_size})"),
-    (lambda c: 0 < c.tau <= 1, "--tau must be in (0, 1], got {c.tau}"),
-    (lambda c: 0 <= c.discount <= 1, "--discount must be in [0, 1], got {c.discount}"),
-    (lambda c: 0 < min(c.hidden) <= max(c.hidden) <= 100_000, "--hidden must be 1..100000, got {c.hidden}"),
-    (lambda c: c.seed < 2**31, "--seed must be 0 to 2**31 - 1, got {c.seed}"),
-    (lambda c: c.numerics in ("portable-v2", "native"), "--numerics must be portable, portable-v2 or native, got {c.numerics!r}"),
-    (lambda c: c.numerics == "native" or c.precision == "fp32",
-     "--numerics portable is for fp32 (bfloat16 products run on each CPU's own kernels): use --numerics native"),
-]  # fmt: skip
+        if self.numerics == "portable":
+            self.numerics = "portable-v2"  # as runs record it
+        check_ranges(self)
 
 
 # ============================================================================ replay buffer
 Batch = namedtuple("Batch", "s a r not_done s2")  # transitions, in the order the buffer stores them
 
 
-row_width = lambda obs_dim, act_dim: 2 * obs_dim + act_dim + 2  # floats per row: [s | a | r | not_done | s']
-
-
 class ReplayBuffer:
     """A preallocated ring of transitions, one row per step laid out as [s | a | r | not_done | s'].
     Transition k (0-based, ever added) is row k % capacity."""
 
-    def __init__(self, obs_dim: int, act_dim: int, capacity: int, device: torch.device):
-        self.obs_dim, self.act_dim, self.capacity = obs_dim, act_dim, capacity
+    # outside state_dict(): sizes, from env and config; the rows, which a checkpoint keeps in chunk files as
+    # they are added (`save_buffer_rows`); `add`'s scratch row
+    NOT_STATE = ("obs_dim", "act_dim", "capacity", "width", "rows", "staging")
+
+    def __init__(self, obs_dim: int, act_dim: int, capacity: int):
+        self.obs_dim = obs_dim
+        self.act_dim = act_dim
+        self.capacity = capacity
         self.width = row_width(obs_dim, act_dim)
-        self.rows = torch.zeros((capacity, self.width), dtype=torch.float32, device=device)
+        self.rows = torch.zeros((capacity, self.width), dtype=torch.float32)
         self.count = 0
-        self._staging = np.empty(self.width, dtype=np.float32)
+        self.staging = np.empty(self.width, dtype=np.float32)
 
     @property
     def size(self) -> int:
@@ -166,27 +180,39 @@ class ReplayBuffer:
 
     def add(self, s, a, r: float, not_done: float, s2) -> None:
         o, n = self.obs_dim, self.act_dim
-        row = self._staging
-        row[:o], row[o : o + n], row[o + n], row[o + n + 1], row[o + n + 2 :] = s, a, r, not_done, s2
+        row = self.staging
+        row[:o] = s
+        row[o : o + n] = a
+        row[o + n] = r
+        row[o + n + 1] = not_done
+        row[o + n + 2 :] = s2
         self.rows[self.count % self.capacity].copy_(torch.from_numpy(row))
         self.count += 1
 
     def split(self, rows: torch.Tensor) -> Batch:
         """Column views of rows."""
-        o, n = self.obs_dim, self.act_dim
-        return Batch(rows[:, :o], rows[:, o : o + n], rows[:, o + n : o + n + 1], rows[:, o + n + 1 : o + n + 2],
-                     rows[:, o + n + 2 :])  # fmt: skip
+        return Batch(*rows.split((self.obs_dim, self.act_dim, 1, 1, self.obs_dim), dim=1))
 
     def sample(self, batch_size: int) -> Batch:
         """Uniform with replacement over the filled rows."""
-        idx = torch.randint(0, self.size, (batch_size,), device=self.rows.device)
+        idx = torch.randint(0, self.size, (batch_size,))
         return self.split(self.rows.index_select(0, idx))
+
+    def state_dict(self) -> dict:
+        return {"count": self.count}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.count = state["count"]
 
 
 # ============================================================================ networks
 ACTOR = ("l1", "l2", "l3")  # the TD3 author's nn.Linear names: input, middle and output layer
 CRITICS = (("l1", "l2", "l3"), ("l4", "l5", "l6"))  # Q1 and Q2, one network file as the TD3 author's Critic
-MIDDLE = {ACTOR[1], *(q[1] for q in CRITICS)}  # the 400 x 300 products, most of the work
+
+
+def critic_count(cfg: Config) -> int:
+    """Twin critics, or one (--no-twin)."""
+    return 2 if cfg.twin else 1
 
 
 class FlatParams:
@@ -198,54 +224,38 @@ class FlatParams:
         self.flat = torch.cat([v.detach().reshape(-1) for v in tensors.values()])
         self.grad = torch.zeros_like(self.flat) if trainable else None
         self.flat.grad = self.grad
-        self.p = views(self.flat, self.shapes)
+        self.params = views(self.flat, self.shapes)  # by nn.Linear name: "l1.weight", ...
         if trainable:
-            for (name, view), grad in zip(self.p.items(), views(self.grad, self.shapes).values()):
-                self.p[name] = torch.nn.Parameter(view)  # shares the flat storage
-                self.p[name].grad = grad
+            grads = views(self.grad, self.shapes)
+            for name, view in self.params.items():
+                self.params[name] = torch.nn.Parameter(view)  # shares the flat storage
+                self.params[name].grad = grads[name]
 
     def frozen_copy(self) -> FlatParams:
-        return FlatParams({k: v.detach().clone() for k, v in self.p.items()}, trainable=False)
+        return FlatParams(self.state_dict(), trainable=False)
 
     @torch.no_grad()
     def lerp_(self, source: FlatParams, weight: float) -> None:
         """self <- weight * source + (1 - weight) * self, every parameter at once."""
         self.flat.lerp_(source.flat, weight)
 
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """Copies of the parameters by nn.Linear name: the TD3 author's model-file layout."""
+        return {name: view.detach().clone() for name, view in self.params.items()}
 
-def views(flat: torch.Tensor, shapes: dict) -> dict[str, torch.Tensor]:
-    offsets = np.cumsum([0] + [math.prod(s) for s in shapes.values()])
-    return {name: flat[offsets[i] : offsets[i + 1]].view(s) for i, (name, s) in enumerate(shapes.items())}
+    @torch.no_grad()
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        self.flat.copy_(torch.cat([state[name].reshape(-1) for name in self.shapes]))
 
 
-def init_mlp(sizes: tuple, names: tuple, device) -> dict[str, torch.Tensor]:
+def init_mlp(sizes: tuple, names: tuple) -> dict[str, torch.Tensor]:
     """Layers `names` of the given sizes, drawn as nn.Linear draws them."""
     out = {}
     for name, fan_in, fan_out in zip(names, sizes, sizes[1:]):
-        layer = torch.nn.Linear(fan_in, fan_out, device=device)
-        out[f"{name}.weight"], out[f"{name}.bias"] = layer.weight.detach(), layer.bias.detach()
+        layer = torch.nn.Linear(fan_in, fan_out)
+        out[f"{name}.weight"] = layer.weight.detach()
+        out[f"{name}.bias"] = layer.bias.detach()
     return out
-
-
-# MKL computes skinny products (few input rows, or few outputs) with other kernels on AMD than on Intel CPUs.
-# Under --numerics portable-v2 a product with one row or one output is a broadcast multiply and a row sum,
-# torch's own kernels; other products are padded with zeros to at least PAD rows and outputs, where MKL's
-# kernels agree, and the padding is dropped (a zero changes no kept value).
-VENDOR_NEUTRAL = NUMERICS_LOADED == "portable-v2"
-PAD = 16
-
-
-def linear(p: dict, name: str, x: torch.Tensor) -> torch.Tensor:
-    w, b = p[name + ".weight"], p[name + ".bias"]
-    rows, outputs = x.shape[0], w.shape[0]
-    if not VENDOR_NEUTRAL or min(rows, outputs) >= PAD or x.dtype != torch.float32:  # bf16: native only
-        return F.linear(x, w, b)
-    if min(rows, outputs) == 1:
-        return (x.unsqueeze(-2) * w).sum(-1) + b
-    x = F.pad(x, (0, 0, 0, PAD - rows)) if rows < PAD else x
-    if outputs < PAD:
-        w, b = F.pad(w, (0, 0, 0, PAD - outputs)), F.pad(b, (0, PAD - outputs))
-    return F.linear(x, w, b)[:rows, :outputs]
 
 
 def mlp(p: dict, x: torch.Tensor, names: tuple) -> torch.Tensor:
@@ -258,99 +268,110 @@ def mlp(p: dict, x: torch.Tensor, names: tuple) -> torch.Tensor:
 
 
 def actor_forward(p: dict, s: torch.Tensor, scale: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
-    """state -> 400 -> ReLU -> 300 -> ReLU -> action_dim -> tanh, scaled to the action bounds."""
+    """state -> hidden -> ReLU -> hidden -> ReLU -> action_dim -> tanh, scaled to the action bounds."""
     return torch.addcmul(shift, torch.tanh(mlp(p, s, ACTOR)), scale)
 
 
 def critic_forward(p: dict, sa: torch.Tensor, c: int = 0) -> torch.Tensor:
-    """Critic c on (state, action) concatenated at the first layer: 400 -> ReLU -> 300 -> ReLU -> 1."""
+    """Critic c on (state, action) concatenated at the first layer: hidden -> ReLU -> hidden -> ReLU -> 1."""
     return mlp(p, sa, CRITICS[c])
-
-
-def in_precision(p: dict, dtype: torch.dtype) -> dict:
-    """The parameters as the products use them: for bf16, the middle layers cast per use (differentiably).
-    The first layers stay fp32 (a few dozen inputs deep, no faster in bfloat16), and so do the last: Q values
-    of several hundred need more than bfloat16's 8-bit mantissa (steps of 2 at Q = 300)."""
-    if dtype == torch.float32:
-        return p
-    return {k: v.to(dtype) if k.split(".")[0] in MIDDLE else v for k, v in p.items()}
 
 
 # ============================================================================ TD3
 class TD3:
     """Actor, twin critics, their targets and Adam optimizers; `update` is the paper's Algorithm 1."""
 
-    def __init__(self, obs_dim: int, act_dim: int, low, high, cfg: Config, device: torch.device):
-        self.cfg, self.device = cfg, device
+    NETWORKS = ("actor", "critic")  # each with <name>_target and <name>_optimizer
+    # outside state_dict(): what the config and the env's action bounds make
+    NOT_STATE = ("cfg", "dtype", "low", "high", "scale", "shift", "policy_noise", "noise_clip", "n_critics")
+
+    def __init__(self, obs_dim: int, act_dim: int, low, high, cfg: Config):
+        self.cfg = cfg
         self.dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[cfg.precision]  # of the products
-        self.low, self.high = (torch.as_tensor(b, dtype=torch.float32, device=device) for b in (low, high))
-        self.scale, self.shift = (self.high - self.low) / 2, (self.high + self.low) / 2
+        self.low = torch.as_tensor(low, dtype=torch.float32)
+        self.high = torch.as_tensor(high, dtype=torch.float32)
+        self.scale = (self.high - self.low) / 2
+        self.shift = (self.high + self.low) / 2
         self.policy_noise = self.scale * cfg.policy_noise  # absolute, per action dimension
         self.noise_clip = self.scale * cfg.noise_clip
-        self.n_critics = 2 if cfg.twin else 1
-        self.actor = FlatParams(init_mlp((obs_dim, *cfg.hidden, act_dim), ACTOR, device))
-        critics = [
-            init_mlp((obs_dim + act_dim, *cfg.hidden, 1), q, device) for q in CRITICS[: self.n_critics]
-        ]
+        self.n_critics = critic_count(cfg)
+        self.actor = FlatParams(init_mlp((obs_dim, *cfg.hidden, act_dim), ACTOR))
+        critics = [init_mlp((obs_dim + act_dim, *cfg.hidden, 1), q) for q in CRITICS[: self.n_critics]]
         self.critic = FlatParams({k: v for q in critics for k, v in q.items()})
-        self.actor_target, self.critic_target = self.actor.frozen_copy(), self.critic.frozen_copy()
-        fused = device.type in ("cpu", "cuda")  # one Adam kernel per network
-        self.actor_opt = torch.optim.Adam([self.actor.flat], lr=cfg.lr, fused=fused)
-        self.critic_opt = torch.optim.Adam([self.critic.flat], lr=cfg.lr, fused=fused)
+        self.actor_target = self.actor.frozen_copy()
+        self.critic_target = self.critic.frozen_copy()
+        self.actor_optimizer = torch.optim.Adam([self.actor.flat], lr=cfg.lr, fused=True)  # one kernel each
+        self.critic_optimizer = torch.optim.Adam([self.critic.flat], lr=cfg.lr, fused=True)
         self.updates = 0
 
-    def cast(self, params: FlatParams) -> dict:
+    def product_params(self, net: FlatParams) -> dict:
         """A network's parameters in the precision of the products."""
-        return in_precision(params.p, self.dtype)
+        return in_precision(net.params, self.dtype)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
-        s = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
-        return actor_forward(self.cast(self.actor), s, self.scale, self.shift)[0].cpu().numpy()
+        s = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
+        return actor_forward(self.product_params(self.actor), s, self.scale, self.shift)[0].numpy()
 
     @torch.no_grad()
     def target_action(self, s2: torch.Tensor) -> torch.Tensor:
         """Target policy smoothing: a~ = actor_target(s') + clip(N(0, policy_noise), -c, c), within bounds."""
         noise = torch.randn_like(s2[:, : self.low.shape[0]]) * self.policy_noise
         noise = torch.max(torch.min(noise, self.noise_clip), -self.noise_clip)
-        a2 = actor_forward(self.cast(self.actor_target), s2, self.scale, self.shift) + noise
+        a2 = actor_forward(self.product_params(self.actor_target), s2, self.scale, self.shift) + noise
         return torch.max(torch.min(a2, self.high), self.low)
 
     @torch.no_grad()
     def td_target(self, r: torch.Tensor, not_done: torch.Tensor, s2: torch.Tensor) -> torch.Tensor:
         """y = r + discount * not_done * min_i Q_i'(s', a~): clipped double Q-learning."""
         sa2 = torch.cat((s2, self.target_action(s2)), 1)
-        critic_target = self.cast(self.critic_target)
+        critic_target = self.product_params(self.critic_target)
         q_next = critic_forward(critic_target, sa2, 0)
         for c in range(1, self.n_critics):
             q_next = torch.min(q_next, critic_forward(critic_target, sa2, c))
         return r + self.cfg.discount * not_done * q_next
 
-    def update(self, batch: Batch):
-        """One critic step; every policy_freq-th call also one actor step and the Polyak averages.
-        Returns (critic_loss, actor_loss or None, mean Q1(s, a)) as 0-d tensors, not synced to the host."""
+    def update(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """One critic step; every policy_freq-th call also one actor step and the Polyak averages. Returns
+        statistics by name (STATISTICS) as 0-d tensors, not synced to the host; actor_loss only after an
+        actor step."""
         # critics: minimise sum_i MSE(Q_i(s, a), y) against the one target y
         y = self.td_target(batch.r, batch.not_done, batch.s2)
-        critic, sa = self.cast(self.critic), torch.cat((batch.s, batch.a), 1)
+        critic, sa = self.product_params(self.critic), torch.cat((batch.s, batch.a), 1)
         q = [critic_forward(critic, sa, c) for c in range(self.n_critics)]
         critic_loss = sum(F.mse_loss(q_c, y) for q_c in q)
         self.critic.grad.zero_()
         critic_loss.backward()
-        self.critic_opt.step()
+        self.critic_optimizer.step()
         self.updates += 1
-        actor_loss = None
+        stats = {"critic_loss": critic_loss.detach(), "q_mean": q[0].detach().mean()}
         if self.updates % self.cfg.policy_freq == 0:
             # delayed policy update: the actor maximises Q1(s, actor(s))
-            pi = actor_forward(self.cast(self.actor), batch.s, self.scale, self.shift)
-            actor_loss = -critic_forward(self.cast(self.critic), torch.cat((batch.s, pi), 1), 0).mean()
+            pi = actor_forward(self.product_params(self.actor), batch.s, self.scale, self.shift)
+            actor_loss = -critic_forward(
+                self.product_params(self.critic), torch.cat((batch.s, pi), 1), 0
+            ).mean()
             self.actor.grad.zero_()
-            actor_loss.backward(inputs=list(self.actor.p.values()))  # no weight gradients through the critic
-            self.actor_opt.step()
+            actor_loss.backward(inputs=list(self.actor.params.values()))  # no weight gradients in the critic
+            self.actor_optimizer.step()
             # the targets follow slowly: theta' <- tau * theta + (1 - tau) * theta'
             self.critic_target.lerp_(self.critic, self.cfg.tau)
             self.actor_target.lerp_(self.actor, self.cfg.tau)
-            actor_loss = actor_loss.detach()
-        return critic_loss.detach(), actor_loss, q[0].detach().mean()
+            stats["actor_loss"] = actor_loss.detach()
+        return stats
+
+    def state_dict(self) -> dict:
+        state = {"updates": self.updates}
+        for name in self.NETWORKS:
+            for part in (name, name + "_target", name + "_optimizer"):
+                state[part] = getattr(self, part).state_dict()
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        self.updates = state["updates"]
+        for name in self.NETWORKS:
+            for part in (name, name + "_target", name + "_optimizer"):
+                getattr(self, part).load_state_dict(state[part])
 
 
 # ============================================================================ training loop
@@ -360,7 +381,7 @@ def train(run: Run) -> None:
     low, high = run.low, run.high
     run.new_episode(rebuild_env=True)  # a run, or a resume, starts at an episode's start in a fresh env
     while run.t < cfg.max_timesteps:
-        run.stop_if_asked()  # a SIGINT or SIGTERM ends the run here; --resume goes on from its last checkpoint
+        run.stop_if_asked()  # a SIGINT or SIGTERM ends the run here; --resume goes on from its checkpoint
         # select an action: uniform at random for start_timesteps steps, then actor(s) + N(0, expl_noise)
         if run.t < cfg.start_timesteps:
             action = rng.uniform(low, high).astype(np.float32)
@@ -376,7 +397,7 @@ def train(run: Run) -> None:
         run.t += 1
         # once learning has started, one TD3 update per environment step
         if run.t > cfg.start_timesteps:
-            run.stats.record(*agent.update(buffer.sample(cfg.batch_size)))
+            run.stats.add(agent.update(buffer.sample(cfg.batch_size)))
         if terminated or truncated:
             run.episode_num += 1
             run.log_episode()
@@ -389,16 +410,96 @@ def train(run: Run) -> None:
 
 # === machinery ==============================================================================
 # What stores, evaluates, logs and checkpoints a run. Its one part in the numbers: a fresh env after each
-# checkpoint (`Run.new_episode`), so that a resumed run goes on exactly as the uninterrupted one.
-NUMERICS_SETS = {"portable-v2": PORTABLE, "native": {}}  # native: each library's own kernels for this CPU
-numerics_named = lambda name: "portable-v2" if name == "portable" else name  # as runs record it
+# checkpoint (`Run.new_episode`), so that a resumed run goes on exactly as the uninterrupted one. Each part
+# with state has state_dict() and load_state_dict(), as torch's modules and optimizers do; a checkpoint is
+# those dicts by name (`checkpoint_parts`), and tests/test_state.py fails on an attribute that is in neither
+# a part's state_dict() nor its NOT_STATE.
+
+
+# ---------------------------------------------------------------------------- numerics, products
+def numerics_of(environ) -> str:
+    """The numerics numpy and torch load with under `environ`: portable-v2, native, or mixed."""
+    if all(environ.get(k) == v for k, v in PORTABLE.items()):
+        return "portable-v2"
+    if any(k in environ for k in PORTABLE):
+        return "mixed"
+    return "native"
 
 
 def numerics_env(numerics: str, environ) -> dict:
-    """`environ` with the variables of a numerics set, and without the others."""
-    return {k: v for k, v in environ.items() if k not in PORTABLE} | NUMERICS_SETS[numerics_named(numerics)]
+    """`environ` with the variables of `numerics`, and without the others."""
+    kept = {k: v for k, v in environ.items() if k not in PORTABLE}
+    return kept | NUMERICS[numerics]
 
 
+NUMERICS_LOADED = numerics_of(os.environ)  # what numpy and torch loaded with in this process
+
+
+def restart_with_numerics(numerics: str, command_line: bool) -> None:
+    """A command that loaded other numerics than `numerics` starts again with them, once; a caller that
+    imported td3_ant (or a restart that did not take) is refused."""
+    if numerics == NUMERICS_LOADED:
+        return
+    if not command_line or RESTARTED_WITH is not None:
+        raise UsageError(
+            f"--numerics {numerics}: numpy and torch were loaded with {NUMERICS_LOADED} here; "
+            "run td3_ant.py as a command"
+        )
+    sys.stdout.flush()
+    os.execve(
+        sys.executable, sys.orig_argv, numerics_env(numerics, os.environ) | {"TD3_ANT_NUMERICS": numerics}
+    )
+
+
+# MKL computes skinny products (few input rows, or few outputs) with other kernels on AMD than on Intel CPUs.
+# Under portable numerics a product with one row or one output is a broadcast multiply and a row sum, torch's
+# own kernels; other products are padded with zeros to at least PAD rows and outputs, where MKL's kernels
+# agree, and the padding is dropped (a zero changes no kept value). Every product of the networks goes
+# through `linear` (tests/test_products.py fails on one that does not).
+PORTABLE_LOADED = NUMERICS_LOADED == "portable-v2"
+PAD = 16
+
+
+def linear(p: dict, name: str, x: torch.Tensor) -> torch.Tensor:
+    """The layer `name` of the parameters `p` (nn.Linear's weight and bias) on x."""
+    w, b = p[name + ".weight"], p[name + ".bias"]
+    rows, outputs = x.shape[0], w.shape[0]
+    if not PORTABLE_LOADED or min(rows, outputs) >= PAD or x.dtype != torch.float32:  # bf16: native only
+        return F.linear(x, w, b)
+    if min(rows, outputs) == 1:
+        return (x.unsqueeze(-2) * w).sum(-1) + b
+    if rows < PAD:
+        x = F.pad(x, (0, 0, 0, PAD - rows))
+    if outputs < PAD:
+        w = F.pad(w, (0, 0, 0, PAD - outputs))
+        b = F.pad(b, (0, PAD - outputs))
+    return F.linear(x, w, b)[:rows, :outputs]
+
+
+MIDDLE_LAYERS = {ACTOR[1], *(q[1] for q in CRITICS)}  # the hidden-by-hidden products, most of the work
+
+
+def in_precision(p: dict, dtype: torch.dtype) -> dict:
+    """The parameters as the products use them: for bf16, the middle layers cast per use (differentiably).
+    The first layers stay fp32 (a few dozen inputs deep, no faster in bfloat16), and so do the last: Q values
+    of several hundred need more than bfloat16's 8-bit mantissa (steps of 2 at Q = 300)."""
+    if dtype == torch.float32:
+        return p
+    return {k: v.to(dtype) if k.split(".")[0] in MIDDLE_LAYERS else v for k, v in p.items()}
+
+
+def views(flat: torch.Tensor, shapes: dict) -> dict[str, torch.Tensor]:
+    """Views of consecutive stretches of `flat`, by name, in the given shapes."""
+    offsets = np.cumsum([0] + [math.prod(s) for s in shapes.values()])
+    return {name: flat[offsets[i] : offsets[i + 1]].view(s) for i, (name, s) in enumerate(shapes.items())}
+
+
+def row_width(obs_dim: int, act_dim: int) -> int:
+    """Floats per replay row: [s | a | r | not_done | s']."""
+    return 2 * obs_dim + act_dim + 2
+
+
+# ---------------------------------------------------------------------------- refusals
 class UsageError(ValueError):  # bad input, refused before anything is written: one line on stderr, exit 2
     pass
 
@@ -421,36 +522,92 @@ def error_line(e: BaseException) -> str:
     return f"{type(e).__name__}: {text[0][:200]}" if text else type(e).__name__
 
 
+POSITIVE = ("start_timesteps", "eval_freq", "max_timesteps", "batch_size", "buffer_size", "eval_episodes")
+POSITIVE += ("policy_freq", "lr", "threads")
+NON_NEGATIVE = ("seed", "expl_noise", "policy_noise", "noise_clip")
+
+
+def check_ranges(c: Config) -> None:
+    """Config's own checks: the first value out of its range is a UsageError naming its flag."""
+    for name in POSITIVE:
+        if not getattr(c, name) > 0:
+            raise UsageError(f"--{name} must be positive, got {getattr(c, name)}")
+    for name in NON_NEGATIVE:
+        if not getattr(c, name) >= 0:
+            raise UsageError(f"--{name} must be >= 0, got {getattr(c, name)}")
+    if c.start_timesteps > c.max_timesteps:
+        raise UsageError(
+            f"--start_timesteps ({c.start_timesteps}) exceeds --max_timesteps ({c.max_timesteps})"
+        )
+    if c.batch_size > c.buffer_size:
+        raise UsageError(f"--batch_size ({c.batch_size}) exceeds --buffer_size ({c.buffer_size})")
+    if not 0 < c.tau <= 1:
+        raise UsageError(f"--tau must be in (0, 1], got {c.tau}")
+    if not 0 <= c.discount <= 1:
+        raise UsageError(f"--discount must be in [0, 1], got {c.discount}")
+    if not 0 < min(c.hidden) <= max(c.hidden) <= 100_000:
+        raise UsageError(f"--hidden must be 1..100000, got {c.hidden}")
+    if c.seed >= 2**31:
+        raise UsageError(f"--seed must be 0 to 2**31 - 1, got {c.seed}")
+    if c.numerics not in NUMERICS:
+        raise UsageError(f"--numerics must be portable, portable-v2 or native, got {c.numerics!r}")
+    if c.numerics != "native" and c.precision != "fp32":
+        raise UsageError(
+            "--numerics portable is for fp32 (bfloat16 products run on each CPU's own kernels): "
+            "use --numerics native"
+        )
+
+
+CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1  # usable
+
+
+def check_machine(c: Config) -> None:
+    """What a valid Config needs of this machine and its files: a UsageError where it is not so."""
+    if c.threads > CPUS:
+        raise UsageError(f"--threads must be 1 to {CPUS} (the CPUs), got {c.threads}")
+    if os.path.isdir(c.load_model):
+        raise UsageError(f"--load_model {c.load_model} is a folder, not a file prefix")
+    if os.path.exists(c.out) and not os.path.isdir(c.out):
+        raise UsageError(f"--out {c.out} is a file, not a folder")
+
+
+# ---------------------------------------------------------------------------- model files
 def save_models(agent: TD3, prefix: str) -> None:
-    """The TD3 author's layout: <prefix>_actor.pth, _critic.pth (nn.Linear names) and both optimizers."""
-    for name in ("actor", "critic"):
-        weights = {k: v.detach().cpu().clone() for k, v in getattr(agent, name).p.items()}
-        for obj, suffix in ((weights, ""), (getattr(agent, name + "_opt").state_dict(), "_optimizer")):
-            atomic_write(f"{prefix}_{name}{suffix}.pth", saved_by(obj))
+    """The TD3 author's layout, from the agent's state: <prefix>_actor.pth and _critic.pth (parameters by
+    nn.Linear name), _actor_optimizer.pth and _critic_optimizer.pth."""
+    state = agent.state_dict()
+    for name in TD3.NETWORKS:
+        for part in (name, name + "_optimizer"):
+            atomic_write(f"{prefix}_{part}.pth", torch_writer(state[part]))
 
 
 def load_models(agent: TD3, prefix: str) -> None:
-    """The actor, critics and optimizers where present (targets copy them); ValueError names a bad file."""
+    """The networks and optimizers where their files are (the targets copy the networks); ValueError names
+    a file that does not fit."""
     if not os.path.isfile(prefix + "_actor.pth"):
         raise ValueError(f"no actor file {prefix}_actor.pth")
-    for name in ("actor", "critic"):
-        path, net = f"{prefix}_{name}.pth", getattr(agent, name)
+    for name in TD3.NETWORKS:
+        net, path = getattr(agent, name), f"{prefix}_{name}.pth"
         if os.path.isfile(path):
-            tensors = load_file(path)
-            if not isinstance(tensors, dict) or set(tensors) != set(net.shapes):
-                raise ValueError(f"{path} does not hold this network's parameters")
-            for k, v in ((k, v) for k, v in tensors.items() if getattr(v, "shape", None) != net.shapes[k]):
-                raise ValueError(
-                    f"{path}: {k} has shape {tuple(getattr(v, 'shape', ()))}, this env needs {net.shapes[k]}"
-                )
-            net.flat.detach().copy_(torch.cat([tensors[k].reshape(-1) for k in net.shapes]))
-        if os.path.isfile(path := f"{prefix}_{name}_optimizer.pth"):
+            net.load_state_dict(checked_parameters(load_file(path), net.shapes, path))
+        path = f"{prefix}_{name}_optimizer.pth"
+        if os.path.isfile(path):
             try:
-                getattr(agent, name + "_opt").load_state_dict(load_file(path))
+                getattr(agent, name + "_optimizer").load_state_dict(load_file(path))
             except (KeyError, RuntimeError, TypeError, ValueError) as e:
                 raise ValueError(f"{path} does not fit ({error_line(e)})") from None
-    agent.actor_target.flat.copy_(agent.actor.flat)
-    agent.critic_target.flat.copy_(agent.critic.flat)
+        getattr(agent, name + "_target").load_state_dict(net.state_dict())
+
+
+def checked_parameters(tensors, shapes: dict, path: str) -> dict:
+    """`tensors` where they are a network's parameters of these shapes; else ValueError naming `path`."""
+    if not isinstance(tensors, dict) or set(tensors) != set(shapes):
+        raise ValueError(f"{path} does not hold this network's parameters")
+    for name, shape in shapes.items():
+        found = tuple(getattr(tensors[name], "shape", ()))
+        if found != shape:
+            raise ValueError(f"{path}: {name} has shape {found}, this env needs {shape}")
+    return tensors
 
 
 def load_file(path: str):
@@ -467,33 +624,43 @@ def load_file(path: str):
 @contextlib.contextmanager
 def c_output_silenced(fd: int):
     """pybullet's C code prints to fd 1 and 2 (on each connect, on import): keep it out of log and errors."""
-    sys.stdout.flush(), sys.stderr.flush()
-    saved, devnull = os.dup(fd), os.open(os.devnull, os.O_WRONLY)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    devnull = os.open(os.devnull, os.O_WRONLY)
     try:
-        yield os.dup2(devnull, fd)
+        os.dup2(devnull, fd)
+        yield
     finally:
-        sys.stdout.flush(), sys.stderr.flush()
-        os.dup2(saved, fd), os.close(saved), os.close(devnull)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os.dup2(saved, fd)
+        os.close(saved)
+        os.close(devnull)
 
 
 def make_env(env_id: str, render_mode: str | None = None) -> gym.Env:
     """A fresh environment. Unknown ids and non-Box action spaces are usage errors."""
     if env_id not in gym.registry:
-        close = ", ".join(difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.6))
-        raise UsageError(f"unknown --env {env_id!r}" + (close and f"; did you mean {close}?"))
+        close = difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.6)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise UsageError(f"unknown --env {env_id!r}{hint}")
+    kwargs = {"render_mode": render_mode} if render_mode else {}
     try:
-        env = gym.make(env_id, **({"render_mode": render_mode} if render_mode else {}))
+        env = gym.make(env_id, **kwargs)
     except gym.error.Error as e:  # registered, but its package is missing (MuJoCo's Hopper-v5, Box2D's)
         raise UsageError(f"--env {env_id}: {error_line(e)}") from None
-    if not isinstance(space := env.action_space, gym.spaces.Box):
+    if not isinstance(env.action_space, gym.spaces.Box):
+        kind = type(env.action_space).__name__
         env.close()
-        raise UsageError(f"--env {env_id}: needs a continuous (Box) action space, not {type(space).__name__}")
+        raise UsageError(f"--env {env_id}: needs a continuous (Box) action space, not {kind}")
     return env
 
 
 def env_dims(env_id: str) -> tuple[int, int, np.ndarray, np.ndarray]:
     """(observation size, action size, action low, action high) of an env, made once to look."""
-    (probe := make_env(env_id)).close()
+    probe = make_env(env_id)
+    probe.close()
     obs, act = probe.observation_space, probe.action_space
     return math.prod(obs.shape), math.prod(act.shape), act.low.astype(np.float32), act.high.astype(np.float32)
 
@@ -506,63 +673,91 @@ def fresh_env(env_id: str, seed: int, render_mode: str | None = None) -> tuple[g
     return env, obs
 
 
-def evaluate(actor_flat, shapes, env_id, seed, episodes, precision="fp32", on_step=None, stop=None) -> float:
-    """Mean return of the deterministic actor over `episodes` episodes of a fresh env seeded seed + 100.
-    `on_step(env, steps)` (tools/watch.py's video) runs before each step, True ends it; `stop()` raises to."""
-    actor = in_precision(views(actor_flat, shapes), torch.bfloat16 if precision == "bf16" else torch.float32)
+def evaluate_policy(actor: dict, env_id, seed, episodes, precision="fp32", on_step=None, stop=None) -> float:
+    """Mean return of the deterministic actor (its parameters by name) over `episodes` episodes of a fresh
+    env seeded seed + 100. `on_step(env, steps)` (tools/watch.py's video) runs before each step, True ends
+    the episode; `stop()` may raise to end it all."""
+    actor = in_precision(actor, torch.bfloat16 if precision == "bf16" else torch.float32)
     env, obs = fresh_env(env_id, seed + 100, render_mode="rgb_array" if on_step else None)
-    low, high = torch.as_tensor(np.stack((env.action_space.low, env.action_space.high)), dtype=torch.float32)
+    low = torch.as_tensor(env.action_space.low, dtype=torch.float32)
+    high = torch.as_tensor(env.action_space.high, dtype=torch.float32)
     total = 0.0
     try:
         with torch.no_grad():
-            for ep in range(episodes):
-                obs, done, steps = obs if ep == 0 else env.reset()[0], False, 0
+            for episode in range(episodes):
+                if episode > 0:
+                    obs, _ = env.reset()
+                done, steps = False, 0
                 while not done and not (on_step and on_step(env, steps)):
-                    _ = stop and stop()
+                    if stop is not None:
+                        stop()
                     s = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
                     action = actor_forward(actor, s, (high - low) / 2, (high + low) / 2)[0].numpy()
                     obs, reward, terminated, truncated, _ = env.step(action)
-                    total, done, steps = total + float(reward), terminated or truncated, steps + 1
+                    total += float(reward)
+                    done = terminated or truncated
+                    steps += 1
     finally:  # a stop inside it ends it: its env goes too
         env.close()
     return total / episodes
 
 
 # ---------------------------------------------------------------------------- what a run reports
-Means = namedtuple("Means", "critic_loss actor_loss q_mean")  # of an interval's updates; None: no update
+# The statistics `update` returns, by name. Each is averaged over the updates of an evaluation interval that
+# returned it, and goes under its name to the train CSV, under its tag to TensorBoard and with its label to
+# the progress line: a new statistic is one entry here and one in `update`'s return.
+Statistic = namedtuple("Statistic", "tag label")
+STATISTICS = {
+    "critic_loss": Statistic("losses/critic", "critic loss"),
+    "actor_loss": Statistic("losses/actor", "actor loss"),
+    "q_mean": Statistic("q/mean", "Q"),
+}
+TRAIN_COLUMNS = ("timesteps", *STATISTICS, "steps_per_s")  # of the train CSV; a row is a dict of them
 Evaluation = namedtuple("Evaluation", "timesteps avg_reward wall_seconds")  # a row of the CSV
-TrainRow = namedtuple("TrainRow", "timesteps critic_loss actor_loss q_mean steps_per_s")  # of the train CSV
-TB_TAGS = ("eval/avg_reward", "losses/critic", "losses/actor", "q/mean", "perf/steps_per_s")
 
 
 class TrainStats:
-    """Sums of critic loss, actor loss, mean Q1(s, a), actor steps and updates (SUMS) per evaluation interval,
-    on the device: added per update, read and checked once per evaluation (a divergence is named by its steps)."""
+    """Per evaluation interval, the sum and the count of each statistic in one tensor: added per update
+    without waiting for the values, read and checked once per evaluation (a divergence named by its steps)."""
 
-    SUMS = ("critic_loss", "actor_loss", "q_mean", "actor_steps", "updates")
+    NOT_STATE = ("divergence_note", "zero", "one")  # outside state_dict(): a message's end, constants
 
-    def __init__(self, device: torch.device, kept_note: str):
-        self.sums, self.kept_note = torch.zeros(len(self.SUMS), device=device), kept_note
-        self.checked_to = 0  # the last step whose sums were found finite
-        self.zero, self.one = torch.zeros((), device=device), torch.ones((), device=device)
+    def __init__(self, divergence_note: str):
+        self.sums = torch.zeros(2 * len(STATISTICS))  # the sums in STATISTICS' order, then the counts
+        self.finite_through = 0  # the last step whose sums were found finite
+        self.divergence_note = divergence_note
+        self.zero = torch.zeros(())
+        self.one = torch.ones(())
 
-    def record(self, critic_loss, actor_loss, q_mean) -> None:
-        actor, stepped = (self.zero, self.zero) if actor_loss is None else (actor_loss, self.one)
-        self.sums.add_(torch.stack((critic_loss, actor, q_mean, stepped, self.one)))
+    def add(self, stats: dict[str, torch.Tensor]) -> None:
+        values = [stats.get(name, self.zero) for name in STATISTICS]
+        counts = [self.one if name in stats else self.zero for name in STATISTICS]
+        self.sums.add_(torch.stack(values + counts))
 
     def check(self, t: int) -> None:
-        finite = dict(zip(self.SUMS, torch.isfinite(self.sums).tolist()))
-        if not all(finite.values()):
-            loss = "critic" if not finite["critic_loss"] else "actor"
-            raise DivergedError(f"non-finite {loss} loss in steps {self.checked_to + 1}-{t}{self.kept_note}")
-        self.checked_to = t
+        finite = torch.isfinite(self.sums).tolist()
+        for name, is_finite in zip(STATISTICS, finite):
+            if not is_finite:
+                steps = f"{self.finite_through + 1}-{t}"
+                raise DivergedError(
+                    f"non-finite {STATISTICS[name].label} in steps {steps}{self.divergence_note}"
+                )
+        self.finite_through = t
 
-    def interval(self, t: int) -> Means:
-        """The means over the updates since the last call."""
+    def interval(self, t: int) -> dict[str, float | None]:
+        """The means over the updates since the last call, by name; None where no update gave it."""
         self.check(t)
-        critic, actor, q, actor_steps, n = self.sums.tolist()  # as SUMS names them
+        values = self.sums.tolist()
         self.sums.zero_()
-        return Means(critic / n if n else None, actor / actor_steps if actor_steps else None, q / n if n else None)  # fmt: skip
+        sums, counts = values[: len(STATISTICS)], values[len(STATISTICS) :]
+        return {name: s / n if n else None for name, s, n in zip(STATISTICS, sums, counts)}
+
+    def state_dict(self) -> dict:
+        return {"sums": self.sums.clone(), "finite_through": self.finite_through}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.sums.copy_(state["sums"])
+        self.finite_through = state["finite_through"]
 
 
 def hms(seconds: float) -> str:
@@ -570,11 +765,31 @@ def hms(seconds: float) -> str:
     return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
 
 
-def progress_line(step: int, total: int, wall: float, rate: float | None, means: tuple) -> str:
+def progress_line(step: int, total: int, wall: float, rate: float | None, means: dict) -> str:
     """The log's line after each evaluation: steps, wall time, speed, ETA and the interval's means."""
+    eta = f"ETA {hms((total - step) / rate)}" if rate else "ETA ?"
     line = f"Progress: {step}/{total} steps ({100 * step / total:.1f}%) | elapsed {hms(wall)}"
-    line += f" | {rate or 0:.0f} steps/s | " + (f"ETA {hms((total - step) / rate)}" if rate else "ETA ?")
-    return line + "".join(f" | {k} {v:.2f}" for k, v in zip(("critic loss", "actor loss", "Q"), means) if v is not None)  # fmt: skip
+    line += f" | {rate or 0:.0f} steps/s | {eta}"
+    for name, value in means.items():
+        if value is not None:
+            line += f" | {STATISTICS[name].label} {value:.2f}"
+    return line
+
+
+def write_results(run: Run) -> None:
+    """The CSV (a row per evaluation), the train CSV (the interval's statistics) and the rewards as .npy."""
+    evaluations = "".join(f"{s},{r!r},{w:.3f}\n" for s, r, w in run.history)
+    train = "".join(",".join(csv_cell(row[c]) for c in TRAIN_COLUMNS) + "\n" for row in run.train_rows)
+    csv_text = ",".join(Evaluation._fields) + "\n" + evaluations
+    train_text = ",".join(TRAIN_COLUMNS) + "\n" + train
+    rewards = np.array([e.avg_reward for e in run.history])
+    atomic_write(run.paths.csv, lambda f: f.write(csv_text.encode()))
+    atomic_write(run.paths.train_csv, lambda f: f.write(train_text.encode()))
+    atomic_write(run.paths.npy, lambda f: np.save(f, rewards))
+
+
+def csv_cell(value) -> str:
+    return "" if value is None else repr(value)
 
 
 # ---------------------------------------------------------------------------- the machine a run is on
@@ -584,65 +799,105 @@ NUMBER_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16")  # the CPU 
 def machine_facts(cpuinfo: str = "/proc/cpuinfo") -> dict:
     """What a run's numbers depend on besides config and threads, as the record's fields: the CPU (its ids
     None where a virtual machine hides them), the libraries, the script."""
-    info, number = {}, lambda key: int(info[key]) if info.get(key, "").isdigit() else None
-    with contextlib.suppress(OSError), open(cpuinfo) as f:  # the first processor's fields
-        info |= {k.strip(): v.strip() for k, _, v in (x.partition(":") for x in f.read().split("\n\n")[0].splitlines())}  # fmt: skip
+    info = {}
+    with contextlib.suppress(OSError), open(cpuinfo) as f:
+        for line in f.read().split("\n\n")[0].splitlines():  # the first processor's fields
+            key, _, value = line.partition(":")
+            info[key.strip()] = value.strip()
     mkl = re.search(r"Math Kernel Library Version ([\d.]+)", torch.__config__.show())
     with open(__file__, "rb") as f:
         script = hashlib.sha256(f.read()).hexdigest()[:12]
-    # fmt: off
-    cpu = dict(vendor=info.get("vendor_id", "unknown"), model_name=info.get("model name", "unknown"),
-               family=number("cpu family"), model=number("model"), stepping=number("stepping"),
-               flags=[f for f in NUMBER_FLAGS if f in info.get("flags", "").split()],
-               machine=platform.machine() or "unknown", torch_capability=torch.backends.cpu.get_cpu_capability())
-    libraries = dict(torch=str(torch.__version__), mkl=mkl[1] if mkl else "none", numpy=np.__version__,
-                     libc=" ".join(platform.libc_ver()).strip() or "unknown libc")
-    # fmt: on
+    cpu = {
+        "vendor": info.get("vendor_id", "unknown"),
+        "model_name": info.get("model name", "unknown"),
+        "family": cpu_number(info, "cpu family"),
+        "model": cpu_number(info, "model"),
+        "stepping": cpu_number(info, "stepping"),
+        "flags": [f for f in NUMBER_FLAGS if f in info.get("flags", "").split()],
+        "machine": platform.machine() or "unknown",
+        "torch_capability": torch.backends.cpu.get_cpu_capability(),
+    }
+    libraries = {
+        "torch": str(torch.__version__),
+        "mkl": mkl[1] if mkl else "none",
+        "numpy": np.__version__,
+        "libc": " ".join(platform.libc_ver()).strip() or "unknown libc",
+    }
     return {"cpu": cpu, "libraries": libraries, "script_sha256": script}
 
 
+def cpu_number(info: dict, key: str) -> int | None:
+    value = info.get(key, "")
+    return int(value) if value.isdigit() else None
+
+
 def header_lines(facts: dict, cfg: Config) -> list[str]:
-    """The log's first lines, written from the record's fields: the script, the CPU, the numerics, the config."""
+    """The log's first lines, from the record's fields: the script, the CPU, the numerics, the config."""
     cpu, libs = facts["cpu"], facts["libraries"]
     ids = " ".join(f"{k} {cpu[k]}" for k in ("family", "model", "stepping") if cpu[k] is not None)
-    held = " ".join(f"{k}={v.replace(' ', ',')}" for k, v in NUMERICS_SETS.get(NUMERICS_LOADED, {}).items())
+    held = " ".join(f"{k}={v.replace(' ', ',')}" for k, v in NUMERICS.get(NUMERICS_LOADED, {}).items())
+    numerics = NUMERICS_LOADED + (f" ({held})" if held else "")
+    config = " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items() if k != "resume")
     return [
         f"# td3_ant.py sha256:{facts['script_sha256']} {RunPaths(cfg).name}: torch {libs['torch']}",
         f"# cpu: {cpu['model_name']} ({cpu['vendor']} {ids or 'model unknown'}, {' '.join(cpu['flags'])});"
         f" torch CPU capability {cpu['torch_capability']}",
-        f"# numerics: {NUMERICS_LOADED}" + (f" ({held})" if held else "")
-        + f"; torch {libs['torch']}, MKL {libs['mkl']}, numpy {libs['numpy']}, {libs['libc']}",
-        "# " + " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items() if k != "resume"),
-    ]  # fmt: skip
+        f"# numerics: {numerics}; torch {libs['torch']}, MKL {libs['mkl']}, numpy {libs['numpy']}, "
+        f"{libs['libc']}",
+        f"# {config}",
+    ]
 
 
 def memory_free(proc: str = "/proc", cgroups: str = "/sys/fs/cgroup") -> int | None:
     """Bytes this process can have: the least of MemAvailable and, up its cgroup (v2: a container, a job),
     each memory.max less what is used and cannot be dropped; None where not known."""
-    read, free = lambda *path: pathlib.Path(*path).read_text(), []
+    free = []
     with contextlib.suppress(OSError, ValueError, IndexError):
-        free += [int(x.split()[1]) * 1024 for x in read(proc, "meminfo").splitlines() if x.startswith("MemAvailable:")]  # fmt: skip
-        parts = [p for p in read(proc, "self", "cgroup").split("0::", 1)[1].split()[0].split("/") if p]
-        for folder in (os.path.join(cgroups, *parts[:depth]) for depth in range(len(parts), -1, -1)):
+        for line in pathlib.Path(proc, "meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                free.append(int(line.split()[1]) * 1024)
+        cgroup = pathlib.Path(proc, "self", "cgroup").read_text().split("0::", 1)[1].split()[0]
+        parts = [p for p in cgroup.split("/") if p]
+        for depth in range(len(parts), -1, -1):
             with contextlib.suppress(OSError):
-                if (cap := read(folder, "memory.max").strip()) != "max":
-                    cache = dict(x.split() for x in read(folder, "memory.stat").splitlines()).get("inactive_file", 0)  # fmt: skip
-                    free.append(max(0, int(cap) - int(read(folder, "memory.current")) + int(cache)))
-    return min(free, default=None)
+                free.append(cgroup_memory_free(pathlib.Path(cgroups, *parts[:depth])))
+    return min((f for f in free if f is not None), default=None)
+
+
+def cgroup_memory_free(folder: pathlib.Path) -> int | None:
+    """What a cgroup v2 folder's memory.max leaves: less what is used and is not inactive file cache."""
+    cap = (folder / "memory.max").read_text().strip()
+    if cap == "max":
+        return None
+    stat = dict(line.split() for line in (folder / "memory.stat").read_text().splitlines())
+    used = int((folder / "memory.current").read_text())
+    return max(0, int(cap) - used + int(stat.get("inactive_file", 0)))
 
 
 def memory_refusal(cfg: Config, obs_dim: int, act_dim: int) -> str:
     """Why the replay buffer and the networks of `cfg` do not fit in this run's memory ("" if they do)."""
-    params = lambda n_in, n_out: sum((a + 1) * b for a, b in zip((n_in, *cfg.hidden), (*cfg.hidden, n_out)))
-    nets = 4 * 5 * (params(obs_dim, act_dim) + (2 if cfg.twin else 1) * params(obs_dim + act_dim, 1))
+    nets = 4 * 5 * (mlp_size(cfg, obs_dim, act_dim) + critic_count(cfg) * mlp_size(cfg, obs_dim + act_dim, 1))
     replay = 4 * cfg.buffer_size * row_width(obs_dim, act_dim)  # bytes; nets: weights, grads, Adam, targets
-    free, gb = memory_free(), lambda n: f"{n / 1e9:.3g} GB"
-    for need, what in ((replay, f"--buffer_size {cfg.buffer_size} needs {{}} of replay memory"),
-                       (nets, f"--hidden {' '.join(map(str, cfg.hidden))} needs {{}} for the networks"),
-                       (replay + nets, "the replay buffer and the networks need {} together")):  # fmt: skip
+    free = memory_free()
+    needs = [
+        (replay, f"--buffer_size {cfg.buffer_size} needs {{}} of replay memory"),
+        (nets, f"--hidden {' '.join(map(str, cfg.hidden))} needs {{}} for the networks"),
+        (replay + nets, "the replay buffer and the networks need {} together"),
+    ]
+    for need, what in needs:
         if free is not None and need > free:
-            return f"{what.format(gb(need))}; this run can have {gb(free)}"
+            return f"{what.format(gigabytes(need))}; this run can have {gigabytes(free)}"
     return ""
+
+
+def mlp_size(cfg: Config, n_in: int, n_out: int) -> int:
+    """Parameters of a network with cfg's hidden layers."""
+    sizes = (n_in, *cfg.hidden, n_out)
+    return sum((a + 1) * b for a, b in zip(sizes, sizes[1:]))
+
+
+def gigabytes(n: int) -> str:
+    return f"{n / 1e9:.3g} GB"
 
 
 # ---------------------------------------------------------------------------- files: atomic, locked
@@ -653,10 +908,13 @@ def atomic_write(path: str, write) -> None:
     tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp{os.getpid()}")
     try:
         with open(tmp, "wb") as f:
-            write(f), f.flush(), os.fsync(f.fileno())
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
         fd = os.open(folder, os.O_RDONLY)  # the rename itself reaches the disk
-        os.fsync(fd), os.close(fd)
+        os.fsync(fd)
+        os.close(fd)
     except BaseException as e:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -665,23 +923,30 @@ def atomic_write(path: str, write) -> None:
         raise
 
 
-def saved_by(obj):
-    """atomic_write's writer of torch.save(obj), made in memory first: a full disk is a plain write's OSError."""
-    torch.save(obj, buf := io.BytesIO())
-    return lambda f: f.write(buf.getvalue())
+def torch_writer(obj):
+    """atomic_write's writer of torch.save(obj), made in memory first: a full disk is a plain OSError."""
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    return lambda f: f.write(buffer.getvalue())
 
 
 class RunPaths:
-    """The files of one run (`cfg`'s policy, env, seed) under --out, laid out as the TD3 author's reference does."""
+    """The files of one run (`cfg`'s policy, env, seed) under --out, in the TD3 author's layout."""
 
     def __init__(self, cfg):
-        name, under = f"{cfg.policy}_{cfg.env}_{cfg.seed}", lambda *parts: os.path.join(cfg.out, *parts)
-        self.name, self.model_prefix, self.tensorboard = name, under("models", name), under("tensorboard", name)  # fmt: skip
-        self.csv, self.train_csv, self.npy, self.log, self.record = (
-            under("results", name + x) for x in (".csv", "_train.csv", ".npy", ".log", ".json")
-        )
-        self.ckpt_dir, self.lock = under("checkpoints", name), under(f".td3_ant-{name}.lock")
-        self.state, self.chunks = under("checkpoints", name, "state.pt"), under("checkpoints", name, "buffer")
+        self.name = f"{cfg.policy}_{cfg.env}_{cfg.seed}"
+        self.model_prefix = os.path.join(cfg.out, "models", self.name)
+        self.tensorboard = os.path.join(cfg.out, "tensorboard", self.name)
+        results = os.path.join(cfg.out, "results", self.name)
+        self.csv = results + ".csv"
+        self.train_csv = results + "_train.csv"
+        self.npy = results + ".npy"
+        self.log = results + ".log"
+        self.record = results + ".json"
+        self.ckpt_dir = os.path.join(cfg.out, "checkpoints", self.name)
+        self.state = os.path.join(self.ckpt_dir, "state.pt")
+        self.chunks = os.path.join(self.ckpt_dir, "buffer")
+        self.lock = os.path.join(cfg.out, f".td3_ant-{self.name}.lock")
 
     def chunk(self, start: int, stop: int) -> str:
         return os.path.join(self.chunks, f"{start:012d}-{stop:012d}.npy")
@@ -702,9 +967,67 @@ def take_lock(paths: RunPaths) -> int:
 
 
 # ---------------------------------------------------------------------------- checkpoint and run record
-CHECKPOINT_FORMAT, RECORD_FORMAT = "td3_ant-checkpoint-v4", "td3_ant-run-v2"
-NETS = ("actor", "critic", "actor_target", "critic_target")  # each a FlatParams of the agent
-RUN_STATE = ("t", "episode_num", "chunks", "machines")  # Run's attributes, saved as they are
+CHECKPOINT_FORMAT, RECORD_FORMAT = "td3_ant-checkpoint-v5", "td3_ant-run-v2"
+
+
+def checkpoint_parts(run: Run) -> dict:
+    """The parts a checkpoint holds by name, besides its format and config: each one's state_dict()."""
+    return {"agent": run.agent, "buffer": run.buffer, "stats": run.stats, "run": run}
+
+
+def save_checkpoint(run: Run, status: str = "running") -> float:
+    """The buffer rows added since the last checkpoint to a new chunk file (a checkpoint costs what was
+    added), then the state file renamed into place, then the chunk files the ring has overwritten go; then
+    the run record says `status`. Returns its seconds."""
+    t0 = time.perf_counter()
+    run.stats.check(run.t)  # never save diverged weights
+    if run.tensorboard is not None:
+        run.tensorboard.flush()  # what a resume keeps: it purges the steps after this
+    save_buffer_rows(run)
+    state = {"format": CHECKPOINT_FORMAT, "config": dataclasses.asdict(run.cfg)}
+    for name, part in checkpoint_parts(run).items():
+        state[name] = part.state_dict()
+    atomic_write(run.paths.state, torch_writer(state))
+    run.checkpoint_step = run.t
+    kept = {os.path.basename(run.paths.chunk(*c)) for c in run.chunks}
+    for name in set(os.listdir(run.paths.chunks)) - kept:
+        os.unlink(os.path.join(run.paths.chunks, name))
+    write_record(run, status)
+    return time.perf_counter() - t0
+
+
+def restore(run: Run, saved: dict) -> None:
+    """save_checkpoint's mirror: each part's load_state_dict(), then the buffer's rows from their chunk
+    files. Damaged or incomplete: a UsageError."""
+    try:
+        for name, part in checkpoint_parts(run).items():
+            part.load_state_dict(saved[name])
+        load_buffer_rows(run)
+    except Exception as e:
+        raise UsageError(f"--resume: {run.paths.state} is damaged or incomplete ({error_line(e)})") from None
+
+
+def save_buffer_rows(run: Run) -> None:
+    """The rows added since the last chunk file, to a new one; the chunks the ring has overwritten leave
+    `run.chunks` ((start, stop) of transitions, as files)."""
+    buffer = run.buffer
+    os.makedirs(run.paths.chunks, exist_ok=True)
+    saved = run.chunks[-1][1] if run.chunks else 0
+    if buffer.count > saved:
+        start = max(saved, buffer.count - buffer.capacity)
+        rows = buffer.rows[torch.arange(start, buffer.count) % buffer.capacity].numpy()
+        atomic_write(run.paths.chunk(start, buffer.count), lambda f: np.save(f, rows))
+        run.chunks.append((start, buffer.count))
+    run.chunks = [c for c in run.chunks if c[1] > buffer.count - buffer.capacity]
+
+
+def load_buffer_rows(run: Run) -> None:
+    buffer = run.buffer
+    for start, stop in run.chunks:
+        rows = np.load(run.paths.chunk(start, stop))
+        if rows.shape != (stop - start, buffer.width):
+            raise ValueError(f"{run.paths.chunk(start, stop)} holds {rows.shape} rows")
+        buffer.rows[torch.arange(start, stop) % buffer.capacity] = torch.from_numpy(rows)
 
 
 def read_checkpoint(path: str) -> dict:
@@ -712,127 +1035,124 @@ def read_checkpoint(path: str) -> dict:
         saved = load_file(path)
     except ValueError as e:
         raise UsageError(f"--resume: {e}") from None
-    if (found := isinstance(saved, dict) and saved.get("format")) != CHECKPOINT_FORMAT:
+    found = saved.get("format") if isinstance(saved, dict) else None
+    if found != CHECKPOINT_FORMAT:
         raise UsageError(
-            f"--resume: {path} is not a {CHECKPOINT_FORMAT} checkpoint (format: {found or None})"
+            f"--resume: {path} is not a {CHECKPOINT_FORMAT} checkpoint (format: {found}); the td3_ant.py "
+            "that wrote it resumes it"
         )
     return saved
-
-
-def save_checkpoint(run: Run, status: str = "running") -> float:
-    """Buffer rows added since the last save go to a new chunk file (a save costs what was added), then the
-    state file is renamed into place, then chunks the ring has overwritten go; then the run record says
-    `status`. Returns its seconds."""
-    t0, buffer, paths, agent = time.perf_counter(), run.buffer, run.paths, run.agent
-    run.stats.check(run.t)  # never save diverged weights
-    _ = run.tensorboard and run.tensorboard.flush()  # what a resume keeps: it purges the steps after this
-    os.makedirs(paths.chunks, exist_ok=True)
-    if buffer.count > run.saved_count:
-        start = max(run.saved_count, buffer.count - buffer.capacity)
-        rows = buffer.rows[torch.arange(start, buffer.count) % buffer.capacity].cpu().numpy()
-        atomic_write(paths.chunk(start, buffer.count), lambda f: np.save(f, rows))
-        run.chunks.append((start, buffer.count))
-    run.chunks = [c for c in run.chunks if c[1] > buffer.count - buffer.capacity]
-    state = {
-        "format": CHECKPOINT_FORMAT, "config": dataclasses.asdict(run.cfg),
-        "rng": {"numpy": run.rng.bit_generator.state, "torch": torch.get_rng_state()},
-        "updates": agent.updates, "buffer_count": buffer.count, "stats": [run.stats.sums, run.stats.checked_to],
-        "agent": {name: getattr(agent, name).flat.detach().cpu().clone() for name in NETS}
-        | {name + "_opt": getattr(agent, name + "_opt").state_dict() for name in ("actor", "critic")},
-        "elapsed": run.elapsed(), "log_offset": run.log.tell(), "threads": torch.get_num_threads(),
-        # plain tuples: a weights-only load refuses any class
-        "history": [tuple(e) for e in run.history], "train_rows": [tuple(row) for row in run.train_rows],
-    } | {name: getattr(run, name) for name in RUN_STATE}  # fmt: skip
-    atomic_write(paths.state, saved_by(state))
-    run.saved_count, run.saved_step = buffer.count, run.t
-    for name in set(os.listdir(paths.chunks)) - {os.path.basename(paths.chunk(*c)) for c in run.chunks}:
-        os.unlink(os.path.join(paths.chunks, name))
-    write_record(run, status)
-    return time.perf_counter() - t0
-
-
-def restore(run: Run, saved: dict) -> None:
-    """Everything the checkpoint holds, back into `run`. Damaged or incomplete: a UsageError."""
-    try:
-        for name in NETS:
-            getattr(run.agent, name).flat.detach().copy_(saved["agent"][name])
-        for name in ("actor_opt", "critic_opt"):
-            getattr(run.agent, name).load_state_dict(saved["agent"][name])
-        for name in RUN_STATE:
-            setattr(run, name, saved[name])
-        run.history = [Evaluation(*e) for e in saved["history"]]
-        run.train_rows = [TrainRow(*row) for row in saved["train_rows"]]
-        run.stats.sums.copy_(saved["stats"][0])
-        run.stats.checked_to = saved["stats"][1]
-        run.agent.updates, run.elapsed_before = saved["updates"], saved["elapsed"]
-        run.rng.bit_generator.state = saved["rng"]["numpy"]
-        torch.set_rng_state(saved["rng"]["torch"])
-        buffer = run.buffer
-        for start, stop in saved["chunks"]:
-            rows = np.load(run.paths.chunk(start, stop))
-            if rows.shape != (stop - start, buffer.width):
-                raise ValueError(f"{run.paths.chunk(start, stop)} holds {rows.shape} rows")
-            buffer.rows[torch.arange(start, stop) % buffer.capacity] = torch.from_numpy(rows).to(run.device)
-        buffer.count = run.saved_count = saved["buffer_count"]
-        run.saved_step = run.t
-        run.resumed = dict(offset=saved["log_offset"], steps=saved["config"]["max_timesteps"], threads=saved["threads"])  # fmt: skip
-    except Exception as e:
-        raise UsageError(f"--resume: {run.paths.state} is damaged or incomplete ({error_line(e)})") from None
 
 
 def write_record(run: Run, status: str, reason: str = "") -> None:
     """results/<run>.json, what tools read (the log is for people). status: running, finished, stopped or
     failed, `reason` saying why for the last two; `checkpoint`: the step --resume continues from."""
-    last = run.history[-1] if run.history else None
+    last = None
+    if run.history:
+        last = dict(run.history[-1]._asdict(), wall_seconds=round(run.history[-1].wall_seconds, 3))
     record = {
-        "format": RECORD_FORMAT, "name": run.paths.name, "status": status, "reason": reason,
-        "steps": run.t, "max_timesteps": run.cfg.max_timesteps, "evaluations": len(run.history),
-        "last_evaluation": last and dict(last._asdict(), wall_seconds=round(last.wall_seconds, 3)), "checkpoint": run.saved_step,
-        "steps_per_s": run.train_rows[-1].steps_per_s if run.train_rows else None,
-        "elapsed": round(run.elapsed(), 3), "pid": os.getpid(), "resume_command": resume_command(run.cfg),
+        "format": RECORD_FORMAT,
+        "name": run.paths.name,
+        "status": status,
+        "reason": reason,
+        "steps": run.t,
+        "max_timesteps": run.cfg.max_timesteps,
+        "evaluations": len(run.history),
+        "last_evaluation": last,
+        "checkpoint": run.checkpoint_step,
+        "steps_per_s": run.train_rows[-1]["steps_per_s"] if run.train_rows else None,
+        "elapsed": round(run.elapsed(), 3),
+        "pid": os.getpid(),
+        "resume_command": resume_command(run.cfg),
         "config": {k: v for k, v in dataclasses.asdict(run.cfg).items() if k != "resume"},
-    } | run.facts | {"machines": run.machines}  # fmt: skip
+    }
+    record |= run.this_machine  # cpu, libraries, script_sha256
+    record["machines"] = run.machines
     atomic_write(run.paths.record, lambda f: f.write(json.dumps(record, indent=1).encode() + b"\n"))
 
 
 def resume_command(cfg: Config) -> str:
     """The command that continues the run: its folder and its name (--policy only where not TD3)."""
-    named = [("out", cfg.out), ("env", cfg.env), ("seed", cfg.seed)] + [("policy", cfg.policy)] * (cfg.policy != "TD3")  # fmt: skip
-    return " ".join(["python td3_ant.py", *(f"--{k} {v}" for k, v in named), "--resume"])
+    flags = f"--out {cfg.out} --env {cfg.env} --seed {cfg.seed}"
+    if cfg.policy != "TD3":
+        flags += f" --policy {cfg.policy}"
+    return f"python td3_ant.py {flags} --resume"
 
 
 # ---------------------------------------------------------------------------- the run
 class Run:
     """Everything a run is: a checkpoint captures it, a resume continues it exactly. `train` drives it."""
 
-    def __init__(self, cfg: Config, device: torch.device):
-        self.cfg, self.device, self.paths = cfg, device, RunPaths(cfg)
+    NOT_STATE = (  # outside state_dict():
+        ("cfg", "paths", "obs_dim", "act_dim", "low", "high")  # the config and what it makes
+        + ("agent", "buffer", "stats")  # parts the checkpoint saves on their own (`checkpoint_parts`)
+        + ("env", "obs", "episode_reward")  # a checkpoint is at an episode's end, and a new env follows it
+        + ("this_machine", "started", "log", "lock", "stop_signal", "tensorboard")  # of this process
+        + ("restored_from", "checkpoint_step")  # what the last checkpoint said: a restore sets them
+        + ("checkpoint_due",)  # whether an evaluation asked for a checkpoint: never right after one
+    )
+
+    def __init__(self, cfg: Config):
+        self.cfg, self.paths = cfg, RunPaths(cfg)
         self.obs_dim, self.act_dim, self.low, self.high = env_dims(cfg.env)
-        if refusal := memory_refusal(cfg, self.obs_dim, self.act_dim):  # before allocating
+        refusal = memory_refusal(cfg, self.obs_dim, self.act_dim)
+        if refusal:  # before allocating
             raise UsageError(refusal)
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)  # exploration noise, random actions, episode seeds
-        self.agent = TD3(self.obs_dim, self.act_dim, self.low, self.high, cfg, device)
-        self.buffer = ReplayBuffer(self.obs_dim, self.act_dim, cfg.buffer_size, device)
-        self.t = self.episode_num = 0  # environment steps done, episodes finished
+        self.agent = TD3(self.obs_dim, self.act_dim, self.low, self.high, cfg)
+        self.buffer = ReplayBuffer(self.obs_dim, self.act_dim, cfg.buffer_size)
+        self.stats = TrainStats(f"; the last good checkpoint is kept in {self.paths.ckpt_dir}")
+        self.t = 0  # environment steps done
+        self.episode_num = 0  # episodes finished
         self.env, self.obs, self.episode_reward = None, None, 0.0
-        self.stats = TrainStats(device, f"; the last good checkpoint is kept in {self.paths.ckpt_dir}")
         self.history: list[Evaluation] = []  # one per evaluation, as the CSV has them
-        self.train_rows: list[TrainRow] = []  # one per evaluation, as the train CSV has them
-        self.saved_count, self.chunks, self.saved_step = 0, [], None  # buffer rows in chunk files, the files
-        self.facts = machine_facts()  # cpu, libraries, script_sha256
-        self.machines = [dict(from_step=0) | self.facts]  # what ran each stretch of steps; a resume adds one
-        self.elapsed_before, self._t0 = 0.0, time.perf_counter()
-        self.log = self.lock = self.stop_signal = self.resumed = self.tensorboard = None
+        self.train_rows: list[dict] = []  # one per evaluation, as the train CSV has them (TRAIN_COLUMNS)
+        self.chunks: list[tuple[int, int]] = []  # the buffer's chunk files, as (start, stop) of transitions
+        self.this_machine = machine_facts()  # cpu, libraries, script_sha256
+        self.machines = [dict(from_step=0) | self.this_machine]  # what ran each stretch; a resume may add one
+        self.elapsed_before, self.started = 0.0, time.perf_counter()  # seconds before this process, its start
+        self.log = self.lock = self.stop_signal = self.tensorboard = None
+        self.restored_from = self.checkpoint_step = None
         self.checkpoint_due = False
 
+    def state_dict(self) -> dict:
+        """Counters, RNGs, history and files of the run, plain types (a weights-only load refuses classes)."""
+        return {
+            "t": self.t,
+            "episode_num": self.episode_num,
+            "rng": {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state()},
+            "history": [tuple(e) for e in self.history],
+            "train_rows": self.train_rows,
+            "chunks": self.chunks,
+            "machines": self.machines,
+            "elapsed_before": self.elapsed(),  # what a resume counts on from
+            "log_offset": self.log.tell(),  # a resume cuts the log here
+            "threads": torch.get_num_threads(),
+            "max_timesteps": self.cfg.max_timesteps,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.t = state["t"]
+        self.episode_num = state["episode_num"]
+        self.rng.bit_generator.state = state["rng"]["numpy"]
+        torch.set_rng_state(state["rng"]["torch"])
+        self.history = [Evaluation(*e) for e in state["history"]]
+        self.train_rows = list(state["train_rows"])
+        self.chunks = list(state["chunks"])
+        self.machines = state["machines"]
+        self.elapsed_before = state["elapsed_before"]
+        self.restored_from = {k: state[k] for k in ("log_offset", "threads", "max_timesteps")}
+        self.checkpoint_step = self.t
+
     def elapsed(self) -> float:
-        return self.elapsed_before + time.perf_counter() - self._t0
+        return self.elapsed_before + time.perf_counter() - self.started
 
     def new_episode(self, rebuild_env: bool) -> None:
         """A reused pybullet env is not bit-identical to a fresh one after reset(seed): after a checkpoint
         the env is rebuilt, so a resumed run starts from exactly the same env state."""
-        seed, self.episode_reward = int(self.rng.integers(2**31)), 0.0
+        seed = int(self.rng.integers(2**31))
+        self.episode_reward = 0.0
         if rebuild_env and self.env is not None:
             self.env.close()
         if rebuild_env or self.env is None:
@@ -841,7 +1161,7 @@ class Run:
             self.obs, _ = self.env.reset(seed=seed)
 
     def next_episode(self) -> None:
-        """At an episode end: the checkpoint an evaluation asked for, then a new episode (in a rebuilt env)."""
+        """At an episode end: the checkpoint an evaluation asked for, then a new episode (in a new env)."""
         saving = self.checkpoint_due and self.t < self.cfg.max_timesteps
         if saving:
             self.log_line(f"# checkpoint at step {self.t} saved in {save_checkpoint(self):.3f} s")
@@ -856,7 +1176,7 @@ class Run:
     def finite_action(self, action: np.ndarray) -> np.ndarray:
         if not np.isfinite(action).all():  # diverged weights: name the loss that went first
             self.stats.check(self.t)
-            raise DivergedError(f"non-finite action at step {self.t + 1}{self.stats.kept_note}")
+            raise DivergedError(f"non-finite action at step {self.t + 1}{self.stats.divergence_note}")
         return action
 
     def log_line(self, text: str) -> None:
@@ -880,103 +1200,123 @@ class Run:
         if cfg.save_model:
             os.makedirs(os.path.dirname(self.paths.model_prefix), exist_ok=True)
             save_models(self.agent, self.paths.model_prefix)
-        actor, threads = self.agent.actor, torch.get_num_threads()
+        threads = torch.get_num_threads()
         torch.set_num_threads(1)  # an evaluation is one row at a time: the same for any --threads
         try:
-            avg = evaluate(actor.flat.detach(), actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes, cfg.precision,
-                           stop=self.stop_if_asked)  # fmt: skip
+            actor = self.agent.actor.params
+            avg = evaluate_policy(
+                actor, cfg.env, cfg.seed, cfg.eval_episodes, cfg.precision, stop=self.stop_if_asked
+            )
         finally:
             torch.set_num_threads(threads)
         before = self.history[-1] if self.history else Evaluation(0, None, 0.0)
-        rate = (
-            (step - before.timesteps) / max(wall - before.wall_seconds, 1e-9)
-            if step > before.timesteps
-            else None
-        )
+        rate = None  # steps per second since the last evaluation
+        if step > before.timesteps:
+            rate = (step - before.timesteps) / max(wall - before.wall_seconds, 1e-9)
         self.history.append(Evaluation(step, avg, wall))
-        self.train_rows.append(TrainRow(step, *means, rate))
-        self.write_results()
-        progress = progress_line(step, cfg.max_timesteps, wall, rate, means)
-        for text in ("-" * 39, f"Average Reward over the Evaluation Step: {avg:.6f}", "-" * 39, progress):
+        self.train_rows.append({"timesteps": step, **means, "steps_per_s": rate})
+        write_results(self)
+        average = f"Average Reward over the Evaluation Step: {avg:.6f}"
+        for text in ("-" * 39, average, "-" * 39, progress_line(step, cfg.max_timesteps, wall, rate, means)):
             self.log_line(text)
-        self.scalars(dict(zip(TB_TAGS, (avg, *means, rate))), step)
+        scalars = {"eval/avg_reward": avg}
+        scalars |= {STATISTICS[name].tag: value for name, value in means.items()}
+        scalars["perf/steps_per_s"] = rate
+        self.scalars(scalars, step)
         self.checkpoint_due = True
 
-    def write_results(self) -> None:
-        cell = lambda v: "" if v is None else repr(v)
-        rows = "".join(f"{s},{r!r},{w:.3f}\n" for s, r, w in self.history)
-        train = "".join(",".join(map(cell, row)) + "\n" for row in self.train_rows)
-        header, train_header = ",".join(Evaluation._fields), ",".join(TrainRow._fields)
-        atomic_write(self.paths.csv, lambda f: f.write(f"{header}\n{rows}".encode()))
-        atomic_write(self.paths.train_csv, lambda f: f.write(f"{train_header}\n{train}".encode()))
-        atomic_write(self.paths.npy, lambda f: np.save(f, np.array([r for _, r, _ in self.history])))
-
-    def scalars(self, values: dict, step: int) -> None:  # to TensorBoard, where asked; None: no update
-        for tag, value in ((k, v) for k, v in values.items() if self.tensorboard and v is not None):
-            self.tensorboard.add_scalar(tag, value, step)
+    def scalars(self, values: dict, step: int) -> None:
+        """To TensorBoard, where asked; None (no update gave it) is left out."""
+        if self.tensorboard is None:
+            return
+        for tag, value in values.items():
+            if value is not None:
+                self.tensorboard.add_scalar(tag, value, step)
 
 
 def run_training(run: Run) -> int:
     """Open the log, run `train`, finish with a checkpoint; a stop or a failure says so in the record."""
-    cfg, resumed, run._t0 = run.cfg, run.resumed, time.perf_counter()
+    cfg, restored = run.cfg, run.restored_from
+    run.started = time.perf_counter()
     os.makedirs(os.path.dirname(run.paths.log), exist_ok=True)
-    run.log = open(run.paths.log, "r+" if resumed else "w")
-    run.log.truncate(resumed["offset"] if resumed else 0)  # what the run logged after its checkpoint
+    run.log = open(run.paths.log, "r+" if restored else "w")
+    run.log.truncate(restored["log_offset"] if restored else 0)  # what the run logged after its checkpoint
     run.log.seek(0, os.SEEK_END)
-    on_signal = lambda n, _: setattr(run, "stop_signal", n)  # the next step, or evaluation step, stops
+
+    def on_signal(number, frame):  # the next step, or evaluation step, stops
+        run.stop_signal = number
+
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         if cfg.tensorboard:
             from torch.utils.tensorboard import SummaryWriter  # imported only when asked: slow to import
 
-            purge = (run.t + 1 if run.history else 0) if resumed else None  # what came after the checkpoint
+            purge = None
+            if restored:  # what came after the checkpoint
+                purge = run.t + 1 if run.history else 0
             run.tensorboard = SummaryWriter(run.paths.tensorboard, purge_step=purge)
-        if resumed:
-            more = "" if resumed["steps"] == cfg.max_timesteps else f" (extended from {resumed['steps']})"
-            if resumed["threads"] != cfg.threads:
-                more += f"; saved with --threads {resumed['threads']}, so not bit-identical"
-            if changed := [k for k, v in run.facts.items() if run.machines[-1].get(k) != v]:
-                more += f"; its {', '.join(changed)} changed since the checkpoint, so not necessarily bit-identical"
-                run.machines.append(dict(from_step=run.t) | run.facts)
-            run.log_line(f"# resumed at step {run.t} from {run.paths.state}; to step {cfg.max_timesteps}{more}")  # fmt: skip
-            run.write_results()  # as the checkpoint has them: evaluations after it are made again
+        if restored:
+            log_resume(run)
+            write_results(run)  # as the checkpoint has them: evaluations after it are made again
             write_record(run, "running")
         else:
-            for line in header_lines(run.facts, cfg):
+            for line in header_lines(run.this_machine, cfg):
                 run.log_line(line)
             save_checkpoint(run)  # before anything else is written: from here on, a stop or kill resumes
         if not run.history:  # the untrained policy, as the reference does (again where a stop cut it)
             run.evaluate()
             run.checkpoint_due = False
         train(run)
-        secs = save_checkpoint(run, "finished")
-        run.log_line(f"# finished {run.t} steps in {hms(run.elapsed())}; checkpoint saved in {secs:.2f} s")
+        seconds = save_checkpoint(run, "finished")
+        run.log_line(f"# finished {run.t} steps in {hms(run.elapsed())}; checkpoint saved in {seconds:.2f} s")
         return 0
     except Stopped as e:  # the run goes on from its last checkpoint, as after a kill
-        name, kept = signal.Signals(e.args[0]).name, run.saved_step
+        name = signal.Signals(e.args[0]).name
+        kept = run.checkpoint_step
         stopped = f"stopped by {name} at step {run.t}; --resume goes on from the checkpoint at step {kept}"
         record_failure(run, stopped, "stopped")
         with contextlib.suppress(OSError):
             run.log_line(f"# {stopped}. Continue with: {resume_command(cfg)}")
         return 128 + e.args[0]
-    except Exception as e:  # diverged, the disk refused a write, or the unforeseen (its traceback kept)
-        failure = e if not isinstance(e, OSError) else ExitError(write_failure(e, cfg))
-        record_failure(run, str(failure) if isinstance(failure, ExitError) else error_line(e))
-        if failure is e:
-            raise
+    except OSError as e:  # the disk refused a write: every write is atomic, so the last checkpoint is whole
+        failure = ExitError(write_failure(e, cfg))
+        record_failure(run, str(failure))
         raise failure from None
+    except Exception as e:  # diverged, or the unforeseen (its traceback kept)
+        record_failure(run, str(e) if isinstance(e, ExitError) else error_line(e))
+        raise
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        for closing in (c for c in (run.env, run.tensorboard, run.log) if c is not None):
-            with contextlib.suppress(OSError):  # a full disk was said already
-                closing.close()
+        for opened in (run.env, run.tensorboard, run.log):
+            if opened is not None:
+                with contextlib.suppress(OSError):  # a full disk was said already
+                    opened.close()
+
+
+def log_resume(run: Run) -> None:
+    """The log's line where a resume goes on: from which checkpoint, to which step, and what changed."""
+    restored, cfg = run.restored_from, run.cfg
+    more = ""
+    if restored["max_timesteps"] != cfg.max_timesteps:
+        more += f" (extended from {restored['max_timesteps']})"
+    if restored["threads"] != cfg.threads:
+        more += f"; saved with --threads {restored['threads']}, so not bit-identical"
+    changed = [k for k, v in run.this_machine.items() if run.machines[-1].get(k) != v]
+    if changed:
+        more += f"; its {', '.join(changed)} changed since the checkpoint, so not necessarily bit-identical"
+        run.machines.append(dict(from_step=run.t) | run.this_machine)
+    run.log_line(f"# resumed at step {run.t} from {run.paths.state}; to step {cfg.max_timesteps}{more}")
 
 
 def write_failure(e: OSError, cfg: Config | None) -> str:
     """A refused write (a full disk) as one line. Writes are atomic: the last checkpoint is whole."""
-    resume = cfg and os.path.exists(RunPaths(cfg).state) and resume_command(cfg)
-    then = f"continue with: {resume}" if resume else "start the run again (it has no checkpoint yet)"
+    resume = cfg is not None and os.path.exists(RunPaths(cfg).state)
+    then = (
+        f"continue with: {resume_command(cfg)}"
+        if resume
+        else "start the run again (it has no checkpoint yet)"
+    )
     free = "free space there, then " if e.errno == errno.ENOSPC else ""
     return f"cannot write {e.filename or 'a file'}: {(e.strerror or error_line(e)).lower()}; {free}{then}"
 
@@ -998,22 +1338,42 @@ def parse_number(text: str, whole: bool):
     return int(value) if whole else value
 
 
+def parse_whole(text: str) -> int:
+    return parse_number(text, whole=True)
+
+
+def parse_real(text: str) -> float:
+    return parse_number(text, whole=False)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """Usage errors as one line on stderr, exit 2."""
+
+    def error(self, message: str):
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        sys.exit(2)
+
+
 def config_parser(description: str, prog: str, only: dict | None = None) -> argparse.ArgumentParser:
     """A flag per field of Config (or per field named in `only`, with the help given there, None: its own):
     bools as --x/--no-x, tuples as that many whole numbers, numbers by `parse_number`. A flag not given is
-    absent from the parsed namespace. Usage errors are one line on stderr, exit 2."""
-    parser = argparse.ArgumentParser(description=description, allow_abbrev=False)
-    parser.error = lambda message: (sys.stderr.write(f"{prog}: error: {message}\n"), sys.exit(2))
-    whole, real = (lambda t: parse_number(t, True)), (lambda t: parse_number(t, False))
-    for f in (f for f in dataclasses.fields(Config) if only is None or f.name in only):
+    absent from the parsed namespace."""
+    parser = OneLineParser(prog=prog, description=description, allow_abbrev=False)
+    for f in dataclasses.fields(Config):
+        if only is not None and f.name not in only:
+            continue
         shown = " ".join(map(str, f.default)) if isinstance(f.default, tuple) else f.default
-        kw = {"help": (only or {}).get(f.name) or f.metadata["help"] + ("" if f.default is None else f" (default: {shown})")}  # fmt: skip
+        doc = f.metadata["help"] + ("" if f.default is None else f" (default: {shown})")
+        kw = {"help": (only or {}).get(f.name) or doc}
         if f.type == "bool":
             kw["action"] = argparse.BooleanOptionalAction
         elif isinstance(f.default, tuple):
-            kw.update(type=whole, nargs=len(f.default), metavar=f.metadata.get("metavar"))
+            kw.update(type=parse_whole, nargs=len(f.default), metavar=f.metadata.get("metavar"))
         else:
-            kw.update(type={"int": whole, "float": real}.get(f.type, str), choices=f.metadata.get("choices"))
+            kw.update(
+                type={"int": parse_whole, "float": parse_real}.get(f.type, str),
+                choices=f.metadata.get("choices"),
+            )
         parser.add_argument(f"--{f.name}", default=argparse.SUPPRESS, **kw)
     return parser
 
@@ -1036,66 +1396,53 @@ def config_from_args(argv: list[str]) -> tuple[Config, dict]:
 
 
 def config_for_resume(cfg: Config, given: dict, saved_state: dict) -> Config:
-    """The checkpoint's config; given flags must agree, except runtime ones and a larger --max_timesteps."""
+    """The checkpoint's config, with this command's runtime options (load_model aside) and --max_timesteps
+    at least the run's; any other flag given must be what the checkpoint's config says."""
     try:
         saved = dict(saved_state["config"], hidden=tuple(saved_state["config"]["hidden"]))
-        merged = Config(**(saved | {k: getattr(cfg, k) for k in RUNTIME if k != "load_model"}))
+        resumed = Config(**(saved | {k: getattr(cfg, k) for k in RUNTIME if k != "load_model"}))
     except (KeyError, TypeError, ValueError) as e:  # a UsageError among them
         raise UsageError(f"--resume: the checkpoint's config is damaged ({error_line(e)})") from None
     for name, value in given.items():
-        value = numerics_named(value) if name == "numerics" else value
-        if name not in (*RUNTIME, "max_timesteps") and value != saved[name]:
-            raise UsageError(f"--resume: --{name} is {value!r} but the run under --out has {saved[name]!r}")
-    steps = given.get("max_timesteps", saved["max_timesteps"])
-    if steps < saved["max_timesteps"]:
-        raise UsageError(f"--resume: --max_timesteps {steps} is below the run's {saved['max_timesteps']}")
-    return dataclasses.replace(merged, max_timesteps=steps)  # a UsageError where it no longer fits
-
-
-CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1  # usable
-MACHINE_CHECKS = [  # (holds, message): what a valid Config needs of this machine and its files
-    (lambda c: c.threads <= CPUS, f"--threads must be 1 to {CPUS} (the CPUs), got {{c.threads}}"),
-    (lambda c: not os.path.isdir(c.load_model), "--load_model {c.load_model} is a folder, not a file prefix"),
-    (lambda c: not os.path.exists(c.out) or os.path.isdir(c.out), "--out {c.out} is a file, not a folder"),
-]  # fmt: skip
-
-
-def restart_with_numerics(numerics: str, command_line: bool) -> None:
-    """numpy and torch read the numerics' variables as they load: a command loaded with others starts again,
-    once (TD3_ANT_RESTARTED)."""
-    if (numerics := numerics_named(numerics)) == NUMERICS_LOADED:
-        return
-    if command_line and os.environ.get("TD3_ANT_RESTARTED") != numerics:
-        sys.stdout.flush()
-        os.execve(
-            sys.executable,
-            sys.orig_argv,
-            numerics_env(numerics, os.environ) | {"TD3_ANT_RESTARTED": numerics},
-        )
-    if NUMERICS_LOADED != numerics:
-        raise UsageError(f"--numerics {numerics}: numpy and torch were loaded with {NUMERICS_LOADED} here; run td3_ant.py as a command")  # fmt: skip
+        if name in RUNTIME or name == "max_timesteps":
+            continue
+        try:  # compared as Config reads it: --numerics portable is the run's portable-v2
+            agrees = getattr(dataclasses.replace(resumed, **{name: value}), name) == getattr(resumed, name)
+        except UsageError:
+            agrees = False
+        if not agrees:
+            has = getattr(resumed, name)
+            raise UsageError(f"--resume: --{name} is {value!r} but the run under --out has {has!r}")
+    steps = given.get("max_timesteps", resumed.max_timesteps)
+    if steps < resumed.max_timesteps:
+        raise UsageError(f"--resume: --max_timesteps {steps} is below the run's {resumed.max_timesteps}")
+    return dataclasses.replace(resumed, max_timesteps=steps)
 
 
 def configure_torch(threads: int) -> None:
-    """Threads (a log repeats per count), and flush-to-zero: denormals slow the update, TD3 cannot notice them."""
+    """Threads (a log repeats per count); flush-to-zero: denormals slow the update, TD3 cannot notice them."""
     torch.set_num_threads(threads)
     torch.set_flush_denormal(True)
 
 
 def main(argv: list[str] | None = None) -> int:
-    command_line, argv, cfg, run = argv is None, sys.argv[1:] if argv is None else argv, None, None
+    command_line = argv is None
+    argv = sys.argv[1:] if command_line else argv
+    cfg = run = None
     try:
         cfg, given = config_from_args(argv)
-        paths, saved = RunPaths(cfg), None
+        saved = None
         if cfg.resume:
-            if not os.path.isfile(paths.state):
-                raise UsageError(f"--resume: no checkpoint at {paths.state} (see --out, --env, --seed)")
-            cfg = config_for_resume(cfg, given, saved := read_checkpoint(paths.state))
-        for message in (message for holds, message in MACHINE_CHECKS if not holds(cfg)):
-            raise UsageError(message.format(c=cfg))
-        restart_with_numerics(cfg.numerics, command_line)  # may start this process again
+            state = RunPaths(cfg).state
+            if not os.path.isfile(state):
+                raise UsageError(f"--resume: no checkpoint at {state} (see --out, --env, --seed)")
+            saved = read_checkpoint(state)
+            cfg = config_for_resume(cfg, given, saved)
+        check_machine(cfg)
+        restart_with_numerics(cfg.numerics, command_line)  # where this process loaded others
         configure_torch(cfg.threads)
-        prepare(run := Run(cfg, torch.device("cpu")), saved)
+        run = Run(cfg)
+        open_run(run, resume=saved is not None)
         if saved is not None and run.t >= cfg.max_timesteps:
             print(f"td3_ant.py: the run under {cfg.out} already has {run.t} steps; give more --max_timesteps")
             return 0
@@ -1106,21 +1453,23 @@ def main(argv: list[str] | None = None) -> int:
     except ExitError as e:
         sys.stderr.write(f"td3_ant.py: {e.label}: {e}\n")
         return e.code
-    except OSError as e:  # the disk refused a write: every write is atomic, so the last checkpoint is intact
+    except OSError as e:  # the disk refused a write: every write is atomic, so the last checkpoint is whole
         sys.stderr.write(f"td3_ant.py: error: {write_failure(e, cfg)}\n")
         return 1
     except KeyboardInterrupt:  # before the run's own handlers: nothing written yet
         return 130
     finally:
-        _ = run is not None and run.lock is not None and os.close(run.lock)
+        if run is not None and run.lock is not None:
+            os.close(run.lock)
 
 
-def prepare(run: Run, saved: dict | None) -> None:
-    """What can refuse the run comes before its first write: --load_model, --out, the lock, a run there."""
+def open_run(run: Run, resume: bool) -> None:
+    """What can refuse the run comes before its first write: --tensorboard's package, --load_model, --out,
+    the lock, a run already there. A resume then restores the checkpoint, read again under the lock."""
     cfg, paths = run.cfg, run.paths
     if cfg.tensorboard and importlib.util.find_spec("tensorboard") is None:
         raise UsageError("--tensorboard needs the tensorboard package (pip install tensorboard)")
-    if saved is None and cfg.load_model:
+    if not resume and cfg.load_model:
         prefix = cfg.load_model.removesuffix("_actor.pth")
         try:
             load_models(run.agent, paths.model_prefix if prefix == "default" else prefix)
@@ -1131,10 +1480,12 @@ def prepare(run: Run, saved: dict | None) -> None:
     except OSError as e:
         raise UsageError(f"--out {cfg.out} cannot be created ({error_line(e)})") from None
     run.lock = take_lock(paths)
-    if saved is None and (found := [p for p in (paths.state, paths.csv) if os.path.exists(p)]):
+    if resume:
+        restore(run, read_checkpoint(paths.state))  # the latest one
+        return
+    found = [p for p in (paths.state, paths.csv) if os.path.exists(p)]
+    if found:
         raise UsageError(f"a run already exists ({found[0]}): --resume it, or choose another --out")
-    if saved is not None:
-        restore(run, read_checkpoint(paths.state))  # read again under the lock: the latest one
 
 
 with c_output_silenced(2):  # registers AntBulletEnv-v0 and the other Bullet envs; silences pybullet's banner

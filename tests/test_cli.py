@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-import torch
 
 import td3_ant
 from conftest import run_cli
@@ -58,9 +57,7 @@ def test_the_process_prints_no_traceback():
 
 def save_pendulum_models(prefix):
     cfg = td3_ant.Config(env="Pendulum-v1")
-    td3_ant.save_models(
-        td3_ant.TD3(3, 1, np.array([-2.0]), np.array([2.0]), cfg, torch.device("cpu")), prefix
-    )
+    td3_ant.save_models(td3_ant.TD3(3, 1, np.array([-2.0]), np.array([2.0]), cfg), prefix)
 
 
 def test_load_model_of_the_wrong_shapes(tmp_path, capsys):

@@ -11,14 +11,14 @@ def test_fast_update_matches_the_plain_reference_weight_for_weight():
     torch.manual_seed(1)
     plain = PlainTD3(28, 8)  # the paper's sizes: 400-300, batch 100, Adam lr 1e-3, policy_freq 2
     cfg = td3_ant.Config()
-    fast = td3_ant.TD3(28, 8, -np.ones(8), np.ones(8), cfg, torch.device("cpu"))
+    fast = td3_ant.TD3(28, 8, -np.ones(8), np.ones(8), cfg)
     with torch.no_grad():  # the same initial weights: critic1 is CRITICS[0], critic2 CRITICS[1]
         for k, v in plain.actor.state_dict().items():
-            fast.actor.p[k].copy_(v)
+            fast.actor.params[k].copy_(v)
         for names, critic in zip(td3_ant.CRITICS, (plain.critic1, plain.critic2)):
             for k, v in critic.state_dict().items():
                 layer, kind = k.split(".")
-                fast.critic.p[f"{names[int(layer[1]) - 1]}.{kind}"].copy_(v)
+                fast.critic.params[f"{names[int(layer[1]) - 1]}.{kind}"].copy_(v)
         fast.actor_target.flat.copy_(fast.actor.flat)
         fast.critic_target.flat.copy_(fast.critic.flat)
     initial = {name: getattr(fast, name).flat.clone() for name in ("actor_target", "critic_target")}

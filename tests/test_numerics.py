@@ -36,7 +36,7 @@ def test_portable_sets_every_variable_and_native_removes_them():
     assert td3_ant.numerics_of({"PATH": "/bin"}) == "native"
     assert td3_ant.numerics_of({"MKL_CBWR": "AVX2"}) == "mixed"
     assert td3_ant.NUMERICS_LOADED == "portable-v2"  # conftest set them before numpy and torch loaded here
-    assert td3_ant.VENDOR_NEUTRAL and records.openblas_core() == "Haswell"
+    assert td3_ant.PORTABLE_LOADED and records.openblas_core() == "Haswell"
 
 
 def test_a_command_started_without_the_variables_starts_again_with_them(tmp_path):
@@ -103,7 +103,8 @@ def test_a_checkpoint_of_an_older_format_is_refused_in_one_line(tmp_path):
     torch.save(saved | {"format": "td3_ant-checkpoint-v3"}, state)
     refused = run_cli(*PENDULUM, "--out", out, "--max_timesteps", "1500", "--resume")
     assert refused.returncode == 2 and refused.stderr == (
-        f"td3_ant.py: error: --resume: {state} is not a td3_ant-checkpoint-v4 checkpoint (format: td3_ant-checkpoint-v3)\n"
+        f"td3_ant.py: error: --resume: {state} is not a td3_ant-checkpoint-v5 checkpoint (format: td3_ant-checkpoint-v3); "
+        "the td3_ant.py that wrote it resumes it\n"
     )
     assert record(out, PENDULUM_NAME)["steps"] == 1000
 

@@ -18,7 +18,7 @@ NAME = PENDULUM_NAME
 def agent(precision):
     torch.manual_seed(0)
     cfg = td3_ant.Config(precision=precision)
-    return td3_ant.TD3(28, 8, -np.ones(8), np.ones(8), cfg, torch.device("cpu"))
+    return td3_ant.TD3(28, 8, -np.ones(8), np.ones(8), cfg)
 
 
 def test_bf16_updates_stay_close_to_fp32_from_the_same_weights_and_batches():
@@ -36,7 +36,7 @@ def test_bf16_updates_stay_close_to_fp32_from_the_same_weights_and_batches():
         losses = []
         for ag in (fp32, bf16):
             torch.manual_seed(10 + u)  # the same target-policy noise
-            losses.append(ag.update(td3_ant.Batch(s, a, r, nd, s2))[0].item())
+            losses.append(ag.update(td3_ant.Batch(s, a, r, nd, s2))["critic_loss"].item())
         # bfloat16 keeps 8 bits of mantissa (relative rounding 2^-8 = 0.4% per product): the loss agrees to 5%
         assert abs(losses[1] - losses[0]) <= 0.05 * abs(losses[0]), losses
     for name in ("actor", "critic"):
@@ -49,11 +49,11 @@ def test_bf16_updates_stay_close_to_fp32_from_the_same_weights_and_batches():
 
 
 def test_only_the_middle_layers_compute_in_bfloat16():
-    p = td3_ant.in_precision(agent("bf16").critic.p, torch.bfloat16)
+    p = td3_ant.in_precision(agent("bf16").critic.params, torch.bfloat16)
     middle = {k for k in p if k.startswith(("l2.", "l5."))}
     assert middle == {"l2.weight", "l2.bias", "l5.weight", "l5.bias"}
     assert {k for k, v in p.items() if v.dtype == torch.bfloat16} == middle  # first and last layers: fp32
-    assert td3_ant.in_precision(agent("fp32").critic.p, torch.float32) is not None
+    assert td3_ant.in_precision(agent("fp32").critic.params, torch.float32) is not None
     assert td3_ant.Config().precision == "fp32"
 
 
@@ -77,13 +77,15 @@ def test_a_sigkilled_bf16_run_refuses_an_fp32_resume_and_resumes_as_the_uninterr
         run_cli(*PENDULUM, "--precision", "bf16", "--out", out, signal_at="KILL@step:1400").returncode == -9
     )
     st = td3_ant.read_checkpoint(os.path.join(out, "checkpoints", NAME, "state.pt"))
-    assert 0 < st["t"] < 1400 and st["config"]["precision"] == "bf16"  # resumes from a periodic checkpoint
+    assert (
+        0 < st["run"]["t"] < 1400 and st["config"]["precision"] == "bf16"
+    )  # resumes from a periodic checkpoint
     r = run_cli(*PENDULUM, "--precision", "fp32", "--out", out, "--resume")
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert "--precision is 'fp32' but the run under --out has 'bf16'" in r.stderr
     r = run_cli(*PENDULUM, "--out", out, "--resume")  # no --precision: the checkpoint's bf16
     assert r.returncode == 0, r.stderr
-    assert f"# resumed at step {st['t']} from" in r.stdout
+    assert f"# resumed at step {st['run']['t']} from" in r.stdout
     assert same_run(out, bf16_run, NAME)
     assert len(set(reward for _, reward in rewards(out, NAME))) > 1 and log_lines(out, NAME)
 

@@ -35,8 +35,8 @@ def test_an_evaluation_that_raises_fails_the_run_its_record_says_why_and_its_che
             raise RuntimeError("the env broke")
         return evaluate(*args, **kw)
 
-    evaluate = td3_ant.evaluate
-    monkeypatch.setattr(td3_ant, "evaluate", breaks_at_step_200)
+    evaluate = td3_ant.evaluate_policy
+    monkeypatch.setattr(td3_ant, "evaluate_policy", breaks_at_step_200)
     with pytest.raises(RuntimeError, match="the env broke"):  # unforeseen: its traceback is kept
         main_in_process(argv)
     made = record(str(out), "TD3_Pendulum-v1_0")
@@ -45,12 +45,12 @@ def test_an_evaluation_that_raises_fails_the_run_its_record_says_why_and_its_che
         "RuntimeError: the env broke",
         0,
     )
-    monkeypatch.setattr(td3_ant, "evaluate", evaluate)
+    monkeypatch.setattr(td3_ant, "evaluate_policy", evaluate)
     assert main_in_process([*argv, "--resume"])[0] == 0
 
 
 def test_a_non_finite_action_stops_the_run_with_exit_3():
-    run = td3_ant.Run(td3_ant.Config(env="Pendulum-v1"), torch.device("cpu"))
+    run = td3_ant.Run(td3_ant.Config(env="Pendulum-v1"))
     run.t = 41
     try:
         run.finite_action(np.array([np.nan], dtype=np.float32))
@@ -73,7 +73,7 @@ def test_exploration_stays_inside_the_action_bounds_and_uses_all_of_them(tmp_pat
     cfg = td3_ant.Config(env="Pendulum-v1", max_timesteps=400, start_timesteps=200, eval_freq=400, eval_episodes=1,
                          batch_size=16, hidden=(8, 8),
                          save_model=False, out=str(tmp_path), expl_noise=2.0)  # fmt: skip
-    run = td3_ant.Run(cfg, torch.device("cpu"))
+    run = td3_ant.Run(cfg)
     with contextlib.redirect_stdout(io.StringIO()):
         assert td3_ant.run_training(run) == 0
     actions = run.buffer.split(run.buffer.rows[:400]).a[:, 0]

@@ -87,7 +87,7 @@ def test_the_record_names_the_machine_of_each_stretch_and_a_resume_elsewhere_say
     other = dict(
         here["cpu"], model_name="Another CPU", family=None, model=None, stepping=None, torch_capability="X"
     )
-    machines, line = resume_to(800, lambda saved: saved["machines"][-1].update(cpu=other))
+    machines, line = resume_to(800, lambda saved: saved["run"]["machines"][-1].update(cpu=other))
     assert machines == [{"from_step": 0, **here, "cpu": other}, {"from_step": 600, **here}]
     assert line.endswith("; its cpu changed since the checkpoint, so not necessarily bit-identical")
     expected = f"Another CPU (X) from step 0, {records.cpu_label(here['cpu'], short=True)} from step 600"

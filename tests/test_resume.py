@@ -75,7 +75,7 @@ def digest(folder):
 
 
 def checkpoint_step(out, name=NAME):
-    return td3_ant.read_checkpoint(os.path.join(out, "checkpoints", name, "state.pt"))["t"]
+    return td3_ant.read_checkpoint(os.path.join(out, "checkpoints", name, "state.pt"))["run"]["t"]
 
 
 @pytest.mark.slow
@@ -161,11 +161,11 @@ def test_the_checkpoint_keeps_exactly_the_chunk_files_of_its_chunk_list_each_the
     paths = td3_ant.RunPaths(cfg)
     st = td3_ant.read_checkpoint(paths.state)
     periodic = [int(s) for s in re.findall(r"^# checkpoint at step (\d+) ", r.stdout, re.M)]
-    assert periodic == [600, 1000, 1600] and st["buffer_count"] == 2000
+    assert periodic == [600, 1000, 1600] and st["buffer"]["count"] == 2000
     # each save writes the rows added since the one before that the ring of 500 still holds: at 1600 rows
     # 1100-1599, at 2000 rows 1600-1999; the chunks of 600 and 1000 (rows 100-599, 600-999) are overwritten
     kept = [(1100, 1600), (1600, 2000)]
-    assert st["chunks"] == kept
+    assert st["run"]["chunks"] == kept
     assert sorted(os.listdir(paths.chunks)) == [os.path.basename(paths.chunk(*c)) for c in kept]
     rows = np.concatenate([np.load(paths.chunk(*c)) for c in kept])
     assert rows.shape == (2000 - kept[0][0], 2 * 3 + 1 + 2)  # [s | a | r | not_done | s'] of Pendulum
@@ -192,11 +192,11 @@ def resumed_with_two_threads(tmp_path_factory):
         state = os.path.join(out, "checkpoints", PENDULUM_NAME, "state.pt")
         st = td3_ant.read_checkpoint(state)
         # a day on: a resume that counted from its own start would stay a day below it, at any speed
-        st["elapsed"] += DAY
+        st["run"]["elapsed_before"] += DAY
         torch.save(st, state)
         r = run_cli(*PENDULUM, "--out", out, "--threads", "2", "--resume")
         assert r.returncode == 0, r.stderr
-        return out, before, {k: st[k] for k in ("t", "elapsed", "threads")}, r.stdout
+        return out, before, {k: st["run"][k] for k in ("t", "elapsed_before", "threads")}, r.stdout
 
     out, before, st, stdout = made_once(tmp_path_factory, "threads", make)
     return out, [tuple(x) for x in before], st, stdout
@@ -212,7 +212,7 @@ def test_wall_seconds_keep_growing_across_a_sigkill_and_resume(resumed_with_two_
     assert all(a < b for (_, a), (_, b) in zip(walls, walls[1:]))  # strictly increasing
     # the resumed run counts on from the checkpoint's elapsed time (which comes after the rows before it),
     # not from its own start
-    assert walls[4][1] > st["elapsed"] and st["elapsed"] - DAY > before[-1][1]
+    assert walls[4][1] > st["elapsed_before"] and st["elapsed_before"] - DAY > before[-1][1]
 
 
 @pytest.mark.slow
@@ -305,10 +305,12 @@ def test_divergence_stops_with_exit_3_and_keeps_the_last_good_checkpoint(tmp_pat
     assert re.fullmatch(r"td3_ant.py: diverged: non-finite critic loss in steps 501-5\d\d; "
                         r"the last good checkpoint is kept in .*\n", r.stderr), r.stderr  # fmt: skip
     st = td3_ant.read_checkpoint(os.path.join(out, "checkpoints", NAME, "state.pt"))
-    assert st["t"] <= 500 and bool(torch.isfinite(st["agent"]["critic"]).all())
+    assert st["run"]["t"] <= 500 and all(
+        bool(torch.isfinite(v).all()) for v in st["agent"]["critic"].values()
+    )
     failed = record(out)
     assert failed["status"] == "failed" and failed["reason"] == r.stderr.split(": diverged: ")[1].strip()
-    assert failed["checkpoint"] == st["t"]
+    assert failed["checkpoint"] == st["run"]["t"]
 
 
 def test_a_disk_error_inside_a_checkpoint_save_keeps_the_previous_checkpoint(

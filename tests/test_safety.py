@@ -90,7 +90,9 @@ def test_resume_beside_a_live_run_is_refused_and_a_sigkilled_owner_leaves_no_loc
     while open(f"/proc/{owner.pid}/stat").read().rsplit(") ", 1)[1][0] != "T":  # it stops itself at step 1200
         assert owner.poll() is None, "the run ended before its step 1200"
         time.sleep(0.05)
-    assert td3_ant.read_checkpoint(os.path.join(out, "checkpoints", PENDULUM_NAME, "state.pt"))["t"] > 0
+    assert (
+        td3_ant.read_checkpoint(os.path.join(out, "checkpoints", PENDULUM_NAME, "state.pt"))["run"]["t"] > 0
+    )
     r = run_cli(*PENDULUM, "--out", out, "--resume")  # beside the live owner, which holds the run
     assert r.returncode == 2 and f"in use by process {owner.pid}" in r.stderr, r.stderr
     owner.kill()

@@ -15,36 +15,45 @@ NAME = PENDULUM_NAME  # the runs here are on Pendulum: 200-step episodes
 def test_interval_means_equal_a_direct_recomputation_from_the_same_batches():
     torch.manual_seed(0)
     cfg = td3_ant.Config(hidden=(8, 6))
-    agent = td3_ant.TD3(3, 2, -np.ones(2), np.ones(2), cfg, torch.device("cpu"))
-    buf = td3_ant.ReplayBuffer(3, 2, 64, torch.device("cpu"))
+    agent = td3_ant.TD3(3, 2, -np.ones(2), np.ones(2), cfg)
+    buf = td3_ant.ReplayBuffer(3, 2, 64)
     buf.rows[:] = torch.randn(buf.rows.shape)
     buf.count = 64
-    stats = td3_ant.TrainStats(torch.device("cpu"), "")
+    stats = td3_ant.TrainStats("")
     critic_losses, actor_losses, q_means = [], [], []
     for _ in range(7):
         batch = buf.sample(16)
         with torch.no_grad():  # Q1(s, a) of this batch with the critic before its step, recomputed here
             q_means.append(
-                td3_ant.critic_forward(agent.critic.p, torch.cat((batch.s, batch.a), 1), 0).mean().item()
+                td3_ant.critic_forward(agent.critic.params, torch.cat((batch.s, batch.a), 1), 0).mean().item()
             )
-        critic, actor, q = agent.update(batch)
-        critic_losses.append(critic.item())
-        if actor is not None:
-            actor_losses.append(actor.item())
-        stats.record(critic, actor, q)
+        returned = agent.update(batch)
+        critic_losses.append(returned["critic_loss"].item())
+        if "actor_loss" in returned:
+            actor_losses.append(returned["actor_loss"].item())
+        stats.add(returned)
     means = stats.interval(7)
-    assert means == pytest.approx((np.mean(critic_losses), np.mean(actor_losses), np.mean(q_means)), rel=1e-5)
+    expected = {
+        "critic_loss": np.mean(critic_losses),
+        "actor_loss": np.mean(actor_losses),
+        "q_mean": np.mean(q_means),
+    }
+    assert means == pytest.approx(expected, rel=1e-5)
     assert len(actor_losses) == 3  # every second update
-    assert stats.interval(7) == (None, None, None)  # a new interval, no update in it yet
+    assert stats.interval(7) == {
+        "critic_loss": None,
+        "actor_loss": None,
+        "q_mean": None,
+    }  # a new interval, no update in it yet
 
 
 def test_a_non_finite_actor_loss_is_named_with_the_steps_since_the_last_check():
-    stats = td3_ant.TrainStats(torch.device("cpu"), "; kept")
+    stats = td3_ant.TrainStats("; kept")
     one = torch.tensor(1.0)
-    stats.record(one, one, one)
+    stats.add({"critic_loss": one, "actor_loss": one, "q_mean": one})
     stats.check(101)  # steps up to 101 are finite
-    for actor in (None, torch.tensor(float("inf")), one):
-        stats.record(one, actor, one)
+    for actor in ({}, {"actor_loss": torch.tensor(float("inf"))}, {"actor_loss": one}):
+        stats.add({"critic_loss": one, "q_mean": one} | actor)
     with pytest.raises(td3_ant.DivergedError, match=r"^non-finite actor loss in steps 102-104; kept$"):
         stats.check(104)
 
@@ -120,7 +129,7 @@ def test_tensorboard_has_each_tag_and_step_once_after_a_sigkill_between_its_flus
     assert r.returncode == -9
     folder = os.path.join(out, "checkpoints", NAME)
     assert [n for n in os.listdir(folder) if n.startswith(".state.pt.tmp")]  # killed inside a state.pt write
-    saved = td3_ant.read_checkpoint(os.path.join(folder, "state.pt"))["t"]
+    saved = td3_ant.read_checkpoint(os.path.join(folder, "state.pt"))["run"]["t"]
     assert saved == {18: 0, 48: 1600}[write]  # the checkpoint before the one being written
     flushed = scalars(out)
     # the flush before the kill wrote events past the checkpoint resumed from: the resume writes them again

@@ -24,7 +24,7 @@ from conftest import (
 def checkpoint_step(out, name="TD3_AntBulletEnv-v0_0"):
     import torch
 
-    return torch.load(os.path.join(out, "checkpoints", name, "state.pt"), weights_only=True)["t"]
+    return torch.load(os.path.join(out, "checkpoints", name, "state.pt"), weights_only=True)["run"]["t"]
 
 
 @pytest.mark.parametrize(

@@ -1,7 +1,6 @@
 """gymnasium's two endings: a termination cuts the bootstrap (not_done = 0), a time limit does not."""
 
 import numpy as np
-import torch
 
 import td3_ant
 
@@ -18,7 +17,7 @@ def stored_transitions(env_id, out, steps=20):
         out=out,
         hidden=(4, 3),
     )
-    run = td3_ant.Run(cfg, torch.device("cpu"))
+    run = td3_ant.Run(cfg)
     assert td3_ant.run_training(run) == 0
     s, _, _, nd, s2 = run.buffer.split(run.buffer.rows[:steps])
     return s[:, 0].numpy(), s2[:, 0].numpy(), nd[:, 0].numpy(), run.episode_num

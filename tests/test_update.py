@@ -6,23 +6,21 @@ import torch
 
 import td3_ant
 
-CPU = torch.device("cpu")
-
 
 def tiny_agent(**kw):
     cfg = td3_ant.Config(**{"twin": True, "policy_noise": 0.2, "policy_freq": 2, "hidden": (4, 3), **kw})
     torch.manual_seed(0)
-    return td3_ant.TD3(2, 1, np.array([-1.0]), np.array([1.0]), cfg, CPU)
+    return td3_ant.TD3(2, 1, np.array([-1.0]), np.array([1.0]), cfg)
 
 
 def set_constant(params, value, n=None):
     """Every critic (or the actor) outputs a constant: zero weights, last bias = value (per critic)."""
     with torch.no_grad():
         params.flat.zero_()
-        last = sorted(k for k in params.p if k.endswith(".bias"))
+        last = sorted(k for k in params.params if k.endswith(".bias"))
         heads = [k for k in last if k.startswith(("l3.", "l6."))]
         for k, v in zip(heads, value if isinstance(value, (list, tuple)) else [value] * len(heads)):
-            params.p[k].fill_(v)
+            params.params[k].fill_(v)
 
 
 def batch(n=8, r=0.0, not_done=1.0):
@@ -39,7 +37,7 @@ def test_target_takes_the_minimum_of_the_twin_targets(q1, q2):
 
 def test_one_critic_without_twin():
     agent = tiny_agent(twin=False, discount=0.5)
-    assert agent.n_critics == 1 and set(agent.critic.p) == {
+    assert agent.n_critics == 1 and set(agent.critic.params) == {
         f"l{i}.{k}" for i in (1, 2, 3) for k in ("weight", "bias")
     }
     set_constant(agent.critic_target, 4.0)
@@ -64,7 +62,7 @@ def test_target_noise_is_clipped_and_the_target_action_clamped():
 
 def test_noise_and_bounds_scale_with_an_asymmetric_action_space():
     cfg = td3_ant.Config(twin=True, policy_noise=100.0, policy_freq=2, hidden=(4, 3), noise_clip=0.5)
-    agent = td3_ant.TD3(2, 1, np.array([0.0]), np.array([4.0]), cfg, CPU)  # scale 2, centre 2
+    agent = td3_ant.TD3(2, 1, np.array([0.0]), np.array([4.0]), cfg)  # scale 2, centre 2
     set_constant(agent.actor_target, 0.0)
     a2 = agent.target_action(torch.randn(4000, 2))
     assert a2.min().item() == 1.0 and a2.max().item() == 3.0  # 2 -+ noise_clip * scale
@@ -79,12 +77,12 @@ def flats(agent):
 
 def test_actor_and_targets_change_only_every_policy_freq_th_update_critics_every_update():
     agent = tiny_agent(policy_freq=3)
-    buf = td3_ant.ReplayBuffer(2, 1, 64, CPU)
+    buf = td3_ant.ReplayBuffer(2, 1, 64)
     buf.rows[:] = torch.randn(buf.rows.shape)
     buf.count = 64
     for u in range(1, 7):
         before = flats(agent)
-        _, actor_loss, _ = agent.update(buf.sample(16))
+        actor_loss = agent.update(buf.sample(16)).get("actor_loss")
         after = flats(agent)
         assert not torch.equal(before["critic"], after["critic"]), u
         delayed = u % 3 == 0
@@ -95,7 +93,7 @@ def test_actor_and_targets_change_only_every_policy_freq_th_update_critics_every
 
 def test_polyak_moves_each_target_exactly_by_tau():
     agent = tiny_agent(policy_freq=1, tau=0.25)
-    buf = td3_ant.ReplayBuffer(2, 1, 64, CPU)
+    buf = td3_ant.ReplayBuffer(2, 1, 64)
     buf.rows[:] = torch.randn(buf.rows.shape)
     buf.count = 64
     before = flats(agent)
@@ -112,13 +110,14 @@ def test_the_critic_loss_is_the_sum_of_both_mse_to_the_same_target():
     set_constant(agent.critic, [1.0, -2.0])
     rows = torch.zeros(8, 2 * 2 + 1 + 2)
     rows[:, 3] = 4.0  # r
-    critic_loss, _, q_mean = agent.update(td3_ant.ReplayBuffer(2, 1, 8, CPU).split(rows))
+    stats = agent.update(td3_ant.ReplayBuffer(2, 1, 8).split(rows))
+    critic_loss, q_mean = stats["critic_loss"], stats["q_mean"]
     assert critic_loss.item() == pytest.approx((4 - 1) ** 2 + (4 + 2) ** 2)
     assert q_mean.item() == pytest.approx(1.0)  # mean Q1(s, a), before the step
 
 
 def test_buffer_wraps_at_capacity_and_samples_only_filled_rows():
-    buf = td3_ant.ReplayBuffer(1, 1, 5, CPU)
+    buf = td3_ant.ReplayBuffer(1, 1, 5)
     for k in range(3):
         buf.add([k], [0.5], float(k), 1.0, [k + 1])
     assert buf.size == 3

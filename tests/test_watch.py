@@ -105,12 +105,15 @@ def test_load_model_starts_a_run_from_all_saved_weights_and_optimizers(saved, tm
     r = run_cli(*TINY_RUN, "--out", out, "--load_model", prefix, signal_at="KILL@step:1")
     assert r.returncode == -9, r.stderr
     st = td3_ant.read_checkpoint(os.path.join(out, "checkpoints", "TD3_AntBulletEnv-v0_0", "state.pt"))
-    assert st["t"] == 0
+    assert st["run"]["t"] == 0
     agent, load = st["agent"], lambda part: torch.load(f"{prefix}_{part}.pth", weights_only=True)
-    for net in ("actor", "critic"):  # the files' tensors in the network's layer order, targets copied
-        flat = torch.cat([v.reshape(-1) for v in load(net).values()])
-        assert torch.equal(agent[net], flat) and torch.equal(agent[net + "_target"], flat), net
-        files, got = load(net + "_optimizer"), agent[net + "_opt"]
+    for net in ("actor", "critic"):  # the files' tensors by name, targets copied
+        params = load(net)
+        for copy in (agent[net], agent[net + "_target"]):
+            assert copy.keys() == params.keys() and all(torch.equal(copy[k], v) for k, v in params.items()), (
+                net
+            )
+        files, got = load(net + "_optimizer"), agent[net + "_optimizer"]
         assert files["state"] and got["state"].keys() == files["state"].keys(), net  # Adam had stepped
         for i, moments in files["state"].items():  # step count and both moments, not a fresh Adam
             assert got["state"][i].keys() == moments.keys()

@@ -26,8 +26,8 @@ def main(updates: int) -> None:
     cfg = td3_ant.Config()
     obs_dim, act_dim, low, high = td3_ant.env_dims(cfg.env)
     torch.manual_seed(cfg.seed)
-    agent = td3_ant.TD3(obs_dim, act_dim, low, high, cfg, torch.device("cpu"))
-    buffer = td3_ant.ReplayBuffer(obs_dim, act_dim, 1000, torch.device("cpu"))
+    agent = td3_ant.TD3(obs_dim, act_dim, low, high, cfg)
+    buffer = td3_ant.ReplayBuffer(obs_dim, act_dim, 1000)
     rng = np.random.default_rng(cfg.seed)
     env, obs = td3_ant.fresh_env(cfg.env, cfg.seed)
     for _ in range(cfg.batch_size):  # environment transitions, as the random steps store them
@@ -36,19 +36,20 @@ def main(updates: int) -> None:
         buffer.add(obs, action, reward, 0.0 if terminated else 1.0, next_obs)
         obs = next_obs if not (terminated or truncated) else env.reset()[0]
     env.close()
-    print(f"numerics {td3_ant.NUMERICS_LOADED}, vendor-neutral products: {td3_ant.VENDOR_NEUTRAL}")
+    print(f"numerics {td3_ant.NUMERICS_LOADED}, vendor-neutral products: {td3_ant.PORTABLE_LOADED}")
     spec = td3_ant.gym.spec(cfg.env)  # the same env, its episodes cut at EVALUATION_STEPS
     td3_ant.gym.register("ShortAnt-v0", spec.entry_point, max_episode_steps=EVALUATION_STEPS)
-    evaluation = lambda: td3_ant.evaluate(
-        agent.actor.flat, agent.actor.shapes, "ShortAnt-v0", cfg.seed, EPISODES
-    )
+    evaluation = lambda: td3_ant.evaluate_policy(agent.actor.params, "ShortAnt-v0", cfg.seed, EPISODES)
     print(f"evaluation before the updates: {evaluation()!r}")  # as a run's step-0 evaluation
     for k in range(updates):
         losses = agent.update(buffer.sample(cfg.batch_size))
-        print(f"update {k + 1}: " + " ".join(digest(x) for x in losses if x is not None))
-    for name in td3_ant.NETS:
+        print(
+            f"update {k + 1}: "
+            + " ".join(digest(losses[name]) for name in td3_ant.STATISTICS if name in losses)
+        )
+    for name in ("actor", "critic", "actor_target", "critic_target"):
         print(f"{name}: {digest(getattr(agent, name).flat)}")
-    for name in ("actor_opt", "critic_opt"):
+    for name in ("actor_optimizer", "critic_optimizer"):
         state = getattr(agent, name).state_dict()["state"]
         print(f"{name}: " + " ".join(digest(state[0][k]) for k in ("exp_avg", "exp_avg_sq") if state))
     print(f"act: {digest(torch.from_numpy(agent.act(obs)))}")

@@ -86,7 +86,8 @@ class Job:
         self.flags += ["--env", env] if env else []
         try:
             cfg, _ = td3_ant.config_from_args(self.flags)  # td3_ant.py's own checks of a config
-            refusal = next((m.format(c=cfg) for holds, m in td3_ant.MACHINE_CHECKS if not holds(cfg)), None)
+            td3_ant.check_machine(cfg)
+            refusal = None
         except td3_ant.UsageError as e:
             refusal = str(e)
         except SystemExit:  # argparse said it on stderr

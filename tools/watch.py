@@ -77,8 +77,8 @@ def run_numerics(config: dict) -> str:
     return numerics
 
 
-def load_actor(path: str, obs_dim: int, act_dim: int) -> tuple[torch.Tensor, dict]:
-    """The actor's parameters as one flat tensor and their shapes; its hidden sizes are the file's."""
+def load_actor(path: str, obs_dim: int, act_dim: int) -> dict[str, torch.Tensor]:
+    """The actor's parameters by nn.Linear name, in fp32; its hidden sizes are the file's."""
     if not os.path.isfile(path):
         raise UsageError(f"no actor file {path}")
     try:
@@ -99,7 +99,7 @@ def load_actor(path: str, obs_dim: int, act_dim: int) -> tuple[torch.Tensor, dic
         td3_ant.actor_forward(td3_ant.views(flat, shapes), torch.zeros(1, obs_dim), *torch.ones(2, act_dim))
     except (RuntimeError, IndexError) as e:
         raise UsageError(f"{path}: its layers do not fit together ({error_line(e)})") from None
-    return flat, shapes
+    return td3_ant.views(flat, shapes)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -118,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError(f"--video_every must be 1 to 100, got {args.video_every}")
         obs_dim, act_dim, _, _ = td3_ant.env_dims(cfg.env)
         actor = (cfg.load_model.removesuffix("_actor.pth") or paths.model_prefix) + "_actor.pth"
-        flat, shapes = load_actor(actor, obs_dim, act_dim)
+        params = load_actor(actor, obs_dim, act_dim)
         config = run_config(actor)  # {} without a record
         numerics = cfg.numerics if "numerics" in given else run_numerics(config)  # cfg's: "portable" as v2
         td3_ant.restart_with_numerics(numerics, command_line=argv is None)  # may start this process again
@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     td3_ant.configure_torch(config.get("threads", 1))  # the run evaluates in its process, at its threads
     precision = given.get("precision") or run_precision(actor)
     if not args.video:
-        avg = td3_ant.evaluate(flat, shapes, cfg.env, cfg.seed, cfg.eval_episodes, precision)
+        avg = td3_ant.evaluate_policy(params, cfg.env, cfg.seed, cfg.eval_episodes, precision)
         print(f"Average Reward over the Evaluation Step: {avg:.6f} ({cfg.eval_episodes} episodes)")
         return 0
     frames, taken, step_ms = [], 0, 0.0
@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
         taken += 1  # the step is taken
         return False
 
-    ret = td3_ant.evaluate(flat, shapes, cfg.env, cfg.seed, 1, precision, on_step=draw)
+    ret = td3_ant.evaluate_policy(params, cfg.env, cfg.seed, 1, precision, on_step=draw)
     from PIL import Image
 
     first, *rest = (Image.fromarray(f) for f in frames)

@@ -43,8 +43,8 @@ def cpu_line(cpu: dict) -> str:
 
 def project_update(precision="fp32"):
     cfg = td3_ant.Config(precision=precision)
-    agent = td3_ant.TD3(OBS, ACT, -np.ones(ACT), np.ones(ACT), cfg, torch.device("cpu"))
-    buf = td3_ant.ReplayBuffer(OBS, ACT, 1_000_000, torch.device("cpu"))
+    agent = td3_ant.TD3(OBS, ACT, -np.ones(ACT), np.ones(ACT), cfg)
+    buf = td3_ant.ReplayBuffer(OBS, ACT, 1_000_000)
     buf.rows[:FILLED] = torch.randn(FILLED, buf.width)
     buf.count = FILLED
     return lambda: agent.update(buf.sample(BATCH))
@@ -122,7 +122,7 @@ def end_to_end_steps_per_s(start=4000, eval_freq=5000, precision="fp32", episode
             eval_episodes=episodes,
             numerics=td3_ant.NUMERICS_LOADED,
         )
-        run = td3_ant.Run(cfg, torch.device("cpu"))
+        run = td3_ant.Run(cfg)
         with open(os.devnull, "w") as quiet:
             stdout, sys.stdout = sys.stdout, quiet
             try:
@@ -150,7 +150,7 @@ def trained_update_ms(checkpoint, n=300):
     with open(os.devnull, "w") as quiet:
         stdout, sys.stdout = sys.stdout, quiet
         try:
-            run = td3_ant.Run(cfg, torch.device("cpu"))
+            run = td3_ant.Run(cfg)
             td3_ant.restore(run, st)
         finally:
             sys.stdout = stdout
@@ -161,7 +161,7 @@ def trained_update_ms(checkpoint, n=300):
         ms_per_call(lambda: agent.update(buf.sample(cfg.batch_size)), 20)
         out[flush] = ms_per_call(lambda: agent.update(buf.sample(cfg.batch_size)), n)
     torch.set_flush_denormal(True)
-    return st["t"], out[True], out[False]
+    return st["run"]["t"], out[True], out[False]
 
 
 def precision_line(updates: int, rounds: int, emulated_too: bool = False) -> str:
@@ -239,12 +239,12 @@ def bench():
     parser.add_argument(
         "--numerics",
         default="portable",
-        choices=("portable", *td3_ant.NUMERICS_SETS),
+        choices=td3_ant.NUMERICS,
         help="as td3_ant.py's (default: portable)",
     )
     args = parser.parse_args()
     # this process, started again if need be; named as td3_ant.NUMERICS_LOADED names it (portable-v2)
-    td3_ant.restart_with_numerics(td3_ant.numerics_named(args.numerics), command_line=True)
+    td3_ant.restart_with_numerics(td3_ant.Config(numerics=args.numerics).numerics, command_line=True)
     if args.profile:
         td3_ant.configure_torch(1)
         return profile_updates()

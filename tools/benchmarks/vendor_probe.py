@@ -43,9 +43,9 @@ def main() -> None:
              for k, s in (("l.weight", (fan_out, fan_in)), ("l.bias", (fan_out,)))}  # fmt: skip
         for rows in (100, 1):
             x = torch.from_numpy(rng.standard_normal((rows, fan_in)).astype(np.float32))
-            td3_ant.VENDOR_NEUTRAL = False
+            td3_ant.PORTABLE_LOADED = False
             mkl = td3_ant.linear(p, "l", x)
-            td3_ant.VENDOR_NEUTRAL = True
+            td3_ant.PORTABLE_LOADED = True
             neutral = td3_ant.linear(p, "l", x)
             print(
                 f"{name} {rows:3d}x{fan_in}->{fan_out}: F.linear {digest(mkl)}  portable-v2 {digest(neutral)}"
@@ -54,10 +54,8 @@ def main() -> None:
     cfg = td3_ant.Config()
     obs_dim, act_dim, low, high = td3_ant.env_dims(cfg.env)
     torch.manual_seed(cfg.seed)
-    agent = td3_ant.TD3(obs_dim, act_dim, low, high, cfg, torch.device("cpu"))  # a run's untrained actor
-    average = td3_ant.evaluate(
-        agent.actor.flat.detach(), agent.actor.shapes, cfg.env, cfg.seed, cfg.eval_episodes
-    )
+    agent = td3_ant.TD3(obs_dim, act_dim, low, high, cfg)  # a run's untrained actor
+    average = td3_ant.evaluate_policy(agent.actor.params, cfg.env, cfg.seed, cfg.eval_episodes)
     core = openblas_core()
     print(f"step-0 evaluation of seed {cfg.seed} (portable-v2 products): {average!r}; OpenBLAS core {core}")
 
