@@ -66,9 +66,8 @@ def numerics_asked(argv: list[str]) -> str:
 
 # numpy and torch read these variables once, as they load, so a command sets what its flags ask for first.
 # Only a --resume can learn later (from its checkpoint) that its run needs others: it starts again, once.
-RESTARTED_WITH = os.environ.pop(
-    "TD3_ANT_NUMERICS", None
-)  # set by `restart_with_numerics` for the new process
+# TD3_ANT_NUMERICS is set by `restart_with_numerics` for the new process
+RESTARTED_WITH = os.environ.pop("TD3_ANT_NUMERICS", None)
 if __name__ == "__main__":
     for name in PORTABLE:
         os.environ.pop(name, None)
@@ -108,13 +107,9 @@ class Config:
     batch_size: int = option(100, "transitions per update")
     discount: float = option(0.99, "discount factor gamma")
     tau: float = option(0.005, "target network update rate (Polyak averaging)")
-    policy_noise: float = option(
-        None, "std of the target policy smoothing noise, times max_action (TD3: 0.2)"
-    )
+    policy_noise: float = option(None, "std of the target policy smoothing noise, times max_action")
     noise_clip: float = option(0.5, "clip of the target policy smoothing noise, times max_action")
-    policy_freq: int = option(
-        None, "delayed policy updates: actor and targets every this many critic updates"
-    )
+    policy_freq: int = option(None, "actor and targets updated every this many critic updates (delayed)")
     twin: bool = option(None, "twin critics, the target takes their minimum (TD3: on; --no-twin: one critic)")
     buffer_size: int = option(1_000_000, "replay buffer capacity (the paper's STEP 1 says 20000, TD3 1e6)")
     lr: float = option(1e-3, "Adam learning rate of actor and critics")
@@ -122,21 +117,14 @@ class Config:
     policy: str = option("TD3", "TD3, or DDPG (one critic, policy_noise 0, policy_freq 1)", choices=PRESETS)
     hidden: tuple = option((400, 300), "hidden layer sizes of actor and critics", metavar=("H1", "H2"))
     precision: str = option("fp32", "fp32, or bf16 for the middle layers' products", choices=["fp32", "bf16"])
-    numerics: str = option(
-        None,
-        "portable (portable-v2): the same log on Intel and AMD x86-64 CPUs with AVX2 and FMA; native: each "
-        "CPU's own kernels (default: portable; native for bf16)",
-        choices=NUMERICS,
-    )
+    numerics: str = option(None, "portable: one log on AVX2+FMA x86-64; native (bf16's)", choices=NUMERICS)
     # Runtime options say how this command runs, not what the run is: a resume takes them from its own
     # command line, not from the checkpoint (load_model aside: it is the run's start). --threads is one:
     # a resume with another count goes on, and its log line says it is no longer bit-identical.
     out: str = option(".", "folder of the run: results/, models/ and checkpoints/ go under it", runtime=True)
     resume: bool = option(False, "continue the run under --out from its latest checkpoint", runtime=True)
     threads: int = option(1, "torch CPU threads, 1 to the CPU count (a log repeats per count)", runtime=True)
-    load_model: str = option(
-        "", "start from saved weights: a models/ file prefix, or 'default'", runtime=True
-    )
+    load_model: str = option("", "start from saved weights: a models/ prefix, or 'default'", runtime=True)
     tensorboard: bool = option(False, "also write TensorBoard events under <out>/tensorboard/", runtime=True)
 
     def __post_init__(self):
@@ -337,7 +325,8 @@ class TD3:
         actor step."""
         # critics: minimise sum_i MSE(Q_i(s, a), y) against the one target y
         y = self.td_target(batch.r, batch.not_done, batch.s2)
-        critic, sa = self.product_params(self.critic), torch.cat((batch.s, batch.a), 1)
+        critic = self.product_params(self.critic)
+        sa = torch.cat((batch.s, batch.a), 1)
         q = [critic_forward(critic, sa, c) for c in range(self.n_critics)]
         critic_loss = sum(F.mse_loss(q_c, y) for q_c in q)
         self.critic.grad.zero_()
@@ -348,9 +337,8 @@ class TD3:
         if self.updates % self.cfg.policy_freq == 0:
             # delayed policy update: the actor maximises Q1(s, actor(s))
             pi = actor_forward(self.product_params(self.actor), batch.s, self.scale, self.shift)
-            actor_loss = -critic_forward(
-                self.product_params(self.critic), torch.cat((batch.s, pi), 1), 0
-            ).mean()
+            sa_pi = torch.cat((batch.s, pi), 1)
+            actor_loss = -critic_forward(self.product_params(self.critic), sa_pi, 0).mean()
             self.actor.grad.zero_()
             actor_loss.backward(inputs=list(self.actor.params.values()))  # no weight gradients in the critic
             self.actor_optimizer.step()
@@ -676,12 +664,15 @@ def fresh_env(env_id: str, seed: int, render_mode: str | None = None) -> tuple[g
 def evaluate_policy(actor: dict, env_id, seed, episodes, precision="fp32", on_step=None, stop=None) -> float:
     """Mean return of the deterministic actor (its parameters by name) over `episodes` episodes of a fresh
     env seeded seed + 100. `on_step(env, steps)` (tools/watch.py's video) runs before each step, True ends
-    the episode; `stop()` may raise to end it all."""
+    the episode; `stop()` may raise to end it all. One thread: an evaluation is one row at a time, and its
+    numbers are the same for any --threads."""
     actor = in_precision(actor, torch.bfloat16 if precision == "bf16" else torch.float32)
     env, obs = fresh_env(env_id, seed + 100, render_mode="rgb_array" if on_step else None)
     low = torch.as_tensor(env.action_space.low, dtype=torch.float32)
     high = torch.as_tensor(env.action_space.high, dtype=torch.float32)
     total = 0.0
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
     try:
         with torch.no_grad():
             for episode in range(episodes):
@@ -699,6 +690,7 @@ def evaluate_policy(actor: dict, env_id, seed, episodes, precision="fp32", on_st
                     steps += 1
     finally:  # a stop inside it ends it: its env goes too
         env.close()
+        torch.set_num_threads(threads)
     return total / episodes
 
 
@@ -849,8 +841,8 @@ def header_lines(facts: dict, cfg: Config) -> list[str]:
 
 
 def memory_free(proc: str = "/proc", cgroups: str = "/sys/fs/cgroup") -> int | None:
-    """Bytes this process can have: the least of MemAvailable and, up its cgroup (v2: a container, a job),
-    each memory.max less what is used and cannot be dropped; None where not known."""
+    """Bytes this process can have: the least of MemAvailable and each cgroup v2 memory.max up from this
+    process's cgroup (a container's, a cluster job's); None where neither is known."""
     free = []
     with contextlib.suppress(OSError, ValueError, IndexError):
         for line in pathlib.Path(proc, "meminfo").read_text().splitlines():
@@ -859,19 +851,9 @@ def memory_free(proc: str = "/proc", cgroups: str = "/sys/fs/cgroup") -> int | N
         cgroup = pathlib.Path(proc, "self", "cgroup").read_text().split("0::", 1)[1].split()[0]
         parts = [p for p in cgroup.split("/") if p]
         for depth in range(len(parts), -1, -1):
-            with contextlib.suppress(OSError):
-                free.append(cgroup_memory_free(pathlib.Path(cgroups, *parts[:depth])))
-    return min((f for f in free if f is not None), default=None)
-
-
-def cgroup_memory_free(folder: pathlib.Path) -> int | None:
-    """What a cgroup v2 folder's memory.max leaves: less what is used and is not inactive file cache."""
-    cap = (folder / "memory.max").read_text().strip()
-    if cap == "max":
-        return None
-    stat = dict(line.split() for line in (folder / "memory.stat").read_text().splitlines())
-    used = int((folder / "memory.current").read_text())
-    return max(0, int(cap) - used + int(stat.get("inactive_file", 0)))
+            with contextlib.suppress(OSError, ValueError):  # "max" (no limit), or no such file
+                free.append(int(pathlib.Path(cgroups, *parts[:depth], "memory.max").read_text()))
+    return min(free, default=None)
 
 
 def memory_refusal(cfg: Config, obs_dim: int, act_dim: int) -> str:
@@ -1093,7 +1075,8 @@ class Run:
     )
 
     def __init__(self, cfg: Config):
-        self.cfg, self.paths = cfg, RunPaths(cfg)
+        self.cfg = cfg
+        self.paths = RunPaths(cfg)
         self.obs_dim, self.act_dim, self.low, self.high = env_dims(cfg.env)
         refusal = memory_refusal(cfg, self.obs_dim, self.act_dim)
         if refusal:  # before allocating
@@ -1111,7 +1094,8 @@ class Run:
         self.chunks: list[tuple[int, int]] = []  # the buffer's chunk files, as (start, stop) of transitions
         self.this_machine = machine_facts()  # cpu, libraries, script_sha256
         self.machines = [dict(from_step=0) | self.this_machine]  # what ran each stretch; a resume may add one
-        self.elapsed_before, self.started = 0.0, time.perf_counter()  # seconds before this process, its start
+        self.elapsed_before = 0.0  # seconds the run took before this process
+        self.started = time.perf_counter()  # this process's start
         self.log = self.lock = self.stop_signal = self.tensorboard = None
         self.restored_from = self.checkpoint_step = None
         self.checkpoint_due = False
@@ -1200,15 +1184,10 @@ class Run:
         if cfg.save_model:
             os.makedirs(os.path.dirname(self.paths.model_prefix), exist_ok=True)
             save_models(self.agent, self.paths.model_prefix)
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)  # an evaluation is one row at a time: the same for any --threads
-        try:
-            actor = self.agent.actor.params
-            avg = evaluate_policy(
-                actor, cfg.env, cfg.seed, cfg.eval_episodes, cfg.precision, stop=self.stop_if_asked
-            )
-        finally:
-            torch.set_num_threads(threads)
+        actor = self.agent.actor.params
+        avg = evaluate_policy(
+            actor, cfg.env, cfg.seed, cfg.eval_episodes, cfg.precision, stop=self.stop_if_asked
+        )
         before = self.history[-1] if self.history else Evaluation(0, None, 0.0)
         rate = None  # steps per second since the last evaluation
         if step > before.timesteps:

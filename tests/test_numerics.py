@@ -2,6 +2,7 @@
 exact CPU in the log header and the run record; a resume that would switch them is refused."""
 
 import os
+import re
 import subprocess
 import sys
 
@@ -39,7 +40,7 @@ def test_portable_sets_every_variable_and_native_removes_them():
     assert td3_ant.PORTABLE_LOADED and records.openblas_core() == "Haswell"
 
 
-def test_a_command_started_without_the_variables_starts_again_with_them(tmp_path):
+def test_a_command_started_without_the_variables_sets_them_itself(tmp_path):
     """The user's shell sets none of them: the run is still portable, and the log says so."""
     out = str(tmp_path / "run")
     env = td3_ant.numerics_env("native", os.environ)
@@ -52,6 +53,18 @@ def test_a_command_started_without_the_variables_starts_again_with_them(tmp_path
     assert "torch CPU capability AVX2" in next(line for line in lines if line.startswith("# cpu: "))
     made = record(out, PENDULUM_NAME)
     assert made["config"]["numerics"] == "portable-v2" and made["libraries"]["mkl"] != "none"
+
+
+@pytest.mark.parametrize(
+    "flags", [[], ["--precision", "fp32"], ["--numerics", "portable"], ["--precision", "bf16"]]
+)
+def test_a_command_loads_torch_once(flags):
+    """Its flags say its numerics before numpy and torch load: no start again (an unknown env ends it after
+    the numerics are settled)."""
+    command = [sys.executable, "-X", "importtime", SCRIPT, *flags, "--env", "Nope-v0"]
+    done = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert done.returncode == 2 and "unknown --env 'Nope-v0'" in done.stderr
+    assert len(re.findall(r"^import time:.*\| torch$", done.stderr, re.M)) == 1
 
 
 @pytest.mark.slow

@@ -229,20 +229,17 @@ def fake_machine(root, cgroup_line, files):
     return td3_ant.memory_free(str(root / "proc"), str(root / "cgroup"))
 
 
-def test_free_memory_is_the_least_of_the_machine_and_its_memory_cgroup(tmp_path):
-    """A container's or a cluster job's limit, less what it uses (page cache it can drop not counted)."""
-    v2 = {"cgroup/job/memory.max": "2000000000\n", "cgroup/job/memory.current": "1500000000\n",
-          "cgroup/job/memory.stat": "anon 1000000000\ninactive_file 500000000\n"}  # fmt: skip
-    assert fake_machine(tmp_path / "v2", "0::/job", v2) == 1_000_000_000
-    leaf = {
-        **{k.replace("/job/", "/job/step_0/"): v for k, v in v2.items()},
-        "cgroup/job/step_0/memory.max": "max\n",
-    }
-    assert fake_machine(tmp_path / "parent", "0::/job/step_0", {**v2, **leaf}) == 1_000_000_000  # the job's
-    unlimited = {**v2, "cgroup/job/memory.max": "max\n"}
+def test_free_memory_is_the_least_of_the_machine_and_its_memory_cgroups(tmp_path):
+    """A container's or a cluster job's limit (cgroup v2's memory.max), up the process's cgroup."""
+    v2 = {"cgroup/job/memory.max": "2000000000\n", "cgroup/job/memory.current": "1500000000\n"}
+    assert fake_machine(tmp_path / "v2", "0::/job", v2) == 2_000_000_000
+    leaf = {"cgroup/job/step_0/memory.max": "max\n"}
+    assert fake_machine(tmp_path / "parent", "0::/job/step_0", {**v2, **leaf}) == 2_000_000_000  # the job's
+    tighter = {"cgroup/job/step_0/memory.max": "1000000000\n"}
+    assert fake_machine(tmp_path / "leaf", "0::/job/step_0", {**v2, **tighter}) == 1_000_000_000
+    unlimited = {"cgroup/job/memory.max": "max\n"}
     assert fake_machine(tmp_path / "none", "0::/job", unlimited) == 8_192_000_000  # MemAvailable
-    v1 = {"cgroup/memory/memory.limit_in_bytes": "3000000000\n", "cgroup/memory/memory.usage_in_bytes":
-          "1000000000\n", "cgroup/memory/memory.stat": "cache 0\ntotal_inactive_file 0\n"}  # fmt: skip
+    v1 = {"cgroup/memory/memory.limit_in_bytes": "3000000000\n"}
     assert fake_machine(tmp_path / "v1", "4:memory:/docker/abc", v1) == 8_192_000_000  # v1: MemAvailable only
     assert td3_ant.memory_free(str(tmp_path / "nothing"), str(tmp_path / "nothing")) is None
 

@@ -1,0 +1,81 @@
+"""Under the portable numerics every matrix product of the networks goes through `linear`: none has fewer
+than PAD rows or outputs, where MKL's kernels differ between Intel and AMD CPUs. Recorded from aten's own
+calls (a TorchDispatchMode), forward and backward, in act, update and an evaluation."""
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from torch.utils._python_dispatch import TorchDispatchMode
+
+import td3_ant
+
+ANT = dict(obs_dim=28, act_dim=8)  # AntBulletEnv-v0's sizes
+
+
+class Products(TorchDispatchMode):
+    """Records (op, rows, outputs) of each fp32 matrix product aten computes while active."""
+
+    def __init__(self):
+        super().__init__()
+        self.seen = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        name = func.overloadpacket.__name__
+        if name in ("mm", "bmm", "addmm", "baddbmm", "mv", "addmv", "dot", "vdot", "_addmm_activation"):
+            a, b = (args[1], args[2]) if name.startswith(("add", "badd", "_addmm")) else args[:2]
+            if a.dtype == torch.float32:
+                rows = a.shape[-2] if a.dim() >= 2 else 1
+                outputs = b.shape[-1] if b.dim() >= 2 else 1
+                self.seen.append((name, rows, outputs))
+        return func(*args, **(kwargs or {}))
+
+    def skinny(self) -> list:
+        return [p for p in self.seen if min(p[1], p[2]) < td3_ant.PAD]
+
+
+def agent(cfg=None):
+    cfg = cfg or td3_ant.Config()
+    low, high = -np.ones(ANT["act_dim"], np.float32), np.ones(ANT["act_dim"], np.float32)
+    return td3_ant.TD3(ANT["obs_dim"], ANT["act_dim"], low, high, cfg)
+
+
+def batch(cfg):
+    width = td3_ant.row_width(ANT["obs_dim"], ANT["act_dim"])
+    buffer = td3_ant.ReplayBuffer(ANT["obs_dim"], ANT["act_dim"], cfg.batch_size)
+    return buffer.split(torch.randn(cfg.batch_size, width))
+
+
+def test_portable_numerics_are_loaded_here():
+    assert td3_ant.PORTABLE_LOADED  # conftest set them before torch loaded
+
+
+def test_the_recorder_sees_a_skinny_product_that_bypasses_linear():
+    x, w, b = torch.randn(1, 28), torch.randn(400, 28), torch.randn(400)
+    with Products() as products:
+        F.linear(x, w, b)
+    assert products.skinny() == [("addmm", 1, 400)]
+    with Products() as products:
+        td3_ant.linear({"l.weight": w, "l.bias": b}, "l", x)
+    assert products.seen == []  # one row: a broadcast multiply and a sum, no product
+
+
+@pytest.mark.parametrize("hidden, batch_size", [((400, 300), 100), ((64, 32), 7)])
+def test_every_product_of_an_update_has_pad_rows_and_outputs(hidden, batch_size):
+    cfg = td3_ant.Config(hidden=hidden, batch_size=batch_size, policy_freq=1)  # an actor step too
+    td3 = agent(cfg)
+    with Products() as products:
+        stats = td3.update(batch(cfg))
+    assert "actor_loss" in stats
+    assert len(products.seen) >= 20 and products.skinny() == []  # forward and backward, every layer
+
+
+def test_every_product_of_act_and_of_an_evaluation_has_pad_rows_and_outputs():
+    td3 = agent()
+    with Products() as products:
+        td3.act(np.zeros(ANT["obs_dim"], np.float32))
+    assert products.skinny() == []
+    pendulum = td3_ant.TD3(3, 1, np.array([-2.0]), np.array([2.0]), td3_ant.Config())
+    with Products() as products:
+        td3_ant.evaluate_policy(pendulum.actor.params, "Pendulum-v1", 0, episodes=1)
+    assert products.skinny() == []
