@@ -1,9 +1,12 @@
 """plot_results.py: the statistics it reports, and byte-for-byte reproducible outputs."""
 
+import glob
 import json
 import os
 
 import numpy as np
+import pytest
+import scipy.stats
 
 import plot_results
 import references
@@ -41,8 +44,8 @@ def suite_grid(runs):
     write_suite_run(runs, "Walker2DBulletEnv-v0", 0, lambda s: 1e5, last=100_000)  # running, short of 5e5
     write_suite_run(runs, "HalfCheetahBulletEnv-v0", 0, lambda s: s / 1000 + 0.5)  # one seed: no +- std
     write_suite_run(runs, "AntBulletEnv-v0", 0, lambda s: 7.0)  # the suite's Ant: not the Ant experiment's
-    cpu = lambda name: {"vendor": "unknown", "model_name": name, "family": None, "model": None, "stepping": None,
-                        "flags": [], "torch_capability": None}  # a record's fields where the ids are hidden  # fmt: skip
+    ids = {"family": None, "model": None, "stepping": None}  # a record's fields where the ids are hidden
+    cpu = lambda name: {"vendor": "unknown", "model_name": name, **ids, "flags": [], "torch_capability": None}
     one, two = [{"from_step": 0, "cpu": cpu("CPU A")}], [{"from_step": 400_000, "cpu": cpu("CPU B")}]
     again = [{"from_step": 200_000, "cpu": cpu("CPU A"), "script_sha256": "edited"}]  # the same CPU: one
     write_record(runs, hopper, 0, one + again)  # seed 2's record names no CPU: not recorded
@@ -97,23 +100,35 @@ def test_statistics_and_reproducible_files(tmp_path):
         == 0
     )
     summary = open(os.path.join(out, "summary.md")).read()
-    assert "| td3_seed0 | 20 | 2500.00 (10) | 2100.00 | 1533.67 | 10 | 2.0 min |" in summary
-    assert "| td3_seed1 | 20 | 1900.00 (20) | 1900.00 | 1134.33 | - | 1.5 min |" in summary
-    assert "| ddpg_seed0 | 10 (unfinished, of 20) | 800.00 (10) |" in summary
-    assert "| td3_seed2 | 0 (unfinished, of 20) |" in summary
+    # per run: steps, CPU, wall time, max (step), final, last 10, first step >= 2000
+    assert "| td3_seed0 | 20 | not recorded | 0:02:00 | 2500.00 (10) | 2100.00 | 1533.67 | 10 |" in summary
+    assert "| td3_seed1 | 20 | not recorded | 0:01:30 | 1900.00 (20) | 1900.00 | 1134.33 | - |" in summary
+    assert "| ddpg_seed0 | 10 of 20 steps, unfinished | not recorded | 0:00:50 | 800.00 (10) |" in summary
+    assert "| td3_seed2 | 0 of 20 steps, unfinished |" in summary
+    # two seeds: each mean's percentile interval runs from one seed's value to the other's; the paper's
+    # max (2364.48) lies inside [1900, 2500], its final (2271.71) above [1900, 2100]
     assert (
-        "| TD3 (the paper's setting) | 2 (+1 unfinished, not counted) | 2200.00 +- 424.26 | 2000.00 +- 141.42 | 1334.00 +- 282.37 | 1/2 runs, step 10 |"
+        "| TD3 (the paper's setting) | 2 (+1 unfinished, not counted) | 2200.00 [1900.00, 2500.00] | "
+        "2000.00 [1900.00, 2100.00] | 1334.00 [1134.33, 1533.67] | within noise; below | - | 1/2 runs, step 10 |"
         in summary
     )
     assert (
-        "| DDPG-style (`--policy DDPG`: one critic, no smoothing, no delay) | 0 (all unfinished) | 800.00 so far | 800.00 so far | 400.00 so far | 0/1 runs |"
+        "| TD3's mean curve at its maximum (the TD3 paper's convention; +- the sample std there) | 2 | "
+        "2000.00 [1500.00, 2500.00] +- 707.11 (step 10) | - | - | within noise | - | - |" in summary
+    )
+    assert (
+        "| DDPG-style (`--policy DDPG`: one critic, no smoothing, no delay) | 0 (all unfinished) | "
+        "800.00 [n/a] so far | 800.00 [n/a] so far | 400.00 [n/a] so far | n/a; n/a | n/a; n/a | 0/1 runs |"
+        in summary
+    )  # one seed: no interval, so no verdict
+    assert (
+        "| no twin critic (`--no-twin`) | 1 | 1200.00 [n/a] | 1100.00 [n/a] | 766.67 [n/a] | n/a; n/a | n/a; n/a | 0/1 runs |"
         in summary
     )
     assert (
-        "| no twin critic (`--no-twin`) | 1 | 1200.00 | 1100.00 | 766.67 | 0/1 runs |" in summary
-    )  # no "+- 0.00"
-    assert "| nodelay_seed0 | 20 | 1400.00 (14) | 0.00 | 900.00 |" in summary  # (600+...+1400+0)/10
-    assert "| the paper (one seed) | 1 | 2364.48 (near step 450,323) | 2271.71 | - | - |" in summary
+        "| nodelay_seed0 | 20 | not recorded | 0:00:02 | 1400.00 (14) | 0.00 | 900.00 |" in summary
+    )  # (600+...+1400+0)/10
+    assert "| the paper (one seed) | 1 | 2364.48 (near step 450,323) | 2271.71 | - | - | - | - |" in summary
     text = readme.read_text()
     assert (
         text.startswith("intro\n") and text.endswith("rest\n") and "old" not in text and "td3_seed1" in text
@@ -190,9 +205,8 @@ def test_the_training_row_titles_its_panels_and_draws_the_critic_loss_on_a_log_a
     assert plot_results.main(["--run", str(tmp_path / "td3_seed3")]) == 0
     axes = drawn[0].axes
     name = "td3_seed3 (TD3_HopperBulletEnv-v0_3)"
-    assert [ax.get_title() for ax in axes] == [
-        f"{name}: average evaluation reward", f"{name}: critic loss", f"{name}: mean Q1(s, a)"
-    ]  # fmt: skip
+    titles = ["average evaluation reward", "critic loss", "mean Q1(s, a)"]
+    assert [ax.get_title() for ax in axes] == [f"{name}: {title}" for title in titles]
     assert [ax.get_yscale() for ax in axes] == ["linear", "log", "linear"]
     assert list(axes[0].get_lines()[0].get_ydata()) == [1.0, 25.0]  # the CSV's evaluations
     assert axes[0].get_legend().get_texts()[0].get_text() == "seed 3"
@@ -217,46 +231,51 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
     assert text.startswith("intro\n<!-- suite:start -->\n### HalfCheetahBulletEnv-v0\n\n| run | steps |")
     assert text.endswith(" |\n<!-- suite:end -->\nrest\n") and "old" not in text and "99999" not in text
     assert [line for line in text.splitlines() if line.startswith("### ")] == [
-        "### HalfCheetahBulletEnv-v0", "### HopperBulletEnv-v0", "### Walker2DBulletEnv-v0", "### AntBulletEnv-v0"
-    ]  # fmt: skip
-    table = lambda env: text.split(f"### {env}\n\n")[1].split("\n\n")[0].split("<!--")[0].splitlines()
-    header = "| run | steps | CPU | wall time | 5e5: final | 5e5: max (step) | 5e5: last 10 | 1e6: final | 1e6: max (step) | 1e6: last 10 |"
-    reference = (
-        "| reference, not ours: TD3 author's code on pybullet (georgesung/TD3, 10 seeds) | - | - | - |"
-    )
+        "### HalfCheetahBulletEnv-v0",
+        "### HopperBulletEnv-v0",
+        "### Walker2DBulletEnv-v0",
+        "### AntBulletEnv-v0",
+        "### The four tasks against the references",
+        "### The four tasks together",
+    ]
+    table = lambda title: text.split(f"### {title}\n\n")[1].split("\n\n")[0].split("<!--")[0].splitlines()
     assert table("HopperBulletEnv-v0") == [
-        header,
-        "|---|---|---|---|---|---|---|---|---|---|",
-        "| seed 0 | 1,000,000 | CPU A | 0:16:40 | 500.00 | 500.00 (500,000) | 477.50 | 1000.00 | 1000.00 (1,000,000) | 977.50 |",
-        "| seed 1 | 1,000,000 | CPU A from step 0, CPU B from step 400,000 | 0:16:40 | 1000.00 | 5000.00 (300,000) | 955.00 | "
-        "2000.00 | 5000.00 (300,000) | 1955.00 |",
-        "| seed 2 | 600,000 of 1,000,000 steps, unfinished | not recorded | 0:10:00 | 3000.00 | 3000.00 (0) | 3000.00 | - | - | - |",
-        "| mean +- std | 5e5: mean of 3 seeds; 1e6: mean of 2 seeds | - | - | 1500.00 +- 1322.88 | 2833.33 +- 2254.62 | "
-        "1477.50 +- 1339.97 | 1500.00 +- 707.11 | 3000.00 +- 2828.43 | 1466.25 +- 691.20 |",
-        reference + " 2121 +- 309 | - | 2126 +- 307 | 2431 +- 249 | - | 2348 +- 244 |",
-    ]  # the last 10 at 5e5 of seed 0: (455 + 460 + ... + 500) / 10; seed 2 is left out of the 1e6 mean
-    assert table("Walker2DBulletEnv-v0")[2:] == [
-        "| seed 0 | 100,000 of 1,000,000 steps, unfinished | not recorded | 0:01:40 | - | - | - | - | - | - |",
-        "| seed 1 | not started | - | - | - | - | - | - | - | - |",  # Hopper has run seeds 1 and 2
-        "| seed 2 | not started | - | - | - | - | - | - | - | - |",
-        "| mean +- std | 5e5: no seed yet; 1e6: no seed yet | - | - | - | - | - | - | - | - |",
-        reference + " 1394 +- 459 | - | 1419 +- 363 | 1392 +- 643 | - | 1556 +- 409 |",
+        "| run | steps | CPU | wall time | 5e5: max (step) | 5e5: final | 5e5: last 10 | 1e6: max (step) | "
+        "1e6: final | 1e6: last 10 | first step >= 2000 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| td3_seed0 | 1,000,000 | CPU A | 0:16:40 | 500.00 (500,000) | 500.00 | 477.50 | 1000.00 (1,000,000) | "
+        "1000.00 | 977.50 | - |",
+        "| td3_seed1 | 1,000,000 | CPU A from step 0, CPU B from step 400,000 | 0:16:40 | 5000.00 (300,000) | "
+        "1000.00 | 955.00 | 5000.00 (300,000) | 2000.00 | 1955.00 | 300,000 |",
+        "| td3_seed2 | 600,000 of 1,000,000 steps, unfinished | not recorded | 0:10:00 | 3000.00 (0) | 3000.00 | "
+        "3000.00 | - | - | - | 0 |",
+    ]  # the last 10 at 5e5 of seed 0: (455 + 460 + ... + 500) / 10
+    assert table("The four tasks against the references") == [
+        "| env | steps | td3_ant.py: final | last 10 | georgesung/TD3 (10 seeds, +- std): final | "
+        "georgesung/TD3 (10 seeds, +- std): last 10 | stable-baselines3 (3 seeds, +- standard error): final |",
+        "|---|---|---|---|---|---|---|",
+        "| HalfCheetahBulletEnv-v0 | 5e5 | 500.50 [n/a] (1 seed) | 478.00 [n/a] | 1755 +- 592 (ours: n/a) | "
+        "1733 +- 581 (ours: n/a) | - |",  # one seed: no interval, so no verdict
+        "| HalfCheetahBulletEnv-v0 | 1e6 | 1000.50 [n/a] (1 seed) | 978.00 [n/a] | 2165 +- 528 (ours: n/a) | "
+        "2143 +- 543 (ours: n/a) | 2774 +- 35 (ours: n/a) |",
+        # three seeds at 5e5 (the unfinished seed 2 has passed it): the interval spans them, 2121 inside
+        "| HopperBulletEnv-v0 | 5e5 | 1500.00 [500.00, 3000.00] (3 seeds, 1 unfinished) | 1477.50 [477.50, 3000.00] | "
+        "2121 +- 309 (ours: within noise) | 2126 +- 307 (ours: within noise) | - |",
+        # two at 1e6 (seed 2 left out): [1000, 2000], every reference above it
+        "| HopperBulletEnv-v0 | 1e6 | 1500.00 [1000.00, 2000.00] (2 seeds, 1 unfinished) | 1466.25 [977.50, 1955.00] | "
+        "2431 +- 249 (ours: below) | 2348 +- 244 (ours: below) | 2429 +- 126 (ours: below) |",
+        "| Walker2DBulletEnv-v0 | 5e5 | - (0 seeds, 1 unfinished) | - | 1394 +- 459 | 1419 +- 363 | - |",
+        "| Walker2DBulletEnv-v0 | 1e6 | - (0 seeds, 1 unfinished) | - | 1392 +- 643 | 1556 +- 409 | 2063 +- 185 |",
+        "| AntBulletEnv-v0 | 5e5 | 7.00 [n/a] (1 seed) | 7.00 [n/a] | 1975 +- 597 (ours: n/a) | "
+        "1838 +- 640 (ours: n/a) | - |",
+        "| AntBulletEnv-v0 | 1e6 | 7.00 [n/a] (1 seed) | 7.00 [n/a] | 2712 +- 222 (ours: n/a) | "
+        "2704 +- 237 (ours: n/a) | 3305 +- 43 (ours: n/a) |",
     ]
-    assert table("HalfCheetahBulletEnv-v0")[5] == (
-        "| mean +- std | 5e5: 1 seed; 1e6: 1 seed | - | - | 500.50 | 500.50 | 478.00 | 1000.50 | 1000.50 | 978.00 |"
-    )  # one seed: its value alone
-    hopper = text.split("### HopperBulletEnv-v0\n\n")[1].split("**Against the reference.**\n\n")[1]
-    assert hopper.split("\n\n")[0].splitlines() == [
-        "- At 5e5 (3 seeds): our final 1500.00 is 621.00 below the reference's mean 2121 (Welch's t -0.81, 2.1 "
-        "df); our last 10 1477.50 is 648.50 below the reference's mean 2126 (Welch's t -0.83, 2.1 df); our seeds "
-        "with a final below 2121: seed 0, seed 1.",
-        "- At 1e6 (2 seeds): our final 1500.00 is 931.00 below the reference's mean 2431 (Welch's t -1.84, 1.1 "
-        "df); our last 10 1466.25 is 881.75 below the reference's mean 2348 (Welch's t -1.78, 1.1 df); our seeds "
-        "with a final below 2431: seed 0, seed 1.",  # t = -931 / sqrt(500000 / 2 + 249^2 / 10)
-    ]
-    assert (
-        "Against" not in text.split("### Walker2DBulletEnv-v0")[1].split("###")[0]
-    )  # no seed at either budget
+    assert table("The four tasks together")[2:] == [
+        "| georgesung/TD3's mean last 10 at 5e5 | 5 (3 tasks) | 0.317 [n/a] | n/a |",
+        "| georgesung/TD3's mean last 10 at 1e6 | 4 (3 tasks) | 0.436 [n/a] | n/a |",
+        "| stable-baselines3's mean final at 1e6 | 4 (3 tasks) | 0.377 [n/a] | n/a |",
+    ]  # a task of one seed leaves the aggregate without an interval; Walker2D has no seed at either budget
 
 
 def test_the_quarter_tables_average_each_quarter_of_a_run_and_its_last_quarters_training(tmp_path):
@@ -280,46 +299,66 @@ def test_the_quarter_tables_average_each_quarter_of_a_run_and_its_last_quarters_
     ]
 
 
-def test_the_reading_against_the_reference_says_above_within_and_which_seeds_are_below():
-    def run(seed, final, last=1_000_000):  # 0 everywhere but the last evaluation
-        steps = np.arange(0, last + 1, 5000)
-        return {
-            "seed": seed,
-            "final_step": last,
-            "steps": steps,
-            "rewards": np.where(steps == last, final, 0.0),
-        }
+def test_the_interval_is_scipys_percentile_bootstrap_over_seeds_the_same_each_time():
+    sample = [2342.37, 2402.53, 2887.13, 2794.16, 2534.51]  # td3_seed0-4's last 10
+    mean, low, high = plot_results.interval([sample])
+    assert mean == np.mean(sample) and low < mean < high
+    again = scipy.stats.bootstrap(
+        (np.array(sample),), np.mean, n_resamples=10_000, method="percentile", rng=np.random.default_rng(0)
+    ).confidence_interval
+    assert (low, high) == (again.low, again.high)  # the settings docs/results.md states
+    assert plot_results.interval([sample]) == (mean, low, high)  # a fresh generator each call
+    assert plot_results.interval([[5.0, 5.0, 5.0]]) == (5.0, 5.0, 5.0)  # constant: no spread, no warning
+    one = plot_results.interval([[7.0]])  # one seed: nothing to resample
+    assert one[0] == 7.0 and np.isnan(one[1]) and np.isnan(one[2])
+    assert plot_results.fmt_ci(one) == "7.00 [n/a]" and plot_results.verdict(one, 7.0) == "n/a"
+    assert plot_results.fmt_ci((mean, low, high)) == f"{mean:.2f} [{low:.2f}, {high:.2f}]"
 
-    env = "HalfCheetahBulletEnv-v0"  # reference: 1755 +- 592 at 5e5, 2165 +- 528 at 1e6
-    assert (
-        plot_results.against_reference(env, [run(0, 2600.0), run(1, 2000.0)])
-        == [
-            "",
-            "**Against the reference.**",
-            "",
-            "- At 5e5 (2 seeds): our final 0.00 is 1755.00 below the reference's mean 1755 (Welch's t -9.37, 9.0 df); "
-            "our last 10 0.00 is 1733.00 below the reference's mean 1733 (Welch's t -9.43, 9.0 df); our seeds with a "
-            "final below 1755: seed 0, seed 1.",  # no spread of ours: t = -1755 / (592 / sqrt(10)), the 9 df its own
-            "- At 1e6 (2 seeds): our final 2300.00 is 135.00 above the reference's mean 2165 (Welch's t 0.39, 1.7 "
-            "df); our last 10 230.00 is 1913.00 below the reference's mean 2143 (Welch's t -10.97, 9.5 df); our seeds "
-            "with a final below 2165: seed 1.",  # t = 135 / sqrt(180000 / 2 + 528^2 / 10)
-        ]
-    )
-    steady = {
-        "seed": 3,
-        "final_step": 600_000,
-        "steps": np.arange(0, 600_001, 5000),
-        "rewards": np.full(121, 2347.0),
+
+def test_a_reference_inside_below_or_above_our_interval_reads_within_noise_above_or_below():
+    ci = (2118.96, 1141.76, 2693.72)  # Hopper's finals at 1e6: one seed's fall widens the interval
+    assert plot_results.verdict(ci, 2431) == "within noise"  # georgesung/TD3's mean final
+    assert plot_results.verdict(ci, 1141.76) == "within noise"  # the ends are inside
+    assert plot_results.verdict(ci, 1000) == "above"  # the reference below our interval: ours is above
+    assert plot_results.verdict(ci, 3305) == "below"
+    assert plot_results.fmt_ref((2431, 249), ci) == "2431 +- 249 (ours: within noise)"
+    assert plot_results.fmt_ref((2431, 249)) == "2431 +- 249" and plot_results.fmt_ref(None, ci) == "-"
+
+
+def test_the_iqm_is_the_25_percent_trimmed_mean_of_every_task_pooled():
+    tasks = [[1.0, 2.0, 3.0, 100.0], [4.0, 5.0, -50.0, 6.0]]
+    pooled = np.concatenate(tasks)
+    assert plot_results.iqm(*map(np.array, tasks)) == scipy.stats.trim_mean(pooled, 0.25) == 3.5
+    assert scipy.stats.trim_mean(pooled, 0.25) != np.mean(pooled)  # the outliers are trimmed off
+
+
+def test_the_aggregates_bootstrap_resamples_seeds_within_each_task_only():
+    # each task's seeds agree, the tasks do not: resampled within tasks, every draw pools the same scores
+    tasks = [[1.0, 1.0, 1.0], [2.0, 2.0, 2.0], [3.0, 3.0, 3.0], [4.0, 4.0, 4.0]]
+    assert plot_results.interval(tasks, plot_results.iqm) == (2.5, 2.5, 2.5)
+    # the same twelve scores resampled as one sample: draws mix the tasks, so the interval opens
+    _, low, high = plot_results.interval([np.concatenate(tasks)], plot_results.iqm)
+    assert low < 2.5 < high
+
+
+def test_the_aggregate_normalises_each_seeds_last_10_by_its_tasks_reference(tmp_path):
+    runs = str(tmp_path / "runs")
+    refs = plot_results.REFERENCES
+    for env in plot_results.SUITE_ORDER:  # seeds at 0.5, 1 and 1.5 times georgesung/TD3's mean last 10
+        level = refs[env]["fujimoto_last10"][1_000_000][0]
+        for seed, scale in enumerate((0.5, 1.0, 1.5)):
+            write_suite_run(runs, env, seed, lambda s, v=level * scale: v)
+    by_env = plot_results.suite_runs([plot_results.read_run(d) for d in sorted(glob.glob(f"{runs}/*"))])
+    found = {
+        (label, budget): (n, tasks, ci) for label, budget, n, tasks, ci in plot_results.aggregate(by_env)
     }
-    assert plot_results.against_reference(env, [steady]) == [
-        "",
-        "**Against the reference.**",
-        "",
-        "- At 5e5 (1 seed): our final 2347.00 is 592.00 above the reference's mean 1755 (one seed: no t); our "
-        "last 10 2347.00 is 614.00 above the reference's mean 1733 (one seed: no t); our seeds with a final below "
-        "1755: none.",
-    ]  # one seed has no spread to estimate; no seed at 1e6: no sentence for it
-    assert plot_results.against_reference("Pendulum-v1", [run(0, 1.0)]) == []  # no reference: no line
+    n, tasks, (iqm, low, high) = found["georgesung/TD3's mean last 10 at 1e6", 1_000_000]
+    assert (n, tasks) == (12, 4) and iqm == pytest.approx(1.0) and low < 1.0 < high
+    assert plot_results.verdict((iqm, low, high), 1.0) == "within noise"
+    sb3 = found["stable-baselines3's mean final at 1e6", 1_000_000][2][0]
+    ratios = [refs[env]["fujimoto_last10"][1_000_000][0] / refs[env]["sb3"][1_000_000][0] for env in refs]
+    scores = np.array([[scale * r for scale in (0.5, 1.0, 1.5)] for r in ratios]).ravel()
+    assert sb3 == pytest.approx(scipy.stats.trim_mean(scores, 0.25))  # over the same seeds, SB3's final
 
 
 def test_the_readme_block_and_the_suite_figure_come_with_suite_runs_only(tmp_path, monkeypatch):
@@ -335,22 +374,34 @@ def test_the_readme_block_and_the_suite_figure_come_with_suite_runs_only(tmp_pat
         (out / "ant_td3.png").exists() and not (out / "suite.png").exists() and readme.read_text() == before
     )
     suite_grid(runs)
-    assert suite_main(runs, out, readme=readme) == 0
+    docs = tmp_path / "docs.md"  # the README's table is the docs' suite table at 1e6
+    docs.write_text(f"{plot_results.BLOCKS['suite'][0]}\n{plot_results.BLOCKS['suite'][1]}\n")
+    assert suite_main(runs, out, docs, readme) == 0
     lines = readme.read_text().splitlines()
     assert lines[:2] == ["intro", plot_results.BLOCKS["suite-readme"][0]] and lines[-2:] == [
         plot_results.BLOCKS["suite-readme"][1],
         "rest",
     ]
-    assert lines[2:8] == [
-        "| env | td3_ant.py, final at 1e6 | TD3 author's code on pybullet (georgesung/TD3, 10 seeds): final |",
-        "|---|---|---|",
-        "| HalfCheetahBulletEnv-v0 | 1000.50 (1 seed, 2 not started) | 2165 +- 528 |",
-        "| HopperBulletEnv-v0 | 1500.00 +- 707.11 (2 seeds, 1 unfinished) | 2431 +- 249 |",
-        "| Walker2DBulletEnv-v0 | unfinished (100,000 steps; 2 not started) | 1392 +- 643 |",
-        "| AntBulletEnv-v0 | 7.00 (1 seed, 2 not started) | 2712 +- 222 |",
+    at_1e6 = [line for line in docs.read_text().splitlines() if " | 1e6 | " in line]
+    assert lines[2:4] == [
+        "| env | steps | td3_ant.py: final | last 10 | georgesung/TD3 (10 seeds, +- std): final | "
+        "georgesung/TD3 (10 seeds, +- std): last 10 | stable-baselines3 (3 seeds, +- standard error): final |",
+        "|---|---|---|---|---|---|---|",
     ]
-    assert len(lines) == 2 + 6 + 2  # the table alone: what it means is README.md's own text, below the block
-    assert "| AntBulletEnv-v0 | not run yet | 2712 +- 222 |" in plot_results.readme_markdown({})
+    assert lines[4:8] == at_1e6 and at_1e6[1].startswith(
+        "| HopperBulletEnv-v0 | 1e6 | 1500.00 [1000.00, 2000.00]"
+    )
+    assert lines[8:14] == [
+        "",
+        "| our last 10, each over | runs | IQM [95% interval] | ours against 1 |",
+        "|---|---|---|---|",
+        "| georgesung/TD3's mean last 10 at 1e6 | 4 (3 tasks) | 0.436 [n/a] | n/a |",
+        "| stable-baselines3's mean final at 1e6 | 4 (3 tasks) | 0.377 [n/a] | n/a |",
+        plot_results.BLOCKS["suite-readme"][1],
+    ]  # the tables alone: what they mean is README.md's own text, below the block
+    assert "| AntBulletEnv-v0 | 1e6 | - (0 seeds) | - | 2712 +- 222 | 2704 +- 237 | 3305 +- 43 |" in (
+        plot_results.readme_markdown({})
+    )  # no run yet: the references alone
     from PIL import Image
 
     assert Image.open(out / "suite.png").size == (2 * 520, 2 * 380)  # four environments, two panels a row
@@ -377,9 +428,15 @@ def test_suite_runs_leave_the_ant_outputs_alone_and_every_output_is_reproducible
     assert suite_main(runs, out, docs, readme) == 0
     for name in ("summary.md", "ant_td3.png", "ablations.png"):  # the suite's AntBulletEnv-v0_td3_seed0 too
         assert (out / name).read_bytes() == (tmp_path / "ant" / name).read_bytes(), name
-    files = [docs, readme, out / "suite.png", out / "suite_training.png", out / "summary.md"]
+    files = [
+        docs,
+        readme,
+        *(out / f for f in ("suite.png", "suite_iqm.png", "suite_training.png", "summary.md")),
+    ]
     first = {p: p.read_bytes() for p in files}
-    assert b"### HopperBulletEnv-v0" in first[docs] and b"| HopperBulletEnv-v0 | 1500.00" in first[readme]
+    assert (
+        b"### HopperBulletEnv-v0" in first[docs] and b"| HopperBulletEnv-v0 | 1e6 | 1500.00" in first[readme]
+    )
     assert suite_main(runs, out, docs, readme) == 0
     assert {p: p.read_bytes() for p in files} == first
 
@@ -413,8 +470,8 @@ def test_the_suite_panel_averages_the_finished_seeds_and_draws_every_seed():
 
     def run(seed, last, reward):
         steps = np.arange(0, last + 1, 5000)
-        return {"seed": seed, "steps": steps, "rewards": np.full(len(steps), reward), "target": 1_000_000,
-                "done": last == 1_000_000}  # fmt: skip
+        rewards, done = np.full(len(steps), reward), last == 1_000_000
+        return {"seed": seed, "steps": steps, "rewards": rewards, "target": 1_000_000, "done": done}
 
     fig, ax = plt.subplots()
     runs = [run(0, 1_000_000, 10.0), run(1, 1_000_000, 30.0), run(2, 50_000, 500.0)]
@@ -424,15 +481,19 @@ def test_the_suite_panel_averages_the_finished_seeds_and_draws_every_seed():
     assert len(mean.get_xdata()) == 201  # not cut at the unfinished seed's last step
     assert set(mean.get_ydata()) == {20.0}  # seed 2 is left out of the mean
     assert len(ax.get_lines()) == 3 + 1 + 1  # every seed faint, the mean, the reference
+    # shaded: the 95% bootstrap interval of the mean, which for two seeds runs from one to the other
+    band = ax.collections[0].get_paths()[0].vertices[:, 1]
+    assert set(band) == {10.0, 30.0}  # not the +- std band (20 +- 14.14)
     assert ax.get_title() == "HopperBulletEnv-v0 (3 seeds, 1 unfinished)"
     plt.close(fig)
 
 
 def test_the_readme_paper_table_and_verified_line(tmp_path):
-    assert (
-        plot_results.ant_readme_markdown({}).splitlines()[-1]
-        == "| the paper (one seed) | 2364.48 | 2271.71 |"
-    )
+    assert plot_results.ant_readme_markdown({}).splitlines() == [
+        "| group | seeds | max avg reward | final avg reward | last 10 avg reward | ours against the paper's max; final |",
+        "|---|---|---|---|---|---|",
+        "| the paper (one seed) | 1 | 2364.48 (near step 450,323) | 2271.71 | - | - |",
+    ]  # the docs' Ant table, its first six columns and the rows of the paper and of TD3 (none here)
     verified = tmp_path / "verified.csv"
     cpu = "AMD EPYC (AuthenticAMD family 26 model 2 stepping 1, avx2 fma avx512f avx512_bf16)"
     verified.write_text(
@@ -454,12 +515,16 @@ def test_bf16_against_fp32_compares_the_finished_seeds_of_both_groups_with_welch
         return {"done": done, "max": v, "final": v - 1, "last_mean": v - 2}
 
     groups = {"td3": [run(1.0), run(3.0)], "bf16": [run(4.0), run(6.0), run(1e6, done=False)]}
-    # both spreads sqrt(2) over two seeds: t = 3 / sqrt(1 + 1), df = 2^2 / (1 + 1)
+    # both spreads sqrt(2) over two seeds: t = 3 / sqrt(1 + 1), df = 2^2 / (1 + 1); each group resampled on
+    # its own, the difference of the means is 1 at the least (1 draw in 16) and 5 at the most: 0 lies below
+    said = "[+1.00, +5.00], above (Welch's t 2.12, 2.0 df)"
     assert plot_results.bf16_against_fp32(groups) == [
         "",
-        "bf16 (2 seeds) less fp32 (2 seeds), the group means: max +3.00 (Welch's t 2.12, 2.0 df); "
-        "final +3.00 (Welch's t 2.12, 2.0 df); last 10 +3.00 (Welch's t 2.12, 2.0 df).",
+        "bf16 (2 seeds) less fp32 (2 seeds), the difference of the group means [its 95% interval] against 0: "
+        f"max +3.00 {said}; final +3.00 {said}; last 10 +3.00 {said}.",
     ]
+    t = scipy.stats.ttest_ind([4.0, 6.0], [1.0, 3.0], equal_var=False)
+    assert (round(t.statistic, 2), round(t.df, 1)) == (2.12, 2.0)  # Welch's t is scipy's
     groups["td3"][1]["done"] = False  # one finished fp32 seed: no spread, no comparison
     assert plot_results.bf16_against_fp32(groups) == []
 

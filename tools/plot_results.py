@@ -6,8 +6,9 @@
     python tools/plot_results.py --readme docs/results.md --readme_main README.md   # and fills their tables
 
 A folder <group>_seed<k> is a run of the Ant experiment (group td3: the paper's; the others: ablations), a
-folder <env>_<variant>_seed<k> one of the Bullet suite (`tools/sweep.py --envs`). docs/results.md says what
-each table means.
+folder <env>_<variant>_seed<k> one of the Bullet suite (`tools/sweep.py --envs`). Each mean over seeds comes
+with its 95% bootstrap interval over seeds, each reference with where it lies against that interval;
+docs/results.md says how, and what each table means.
 """
 
 from __future__ import annotations
@@ -20,33 +21,54 @@ import re
 import sys
 
 import numpy as np
+from scipy import stats
 
 from records import cpu_label, read_csvs, read_record
 from sweep import VARIANTS
 
 PAPER = {"max": 2364.48, "max_step": 450323, "final": 2271.71, "after_random": 139.58}
 GROUP_TITLES = {name: title for name, (_, title) in VARIANTS.items()}  # sweep.py's variant table
+SHORT_TITLES = {name: title.split(" (`")[0] for name, title in GROUP_TITLES.items()}  # the figures'
 LAST = 10  # evaluations averaged for the "last 10" column: one evaluation alone is noisy (see buffer20k)
-# LAST and BUDGETS are also said in words: docs/results.md above the summary block, README.md below the suite's
+STATISTICS = {"max": "max", "final": "final", "last_mean": f"last {LAST}"}  # a run's, as the tables name them
+# LAST, BUDGETS, BOOTSTRAP and SEED are also said in words: docs/results.md, README.md below the suite's block
 BLOCKS = {  # the marked blocks this fills: name -> (start, end); --readme has the first two, --readme_main the rest
     name: (f"<!-- {name}:start -->", f"<!-- {name}:end -->")
     for name in ("summary", "suite", "ant-readme", "verified", "suite-readme")
 }
 SUITE_ORDER = ("HalfCheetahBulletEnv-v0", "HopperBulletEnv-v0", "Walker2DBulletEnv-v0", "AntBulletEnv-v0")
 BUDGETS = {500_000: "5e5", 1_000_000: "1e6"}  # the suite's tables at each: the run's CSV cut there
+TOP = max(BUDGETS)  # the suite's whole runs, where every reference has a value
 QUARTER = 250_000  # the quarter tables' width: the evaluations at steps in (k * QUARTER, (k + 1) * QUARTER]
-# The TD3 author's code (sfujim/TD3) with its defaults, run on pybullet by the fork github.com/georgesung/TD3
-# (learning_curves/*.npy, 10 seeds): mean +- sample std of the final evaluation (fujimoto) and of the last 10
-# (fujimoto_last10), at 5e5 and 1e6 steps (tools/benchmarks/references.py); other published results:
-# docs/results.md.
-REFERENCES = {
-    "AntBulletEnv-v0": {"fujimoto": {500_000: (1975, 597), 1_000_000: (2712, 222)}, "fujimoto_last10": {500_000: (1838, 640), 1_000_000: (2704, 237)}},
-    "HalfCheetahBulletEnv-v0": {"fujimoto": {500_000: (1755, 592), 1_000_000: (2165, 528)}, "fujimoto_last10": {500_000: (1733, 581), 1_000_000: (2143, 543)}},
-    "HopperBulletEnv-v0": {"fujimoto": {500_000: (2121, 309), 1_000_000: (2431, 249)}, "fujimoto_last10": {500_000: (2126, 307), 1_000_000: (2348, 244)}},
-    "Walker2DBulletEnv-v0": {"fujimoto": {500_000: (1394, 459), 1_000_000: (1392, 643)}, "fujimoto_last10": {500_000: (1419, 363), 1_000_000: (1556, 409)}},
-}  # fmt: skip
-REFERENCE_SEEDS = 10  # georgesung/TD3's seeds, of which REFERENCES' fujimoto entries are mean and std
-FUJIMOTO = "TD3 author's code on pybullet (georgesung/TD3, 10 seeds)"
+# Published (mean, spread) per (entry, budget) on each task, in SUITE_ORDER's order. fujimoto, fujimoto_last10:
+# the TD3 author's code (sfujim/TD3) with its defaults run on pybullet by github.com/georgesung/TD3 (10 seeds;
+# tools/benchmarks/references.py): the final evaluation and the mean of the last 10, +- the sample std over
+# seeds. sb3: stable-baselines3's docs (modules/td3.rst, "Results", its tuned TD3): the final evaluation over
+# 3 seeds, +- the standard error. Other published results: docs/results.md.
+PUBLISHED = {  # HalfCheetah, Hopper, Walker2D, Ant
+    ("fujimoto", 500_000): ((1755, 592), (2121, 309), (1394, 459), (1975, 597)),
+    ("fujimoto", 1_000_000): ((2165, 528), (2431, 249), (1392, 643), (2712, 222)),
+    ("fujimoto_last10", 500_000): ((1733, 581), (2126, 307), (1419, 363), (1838, 640)),
+    ("fujimoto_last10", 1_000_000): ((2143, 543), (2348, 244), (1556, 409), (2704, 237)),
+    ("sb3", 1_000_000): ((2774, 35), (2429, 126), (2063, 185), (3305, 43)),
+}
+REFERENCES = {  # env -> entry -> budget -> (mean, spread), as tools/benchmarks/references.py reads them
+    env: {entry: {b: v[i] for (e, b), v in PUBLISHED.items() if e == entry} for entry, _ in PUBLISHED}
+    for i, env in enumerate(SUITE_ORDER)
+}
+REFERENCE_COLUMNS = (  # the suite table's references: (source, the statistic of ours, its REFERENCES entry)
+    ("georgesung/TD3 (10 seeds, +- std)", "final", "fujimoto"),
+    ("georgesung/TD3 (10 seeds, +- std)", "last_mean", "fujimoto_last10"),
+    ("stable-baselines3 (3 seeds, +- standard error)", "final", "sb3"),
+)
+NORMALISED_BY = {  # the suite's aggregates: our last 10 over this REFERENCES entry's mean at this budget
+    ("fujimoto_last10", 500_000): f"georgesung/TD3's mean last {LAST} at 5e5",
+    ("fujimoto_last10", TOP): f"georgesung/TD3's mean last {LAST} at 1e6",
+    ("sb3", TOP): "stable-baselines3's mean final at 1e6",
+}
+# scipy.stats.bootstrap's settings: percentile intervals, as rliable's (BCa degenerates with 2 or 3 seeds)
+BOOTSTRAP = {"confidence_level": 0.95, "n_resamples": 10_000, "method": "percentile"}
+SEED = 0  # every bootstrap's generator starts from it: the same intervals, so the same bytes, each time
 VERIFIED = os.path.join("measurements", "verified.csv")  # verify.py --append_to's rows, beside --runs
 # verified.csv names each CPU as verify.py printed it, records.cpu_label's long form (an emulated CPU: qemu's
 # name, no ids): the model name, then its vendor and ids, or "model unknown"
@@ -59,19 +81,16 @@ SUMMARY_HEAD = (
 
 
 # ---------------------------------------------------------------------------- reading the runs
-def stats(steps: np.ndarray, rewards: np.ndarray) -> dict:
+def summarize(steps: np.ndarray, rewards: np.ndarray) -> dict:
     """The maximum evaluation and its step, the final one, and the mean of the last LAST."""
-    best = int(np.argmax(rewards))
-    return {"max": float(rewards[best]), "max_step": int(steps[best]), "final": float(rewards[-1]),
-            "last_mean": float(rewards[-LAST:].mean())}  # fmt: skip
+    best, last = int(np.argmax(rewards)), float(rewards[-LAST:].mean())
+    return dict(max=float(rewards[best]), max_step=int(steps[best]), final=float(rewards[-1]), last_mean=last)
 
 
 def at_budget(run: dict, budget: int) -> dict | None:
     """The run's statistics with its CSV cut at step `budget`; None if it has not reached it."""
-    if run["final_step"] < budget:
-        return None
     keep = run["steps"] <= budget
-    return stats(run["steps"][keep], run["rewards"][keep])
+    return summarize(run["steps"][keep], run["rewards"][keep]) if run["final_step"] >= budget else None
 
 
 def read_run(folder: str) -> dict | None:
@@ -86,20 +105,27 @@ def read_run(folder: str) -> dict | None:
     env = os.path.basename(prefix).partition("_")[2].rsplit("_", 1)[0]  # <policy>_<env>_<seed>
     m = re.fullmatch(r"(.+)_seed(\d+)", name)
     group = m.group(1) if m else name
-    steps, rewards, walls = (
-        np.array([r[k] for r in rows]) for k in ("timesteps", "avg_reward", "wall_seconds")
-    )
+    steps, rewards = (np.array([r[k] for r in rows]) for k in ("timesteps", "avg_reward"))
     reach = np.nonzero(rewards >= 2000)[0]
     target = int(record.get("config", {}).get("max_timesteps", steps[-1]))
     train = [r for r in train if r["critic_loss"] is not None]
-    return stats(steps, rewards) | {
-        "name": name, "prefix": prefix, "env": env, "suite": group.startswith(env + "_"),  # sweep.py --envs: <env>_<variant>_seed<k>
-        "group": group.removeprefix(env + "_"), "seed": int(m.group(2)) if m else 0, "steps": steps,
-        "rewards": rewards, "final_step": int(steps[-1]), "target": target, "done": int(steps[-1]) >= target,
-        "reach2000": int(steps[reach[0]]) if len(reach) else None, "wall": walls[-1],
+    return summarize(steps, rewards) | {
+        "name": name,
+        "prefix": prefix,
+        "env": env,
+        "suite": group.startswith(env + "_"),  # sweep.py --envs: <env>_<variant>_seed<k>
+        "group": group.removeprefix(env + "_"),
+        "seed": int(m.group(2)) if m else 0,
+        "steps": steps,
+        "rewards": rewards,
+        "final_step": int(steps[-1]),
+        "target": target,
+        "done": int(steps[-1]) >= target,
+        "reach2000": int(steps[reach[0]]) if len(reach) else None,
+        "wall": rows[-1]["wall_seconds"],
         "machines": record.get("machines", []),  # (from_step, cpu, ...) of each stretch; none: not recorded
         "train": {k: np.array([r[k] for r in train]) for k in ("timesteps", "critic_loss", "q_mean")},
-    }  # fmt: skip
+    }
 
 
 def ordered(names, known) -> list[str]:
@@ -113,6 +139,43 @@ def finished_or_all(runs: list[dict]) -> list[dict]:
     return [r for r in runs if r["done"]] or runs
 
 
+def reached(runs: list[dict], budget: int) -> list[dict]:
+    """The statistics at `budget` of each run that has reached it."""
+    return [s for r in runs if (s := at_budget(r, budget))]
+
+
+# ---------------------------------------------------------------------------- intervals over seeds
+def interval(samples: list, statistic=np.mean) -> tuple:
+    """(statistic, low, high): its 95% bootstrap interval over each sample's last axis, the seeds. Each sample
+    is resampled on its own: a sample per task is rliable's stratified bootstrap. One seed: low, high nan."""
+    samples = [np.asarray(s, dtype=float) for s in samples]
+    value = statistic(*samples, axis=-1)
+    if min(s.shape[-1] for s in samples) < 2:
+        return value, np.nan, np.nan
+    rng = np.random.default_rng(SEED)  # afresh each time: no interval depends on those computed before it
+    found = stats.bootstrap(samples, statistic, axis=-1, rng=rng, **BOOTSTRAP).confidence_interval
+    return value, found.low, found.high
+
+
+def over_seeds(runs: list[dict], key: str) -> tuple | None:
+    """The mean and interval of one statistic over runs (or their statistics at a budget); no runs: None."""
+    return interval([[r[key] for r in runs]]) if runs else None
+
+
+def iqm(*samples, axis: int = -1):
+    """rliable's interquartile mean: the mean of the middle half of the samples' scores pooled."""
+    return stats.trim_mean(np.concatenate(samples, axis=axis), 0.25, axis=axis)
+
+
+def verdict(ci: tuple, reference: float) -> str:
+    """Where a reference lies against our interval: inside, "within noise"; below it, ours is "above"; above
+    it, "below"; one seed of ours (no interval): "n/a"."""
+    _, low, high = ci
+    if np.isnan(low):
+        return "n/a"
+    return "above" if reference < low else "below" if reference > high else "within noise"
+
+
 # ---------------------------------------------------------------------------- markdown: one table, one cell
 def table(head: list, rows: list[list]) -> list[str]:
     """The one table writer: a markdown table's header, its rule and a line per row (an empty cell: "| |")."""
@@ -120,170 +183,124 @@ def table(head: list, rows: list[list]) -> list[str]:
     return [line(head), "|---" * len(head) + "|", *map(line, rows)]
 
 
-def mean_std(values, more: str = "") -> str:
-    """Mean +- sample std of the values (one value alone; none: "-"), followed by `more`."""
-    v = np.array(values, dtype=float)
-    if not len(v):
+def fmt_ci(ci: tuple | None, more: str = "", spec: str = ".2f") -> str:
+    """ "2592.14 [2404.86, 2779.42]": a mean and its interval ("[n/a]": one seed; none: "-"), then `more`."""
+    if ci is None:
         return "-"
-    return (f"{v.mean():.2f} +- {v.std(ddof=1):.2f}" if len(v) > 1 else f"{v[0]:.2f}") + more
+    value, low, high = ci
+    ends = "n/a" if np.isnan(low) else f"{low:{spec}}, {high:{spec}}"
+    return f"{value:{spec}} [{ends}]{more}"
 
 
-def fmt_ref(ref: tuple | None) -> str:
-    return "-" if ref is None else f"{ref[0]} +- {ref[1]}"
+def fmt_ref(ref: tuple | None, ci: tuple | None = None) -> str:
+    """A reference's mean +- spread, and given our interval, where ours lies against it."""
+    return "-" if ref is None else f"{ref[0]} +- {ref[1]}" + (f" (ours: {verdict(ci, ref[0])})" if ci else "")
 
 
-def hms(seconds: float) -> str:
-    """h:mm:ss, hours past 24 too, rounded to the second: the wall time column (here, not td3_ant.py's:
-    the tables load no torch)."""
-    s = int(round(seconds))
-    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+def run_values(s: dict | None) -> list[str]:
+    """A run's max (step), final and last 10 (or its statistics at a budget; None, not reached: "-")."""
+    if s is None:
+        return ["-"] * len(STATISTICS)
+    return [f"{s['max']:.2f} ({s['max_step']:,})", f"{s['final']:.2f}", f"{s['last_mean']:.2f}"]
 
 
 def n_seeds(n: int) -> str:
     return f"{n} seed" + ("s" if n != 1 else "")
 
 
-def fill(path: str, block: str, text: str) -> None:
-    """The one way a file is written into: `text` replaces what its `block` markers hold (none: no change)."""
-    (start, end), doc = BLOCKS[block], open(path).read()
-    if start in doc and end in doc:
-        head, rest = doc.split(start, 1)
-        with open(path, "w") as f:
-            f.write(head + start + "\n" + text + end + rest.split(end, 1)[1])
-
-
 # ---------------------------------------------------------------------------- the Ant experiment
-def group_row(title: str, runs: list[dict]) -> list:
+def group_row(title: str, runs: list[dict], td3: list[dict]) -> list:
+    """A group's seeds and statistics, where the paper's max and final lie against its intervals, and (a
+    variant, given TD3's runs) where TD3's mean final and last 10 do."""
     running, counted = sum(not r["done"] for r in runs), finished_or_all(runs)
-    seeds = f"{len(runs) - running}" + (
-        f" (+{running} unfinished, not counted)" if running and len(counted) < len(runs) else " (all unfinished)" if running else ""
-    )  # fmt: skip
+    seeds = f"{len(runs) - running}"
+    if running:
+        seeds += f" (+{running} unfinished, not counted)" if len(counted) < len(runs) else " (all unfinished)"
     so_far = " so far" if running and not any(r["done"] for r in counted) else ""
-    reached = [r["reach2000"] for r in counted if r["reach2000"] is not None]
-    when = f", mean step {np.mean(reached):,.0f}" if len(reached) > 1 else f", step {reached[0]:,}" if reached else ""  # fmt: skip
-    cells = [mean_std([r[k] for r in counted], so_far) for k in ("max", "final", "last_mean")]
-    return [title, seeds, *cells, f"{len(reached)}/{len(counted)} runs{when}"]
+    reach = [r["reach2000"] for r in counted if r["reach2000"] is not None]
+    when = f", step {reach[0]:,}" if len(reach) == 1 else ""
+    if len(reach) > 1:
+        when = f", mean step {np.mean(reach):,.0f}"
+    cis = {k: over_seeds(counted, k) for k in STATISTICS}
+    paper = "; ".join(verdict(cis[k], PAPER[k]) for k in ("max", "final"))
+    theirs = [verdict(cis[k], np.mean([r[k] for r in td3])) for k in ("final", "last_mean")] if td3 else ["-"]
+    cells = [fmt_ci(ci, so_far) for ci in cis.values()]
+    return [title, seeds, *cells, paper, "; ".join(theirs), f"{len(reach)}/{len(counted)} runs{when}"]
+
+
+def ant_table(groups: dict[str, list[dict]], columns: int = 8) -> list[str]:
+    """The Ant table's first `columns` columns: the paper's row, then each group's (TD3 first, with its mean
+    curve's maximum by the TD3 paper's convention, then the variants in sweep.py's order)."""
+    td3 = groups.get("td3", [])
+    paper = f"{PAPER['max']:.2f} (near step {PAPER['max_step']:,})"
+    rows = [["the paper (one seed)", 1, paper, f"{PAPER['final']:.2f}", "-", "-", "-", "-"]]
+    for g in ordered(groups, GROUP_TITLES):
+        rows.append(group_row(GROUP_TITLES.get(g, g), groups[g], finished_or_all(td3) if g != "td3" else []))
+        if g == "td3" and len(done := [r for r in td3 if r["done"]]) > 1:
+            stack = np.stack([r["rewards"][: min(len(r["rewards"]) for r in done)] for r in done])
+            best = int(np.argmax(stack.mean(0)))
+            ci, std = interval([stack[:, best]]), stack[:, best].std(ddof=1)
+            value = f"{fmt_ci(ci)} +- {std:.2f} (step {done[0]['steps'][best]:,})"
+            title = "TD3's mean curve at its maximum (the TD3 paper's convention; +- the sample std there)"
+            rows.append([title, len(done), value, "-", "-", verdict(ci, PAPER["max"]), "-", "-"])
+    head = ["group", "seeds", *(f"{name} avg reward" for name in STATISTICS.values())]
+    head += ["ours against the paper's max; final", f"ours against TD3's final; last {LAST}", "reached 2000"]
+    return table(head[:columns], [row[:columns] for row in rows])
 
 
 def summary_markdown(groups: dict[str, list[dict]]) -> str:
-    order = ordered(groups, GROUP_TITLES)  # the paper's setting first, then the variants in sweep.py's order
-    paper = ["the paper (one seed)", 1, f"{PAPER['max']:.2f} (near step {PAPER['max_step']:,})", f"{PAPER['final']:.2f}", "-", "-"]  # fmt: skip
-    lines = [
-        *table(["group", "seeds", "max avg reward", "final avg reward", f"last {LAST} evaluations", "reached 2000"],
-               [paper] + [group_row(GROUP_TITLES.get(g, g), groups[g]) for g in order]),
-        "", "Per run:", "",
-        *table(["run", "steps", "max avg reward (step)", "final avg reward", "last 10 evaluations", "first step >= 2000", "wall time"],
-               [[r["name"], f"{r['final_step']:,}" + ("" if r["done"] else f" (unfinished, of {r['target']:,})"),
-                 f"{r['max']:.2f} ({r['max_step']:,})", f"{r['final']:.2f}", f"{r['last_mean']:.2f}",
-                 "-" if r["reach2000"] is None else f"{r['reach2000']:,}", f"{r['wall'] / 60:.1f} min"]
-                for g in order for r in groups[g]]),
-    ]  # fmt: skip
-    if len(td3 := finished_or_all(groups.get("td3", []))) > 1:
-        mean, std, step = mean_curve_max(td3)
-        lines += ["", f"TD3 over {len(td3)} seeds, the TD3 paper's convention (the maximum of the mean curve, sample std "
-                  f"across seeds at that step): {mean:.2f} +- {std:.2f} at step {step:,}."]  # fmt: skip
-    lines += bf16_against_fp32(groups)
+    runs = runs_table([r for g in ordered(groups, GROUP_TITLES) for r in groups[g]], {None: ""})
+    lines = [*ant_table(groups), "", "Per run:", "", *runs, *bf16_against_fp32(groups)]
     if first := [r for r in groups.get("td3", []) if len(r["rewards"]) > 2 and r["steps"][2] == 10000]:
         per_seed = ", ".join(f"seed {r['seed']}: {r['rewards'][2]:.2f}" for r in first)
-        lines += ["", f"After the 1e4 random steps (evaluation at step 10,000, before any update): {per_seed}; "
-                  f"the paper reports {PAPER['after_random']:.2f}."]  # fmt: skip
+        said = "After the 1e4 random steps (evaluation at step 10,000, before any update)"
+        lines += ["", f"{said}: {per_seed}; the paper reports {PAPER['after_random']:.2f}."]
     return "\n".join(lines) + "\n"
 
 
-def welch(values: list[float], ref: tuple, n_ref: int = REFERENCE_SEEDS) -> tuple[float, float] | None:
-    """Welch's t of our mean minus a reference's (mean, std over `n_ref` seeds), and its degrees of freedom
-    (Welch-Satterthwaite); None for one seed of ours: no spread to estimate."""
-    if len(values) < 2:
-        return None
-    ours, theirs = np.var(values, ddof=1) / len(values), ref[1] ** 2 / n_ref
-    t = (np.mean(values) - ref[0]) / np.sqrt(ours + theirs)
-    df = (ours + theirs) ** 2 / (ours**2 / (len(values) - 1) + theirs**2 / (n_ref - 1))
-    return float(t), float(df)
-
-
 def bf16_against_fp32(groups: dict[str, list[dict]]) -> list[str]:
-    """The bf16 seeds' means less fp32's (TD3's), two independent samples of finished seeds, with Welch's t:
-    a seed k of one is not a pair of the other's (the runs part once updates begin)."""
+    """bf16's means less fp32's (TD3's) over their finished seeds, with intervals and Welch's t: two samples,
+    each resampled on its own (a seed k of one is no pair of the other's: the runs part once updates begin)."""
     fp32, bf16 = ([r for r in groups.get(g, []) if r["done"]] for g in ("td3", "bf16"))
     if len(fp32) < 2 or len(bf16) < 2:
         return []
+    less = lambda a, b, axis: np.mean(a, axis=axis) - np.mean(b, axis=axis)  # bf16's mean less fp32's
     cells = []
-    for key, name in (("max", "max"), ("final", "final"), ("last_mean", f"last {LAST}")):
-        ours, ref = [r[key] for r in bf16], [r[key] for r in fp32]
-        t, df = welch(ours, (np.mean(ref), np.std(ref, ddof=1)), n_ref=len(ref))
-        cells.append(f"{name} {np.mean(ours) - np.mean(ref):+.2f} (Welch's t {t:.2f}, {df:.1f} df)")
-    return ["", f"bf16 ({len(bf16)} seeds) less fp32 ({len(fp32)} seeds), the group means: {'; '.join(cells)}."]  # fmt: skip
-
-
-def mean_curve_max(runs: list[dict]) -> tuple[float, float, int]:
-    """The TD3 paper's convention: the maximum of the mean curve over seeds, the sample std across seeds at
-    that step, and the step."""
-    stack = np.stack([r["rewards"][: min(len(r["rewards"]) for r in runs)] for r in runs])
-    best = int(np.argmax(stack.mean(0)))
-    return float(stack.mean(0)[best]), float(stack[:, best].std(ddof=1)), int(runs[0]["steps"][best])
+    for key, name in STATISTICS.items():
+        ours, theirs = [r[key] for r in bf16], [r[key] for r in fp32]
+        ci, welch = interval([ours, theirs], less), stats.ttest_ind(ours, theirs, equal_var=False)
+        t = f"Welch's t {welch.statistic:.2f}, {welch.df:.1f} df"
+        cells.append(f"{name} {fmt_ci(ci, spec='+.2f')}, {verdict(ci, 0.0)} ({t})")
+    said = "the difference of the group means [its 95% interval] against 0"
+    return ["", f"bf16 ({len(bf16)} seeds) less fp32 ({len(fp32)} seeds), {said}: {'; '.join(cells)}."]
 
 
 def ant_readme_markdown(groups: dict[str, list[dict]]) -> str:
-    """README.md's paper table: the paper's maximum and final beside td3_ant.py's seeds (finished ones; while
-    none is, those under way, marked so far)."""
-    td3 = groups.get("td3", [])
-    runs, under_way = finished_or_all(td3), sum(not r["done"] for r in td3)
-    done = any(r["done"] for r in runs)
-    so_far = "" if done else f" so far (at {min((r['final_step'] for r in runs), default=0):,}+ steps)"
-    seeds = n_seeds(len(runs)) + (f", {under_way} more under way" if under_way and done else "")
-    rows = [["the paper (one seed)", f"{PAPER['max']:.2f}", f"{PAPER['final']:.2f}"]]
-    if runs:
-        maxima = [mean_std([r[k] for r in runs], so_far) for k in ("max", "final")]
-        rows.append([f"td3_ant.py, {seeds}: mean of per-seed maxima", *maxima])
-    if len(runs) > 1 and done:
-        mean, std, step = mean_curve_max(runs)
-        convention = f"td3_ant.py, {seeds}: maximum of the mean curve (the TD3 paper's convention)"
-        rows.append([convention, f"{mean:.2f} +- {std:.2f} at step {step:,}", ""])
-    return "\n".join(table(["AntBulletEnv-v0, 5e5 steps", "max avg reward", "final avg reward"], rows)) + "\n"
+    """README.md's paper table: the Ant table's first six columns, its rows of the paper and of TD3."""
+    return "\n".join(ant_table({g: runs for g, runs in groups.items() if g == "td3"}, 6)) + "\n"
 
 
 def verified_markdown(path: str) -> str:
-    """README.md's line on where `verify.py` found committed runs identical: the rows of
-    results/measurements/verified.csv, per CPU model (its family and model number), each run with the step it
-    was checked through."""
+    """README.md's line on where `verify.py` found committed runs identical: verified.csv's rows per CPU model
+    ("AMD EPYC family 26 model 2"; an emulated one as verify.py said it), each run to the step checked."""
     found: dict[tuple[bool, str], list[str]] = {}
     for r in csv.DictReader(open(path)):
-        held = r["result"].startswith("identical")
+        held, cpu = r["result"].startswith("identical"), r["cpu"]
+        if m := CPU_SAID.fullmatch(cpu):
+            ids = {k: int(v) if v else None for k, v in m.groupdict().items() if k != "model_name"}
+            cpu = cpu_label({"model_name": m["model_name"], **ids}, short=True)
         where = r["run"].rstrip("/").removeprefix("results/").removeprefix("runs/")  # runs_portable_v1/...
-        runs = found.setdefault((held, verified_cpu(r["cpu"])), [])
-        runs.append(where + (f" to step {int(r['until']):,}" if held else ""))
-    said = lambda held: "; ".join(f"{cpu}: {', '.join(runs)}" for (h, cpu), runs in found.items() if h == held)  # fmt: skip
+        found.setdefault((held, cpu), []).append(where + (f" to step {int(r['until']):,}" if held else ""))
+    said = lambda held: "; ".join(f"{c}: {', '.join(runs)}" for (h, c), runs in found.items() if h == held)
     text = f"`verify.py` found runs identical on {said(True) or 'no CPU yet'}"
     return text + (f"; and a difference on {said(False)}" if said(False) else "") + ".\n"
-
-
-def verified_cpu(said: str) -> str:
-    """A verified.csv CPU as the tables name it (cpu_label's short form): "AMD EPYC family 26 model 2"; an
-    emulated one as verify.py said it."""
-    if not (m := CPU_SAID.fullmatch(said)):
-        return said
-    ids = {k: int(v) if v else None for k, v in m.groupdict().items() if k != "model_name"}
-    return cpu_label({"model_name": m["model_name"], **ids}, short=True)
 
 
 # ---------------------------------------------------------------------------- the Bullet suite
 def suite_runs(found: list[dict]) -> dict[str, list[dict]]:
     """The suite's TD3 runs (folders <env>_td3_seed<k>) by environment, in SUITE_ORDER, seeds in order."""
-    by_env: dict[str, list[dict]] = {}
-    for r in sorted(found, key=lambda r: r["seed"]):
-        if r["suite"] and r["group"] == "td3":
-            by_env.setdefault(r["env"], []).append(r)
-    return {env: by_env[env] for env in ordered(by_env, SUITE_ORDER)}
-
-
-def reached(runs: list[dict], budget: int) -> list[tuple[dict, dict]]:
-    """(run, its statistics at `budget`) of each run that has reached the budget."""
-    return [(r, s) for r in runs if (s := at_budget(r, budget))]
-
-
-def suite_seeds(by_env: dict[str, list[dict]]) -> list[int]:
-    """The seeds any environment of the suite has run: one without a folder is one not started yet."""
-    return sorted({r["seed"] for runs in by_env.values() for r in runs})
+    td3 = sorted((r for r in found if r["suite"] and r["group"] == "td3"), key=lambda r: r["seed"])
+    return {env: [r for r in td3 if r["env"] == env] for env in ordered({r["env"] for r in td3}, SUITE_ORDER)}
 
 
 def fmt_machines(r: dict) -> str:
@@ -298,59 +315,41 @@ def fmt_machines(r: dict) -> str:
     return ", ".join(f"{cpu} from step {step:,}" for step, cpu in cpus)
 
 
-def env_table(env: str, runs: list[dict], seeds: list[int] = ()) -> list[str]:
-    """One row per seed (one of `seeds` without a run: not started), their mean +- std at each budget (over
-    the seeds that reached it), the reference."""
-    columns = [f"{label}: {c}" for label in BUDGETS.values() for c in ("final", "max (step)", f"last {LAST}")]
-    cells = lambda s: [f"{s['final']:.2f}", f"{s['max']:.2f} ({s['max_step']:,})", f"{s['last_mean']:.2f}"] if s else ["-"] * 3  # fmt: skip
-    state = lambda r: f"{r['final_step']:,}" + ("" if r["done"] else f" of {r['target']:,} steps, unfinished")
-    rows = [[f"seed {r['seed']}", state(r), fmt_machines(r), hms(r["wall"]), *(c for b in BUDGETS for c in cells(at_budget(r, b)))]
-            for r in runs]  # fmt: skip
-    missing = sorted(set(seeds) - {r["seed"] for r in runs})
-    rows += [[f"seed {k}", "not started", "-", "-", *["-"] * len(columns)] for k in missing]
-    counts, means = [], []
-    for b, label in BUDGETS.items():
-        got = [s for _, s in reached(runs, b)]
-        counts.append(f"{label}: " + ("no seed yet" if not got else "1 seed" if len(got) == 1 else f"mean of {len(got)} seeds"))  # fmt: skip
-        means += [mean_std([s[k] for s in got]) for k in ("final", "max", "last_mean")]
-    rows.append(["mean +- std", "; ".join(counts), "-", "-", *means])
-    if fujimoto := REFERENCES.get(env, {}).get("fujimoto"):
-        last10 = REFERENCES[env].get("fujimoto_last10", {})
-        refs = [c for b in BUDGETS for c in (fmt_ref(fujimoto.get(b)), "-", fmt_ref(last10.get(b)))]
-        rows.append([f"reference, not ours: {FUJIMOTO}", "-", "-", "-", *refs])
-    return table(["run", "steps", "CPU", "wall time", *columns], rows)
+def runs_table(runs: list[dict], budgets: dict) -> list[str]:
+    """A row per run: its steps, CPU and time, its statistics at each of `budgets` (step -> label; None: at its
+    last evaluation) and its first step at 2000 or more."""
+    rows = []
+    for r in runs:
+        state = f"{r['final_step']:,}" + ("" if r["done"] else f" of {r['target']:,} steps, unfinished")
+        s = int(round(r["wall"]))  # h:mm:ss, hours past 24 too (here, not td3_ant.py's: no torch loaded)
+        wall = f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+        values = [cell for b in budgets for cell in run_values(at_budget(r, b) if b else r)]
+        reach = "-" if r["reach2000"] is None else f"{r['reach2000']:,}"
+        rows.append([r["name"].removeprefix(r["env"] + "_"), state, fmt_machines(r), wall, *values, reach])
+    columns = [label + c for label in budgets.values() for c in ("max (step)", "final", f"last {LAST}")]
+    return table(["run", "steps", "CPU", "wall time", *columns, "first step >= 2000"], rows)
 
 
-def gap_to(values: list[float], ref: tuple) -> str:
-    """How far our mean of `values` lies from a reference's (mean, std): above or below, and Welch's t."""
-    ours, mean, t = float(np.mean(values)), ref[0], welch(values, ref)
-    test = f"Welch's t {t[0]:.2f}, {t[1]:.1f} df" if t else "one seed: no t"
-    return f"{abs(ours - mean):.2f} {'above' if ours >= mean else 'below'} the reference's mean {mean} ({test})"  # fmt: skip
-
-
-def against_reference(env: str, runs: list[dict]) -> list[str]:
-    """Per budget: our mean final (and mean last 10) beside the same-hyperparameter reference's mean, with
-    Welch's t from both spreads, and which of our seeds end below that mean."""
-    refs = REFERENCES.get(env, {})
-    finals, lasts, parts = refs.get("fujimoto", {}), refs.get("fujimoto_last10", {}), []
-    for b, label in BUDGETS.items():
-        if b not in finals or not (these := reached(runs, b)):
-            continue
-        ours = [s["final"] for _, s in these]
-        below = ", ".join(f"seed {r['seed']}" for r, s in these if s["final"] < finals[b][0]) or "none"
-        text = f"- At {label} ({n_seeds(len(these))}): our final {np.mean(ours):.2f} is {gap_to(ours, finals[b])}"
-        if b in lasts:
-            last = [s["last_mean"] for _, s in these]
-            text += f"; our last {LAST} {np.mean(last):.2f} is {gap_to(last, lasts[b])}"
-        parts.append(f"{text}; our seeds with a final below {finals[b][0]}: {below}.")
-    return ["", "**Against the reference.**", "", *parts] if parts else []
+def suite_table(by_env: dict[str, list[dict]], budgets: list[int]) -> list[str]:
+    """Per environment and budget, over our seeds that reached it: the final and the last 10, mean [95%
+    interval]; beside each, every reference that gives that statistic, with where ours lies against it."""
+    rows = []
+    for env in ordered(set(by_env) | set(REFERENCES), SUITE_ORDER):
+        runs, given = by_env.get(env, []), REFERENCES.get(env, {})
+        running = sum(not r["done"] for r in runs)
+        for b in budgets:
+            cis = {k: over_seeds(reached(runs, b), k) for k in ("final", "last_mean")}
+            count = n_seeds(len(reached(runs, b))) + (f", {running} unfinished" if running else "")
+            row = [env, BUDGETS[b], fmt_ci(cis["final"]) + f" ({count})", fmt_ci(cis["last_mean"])]
+            rows.append(row + [fmt_ref(given.get(e, {}).get(b), cis[k]) for _, k, e in REFERENCE_COLUMNS])
+    head = [f"{name}: {STATISTICS[k]}" for name, k, _ in REFERENCE_COLUMNS]
+    return table(["env", "steps", "td3_ant.py: final", f"last {LAST}", *head], rows)
 
 
 def quarter_table(runs: list[dict]) -> list[str]:
     """Per seed, how its run went: the mean evaluation of each quarter of the largest budget, the lowest
     evaluation in its second half, and the training statistics of its last quarter ("-": not reached yet)."""
-    top = max(BUDGETS)
-    starts, half, rows = range(0, top, QUARTER), top // 2, []
+    starts, half, rows = range(0, TOP, QUARTER), TOP // 2, []
 
     def quarter(steps, values, start, run):  # the mean of the values at steps (start, start + QUARTER]
         keep = (steps > start) & (steps <= start + QUARTER)
@@ -358,156 +357,147 @@ def quarter_table(runs: list[dict]) -> list[str]:
 
     for r in runs:
         low = int(np.argmin(np.where(r["steps"] > half, r["rewards"], np.inf)))
-        lowest = f"{r['rewards'][low]:.2f} ({r['steps'][low]:,})" if r["final_step"] >= top else "-"
-        t = r["train"]
-        rows.append([f"seed {r['seed']}", *(quarter(r["steps"], r["rewards"], a, r) for a in starts), lowest,
-                     *(quarter(t["timesteps"], t[k], starts[-1], r) for k in ("critic_loss", "q_mean"))])  # fmt: skip
-    heads = [f"steps {a:,} to {a + QUARTER:,}" for a in starts]
-    heads += [f"lowest after step {half:,} (step)", "critic loss, last quarter", "mean Q1, last quarter"]
-    return ["", "**Quarter by quarter.**", "", *table(["run", *heads], rows)]
+        lowest = f"{r['rewards'][low]:.2f} ({r['steps'][low]:,})" if r["final_step"] >= TOP else "-"
+        t, evaluations = r["train"], [quarter(r["steps"], r["rewards"], a, r) for a in starts]
+        training = [quarter(t["timesteps"], t[k], starts[-1], r) for k in ("critic_loss", "q_mean")]
+        rows.append([f"seed {r['seed']}", *evaluations, lowest, *training])
+    head = [f"steps {a:,} to {a + QUARTER:,}" for a in starts]
+    head += [f"lowest after step {half:,} (step)", "critic loss, last quarter", "mean Q1, last quarter"]
+    return ["", "**Quarter by quarter.**", "", *table(["run", *head], rows)]
 
 
-def suite_markdown(by_env: dict[str, list[dict]]) -> str:
-    """docs/results.md's suite tables (how they are made is said above them): per environment, each seed,
-    the mean at 5e5 and at 1e6 steps, against the reference, quarter by quarter."""
-    lines, seeds = [], suite_seeds(by_env)
+def aggregate(by_env: dict[str, list[dict]]) -> list[tuple]:
+    """rliable's aggregate per NORMALISED_BY entry: the IQM of every seed's last 10 over its task's reference
+    mean, all tasks pooled, its interval resampling seeds within tasks: (label, budget, runs, tasks, ci)."""
+    found = []
+    for (entry, budget), label in NORMALISED_BY.items():
+        scores = []
+        for env, runs in by_env.items():
+            if (ref := REFERENCES.get(env, {}).get(entry, {}).get(budget)) and (got := reached(runs, budget)):
+                scores.append([s["last_mean"] / ref[0] for s in got])
+        if scores:
+            found.append((label, budget, sum(map(len, scores)), len(scores), interval(scores, iqm)))
+    return found
+
+
+def aggregate_table(found: list[tuple]) -> list[str]:
+    """The aggregates as a table: the reference each is normalised by, its runs, the IQM, where 1 lies."""
+    rows = [[name, f"{n} ({k} tasks)", fmt_ci(ci, spec=".3f"), verdict(ci, 1)] for name, _, n, k, ci in found]
+    return table([f"our last {LAST}, each over", "runs", "IQM [95% interval]", "ours against 1"], rows)
+
+
+def suite_markdown(by_env: dict[str, list[dict]], found: list[tuple]) -> str:
+    """docs/results.md's suite tables (said above them): each seed per task, ours against the references."""
+    lines, budgets = [], {b: f"{label}: " for b, label in BUDGETS.items()}
     for env, runs in by_env.items():
-        lines += ["", f"### {env}", "", *env_table(env, runs, seeds)]
-        lines += against_reference(env, runs) + quarter_table(runs)
+        lines += ["", f"### {env}", "", *runs_table(runs, budgets), *quarter_table(runs)]
+    lines += ["", "### The four tasks against the references", "", *suite_table(by_env, list(BUDGETS))]
+    if found:
+        lines += ["", "### The four tasks together", "", *aggregate_table(found)]
     return "\n".join(lines[1:]) + "\n"
 
 
-def ours_at(runs: list[dict], budget: int, seeds: list[int] = ()) -> str:
-    """The README's cell: the final evaluation at `budget`, mean +- std over the seeds that reached it."""
-    finals, running = [s["final"] for _, s in reached(runs, budget)], sum(not r["done"] for r in runs)
-    waiting = len(set(seeds) - {r["seed"] for r in runs})
-    more = (f", {running} unfinished" if running else "") + (f", {waiting} not started" if waiting else "")
-    if finals:
-        return f"{mean_std(finals)} ({n_seeds(len(finals))}{more})"
-    if not runs:
-        return "not run yet"
-    steps, more = max(r["final_step"] for r in runs), f"; {waiting} not started" if waiting else ""
-    return f"unfinished ({steps:,} steps{more})" if running else f"finished at {steps:,} steps{more}"
-
-
-def readme_markdown(by_env: dict[str, list[dict]]) -> str:
-    """README.md's suite summary: ours at 1e6 (final, mean +- std over the seeds) beside the TD3 author's
-    code on pybullet with the same hyperparameters; the wide tables are docs/results.md's."""
-    top, seeds = max(BUDGETS), suite_seeds(by_env)
-    rows = [[env, ours_at(by_env.get(env, []), top, seeds), fmt_ref(REFERENCES.get(env, {}).get("fujimoto", {}).get(top))]
-            for env in ordered(set(by_env) | set(REFERENCES), SUITE_ORDER)]  # fmt: skip
-    return (
-        "\n".join(table(["env", f"td3_ant.py, final at {BUDGETS[top]}", f"{FUJIMOTO}: final"], rows)) + "\n"
-    )
+def readme_markdown(by_env: dict[str, list[dict]], found: list[tuple] = ()) -> str:
+    """README.md's suite summary: the suite's table and its aggregates at 1e6."""
+    at_top = [row for row in found if row[1] == TOP]
+    return "\n".join(suite_table(by_env, [TOP]) + (["", *aggregate_table(at_top)] if at_top else [])) + "\n"
 
 
 # ---------------------------------------------------------------------------- figures
 def figure(path: str, n: int, cols: int, panel: tuple, draw, title: str = "", **kw) -> None:
     """A figure of `n` panels, `cols` a row, each `panel` inches (w, h); draw(i, ax) draws panel i, the
     rest of the grid stays blank. Saved without a date or version, so the same runs give the same bytes."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # here: a tool that imports this module for its tables needs none
 
     rows = max(1, -(-n // cols))
-    size = (panel[0] * cols, panel[1] * rows)
-    fig, axes = plt.subplots(nrows=rows, ncols=cols, figsize=size, dpi=100, squeeze=False, **kw)
-    for i, ax in enumerate(axes.flat):
-        if i < n:
-            draw(i, ax)
-        else:
-            ax.axis("off")
+    fig = Figure(figsize=(panel[0] * cols, panel[1] * rows), dpi=100)
+    axes = fig.subplots(nrows=rows, ncols=cols, squeeze=False, **kw)
+    for i, ax in enumerate(axes.flat[:n]):
+        draw(i, ax)
+    for ax in axes.flat[n:]:  # the rest of the grid
+        ax.axis("off")
     if title:
         fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, metadata={"Software": None})
-    plt.close(fig)
 
 
-def draw_group(ax, runs: list[dict], color: str, name: str) -> None:
-    """Mean over the runs and a +-std band (none for one seed), on their common steps."""
-    n = min(len(r["rewards"]) for r in runs)
-    stack = np.stack([r["rewards"][:n] for r in runs])
-    mean, std = stack.mean(0), stack.std(0, ddof=1) if len(runs) > 1 else np.zeros(n)
-    who = f"mean of {len(runs)} seeds" if len(runs) > 1 else f"seed {runs[0]['seed']}"
-    ax.plot(runs[0]["steps"][:n], mean, color=color, linewidth=1.2, label=f"{name}: {who}")
-    ax.fill_between(runs[0]["steps"][:n], mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
-
-
-def short_title(group: str) -> str:
-    return GROUP_TITLES.get(group, group).split(" (`")[0]
-
-
-def finish_axes(ax, legend_size: int, paper: bool = True, legend: str = "upper left") -> None:
-    """The paper's maximum as a line (the Ant's panels), the legend and the grid."""
-    if paper:
-        label = f"the paper's max, {PAPER['max']}"
-        ax.axhline(PAPER["max"], color="gray", linestyle="--", linewidth=1, label=label)
-    ax.legend(loc=legend, fontsize=legend_size)
+def draw_means(ax, curves: list[tuple], line: tuple | None, legend: str = "upper left") -> None:
+    """A panel: for each (runs, color, name) the runs' mean on their common steps, shaded with its 95%
+    bootstrap interval over seeds at each step (one seed: no band); `line` (value, label) dashed; the grid."""
+    for runs, color, name in curves:
+        n = min(len(r["rewards"]) for r in runs)
+        steps, stack = runs[0]["steps"][:n], np.stack([r["rewards"][:n] for r in runs], axis=-1)
+        mean, low, high = interval([stack])
+        who = f"mean of {len(runs)} seeds" if len(runs) > 1 else f"seed {runs[0]['seed']}"
+        ax.plot(steps, mean, color=color, linewidth=1.2, label=f"{name}: {who}")
+        if len(runs) > 1:
+            ax.fill_between(steps, low, high, color=color, alpha=0.2, linewidth=0)
+    if line:
+        ax.axhline(line[0], color="gray", linestyle="--", linewidth=1, label=line[1])
+    ax.legend(loc=legend, fontsize=7)
     ax.grid(alpha=0.3)
 
 
-def plot_td3(groups: dict[str, list[dict]], path: str) -> None:
-    """The paper's experiment over seeds, seed 0 (the paper's seed) on its own."""
-
-    def draw(_, ax):
-        if runs := finished_or_all(groups.get("td3", [])):
-            draw_group(ax, runs, "C0", short_title("td3"))
-            for r in [r for r in runs if r["seed"] == 0][:1]:
-                ax.plot(r["steps"], r["rewards"], color="k", linewidth=0.8, label="seed 0")
-        finish_axes(ax, 8)
-        ax.set(xlabel="environment steps", ylabel="average evaluation reward (10 episodes)")
-        ax.set_title("TD3 on AntBulletEnv-v0")
-
-    figure(path, 1, 1, (8, 4.8), draw)
-
-
-def plot_ablations(groups: dict[str, list[dict]], path: str) -> None:
-    """One panel per ablation, each beside TD3, on shared axes: six curves in one panel cannot be read."""
-    names = ordered([g for g in groups if g != "td3"], GROUP_TITLES)
+def plot_ant(groups: dict[str, list[dict]], path: str, names: list[str], panel: tuple) -> None:
+    """A panel per name on shared axes: TD3's mean and, for a variant, the variant's beside it (six curves in
+    one panel cannot be read); TD3's own panel adds seed 0, the paper's seed, alone."""
     cols = 3 if len(names) > 2 else max(len(names), 1)
     td3 = finished_or_all(groups.get("td3", []))
 
     def draw(i, ax):
-        if td3:
-            draw_group(ax, td3, "C0", "TD3")
-        draw_group(ax, finished_or_all(groups[names[i]]), "C3", short_title(names[i]))
-        finish_axes(ax, 7)
-        ax.set_title(short_title(names[i]), fontsize=10)
+        for r in [r for r in td3 if r["seed"] == 0 and names[i] == "td3"][:1]:
+            ax.plot(r["steps"], r["rewards"], color="k", linewidth=0.8, label="seed 0")
+        curves = [(td3, "C0", SHORT_TITLES["td3"])] if td3 else []
+        if names[i] != "td3":
+            curves.append((finished_or_all(groups[names[i]]), "C3", SHORT_TITLES.get(names[i], names[i])))
+        draw_means(ax, curves, (PAPER["max"], f"the paper's max, {PAPER['max']}"))
+        ax.set_title(SHORT_TITLES.get(names[i], names[i]), fontsize=10)
         if i % cols == 0:
-            ax.set_ylabel("average evaluation reward")
+            ax.set_ylabel("average evaluation reward (10 episodes)")
         if i + cols >= len(names):  # the lowest panel of its column: label it (sharex hid its ticks)
             ax.set_xlabel("environment steps")
             ax.xaxis.set_tick_params(labelbottom=True)
 
-    title = "TD3 on AntBulletEnv-v0 and each ablation (mean and +-std band over seeds)"
-    figure(path, len(names), cols, (4.4, 3.4), draw, title, sharex=True, sharey=True)
+    title = "TD3 on AntBulletEnv-v0" + (" and each ablation" if names != ["td3"] else "")
+    title += ": the means over seeds, shaded with their 95% bootstrap intervals"
+    figure(path, len(names), cols, panel, draw, title, sharex=True, sharey=True)
 
 
 def draw_env(ax, env: str, runs: list[dict]) -> None:
-    """One environment's panel: each seed faint, the mean and +-std band of the finished ones (as in the
+    """One environment's panel: each seed faint, the finished ones' mean and its 95% interval (as in the
     tables; a run still going would cut the mean at its last step), the reference's final value."""
-    faint = {"color": "C0", "linewidth": 0.6, "alpha": 0.3}
     for i, r in enumerate(runs):  # one legend entry for them all ("_" is left out of it)
-        ax.plot(r["steps"], r["rewards"], **faint, label="_" if i else "each seed")
-    draw_group(ax, finished_or_all(runs), "C0", "TD3")
-    top, going = max(BUDGETS), sum(not r["done"] for r in runs)
-    if ref := REFERENCES.get(env, {}).get("fujimoto", {}).get(top):
-        label = f"TD3 author's code (georgesung/TD3): {ref[0]} at {BUDGETS[top]}"
-        ax.axhline(ref[0], color="gray", linestyle="--", linewidth=1, label=label)
+        ax.plot(
+            r["steps"], r["rewards"], color="C0", linewidth=0.6, alpha=0.3, label="_" if i else "each seed"
+        )
+    ref = REFERENCES.get(env, {}).get("fujimoto", {}).get(TOP)
+    line = ref and (ref[0], f"TD3 author's code (georgesung/TD3): {ref[0]} at {BUDGETS[TOP]}")
+    draw_means(
+        ax, [(finished_or_all(runs), "C0", "TD3")], line, "lower right"
+    )  # the curves rise: it is empty
+    going = sum(not r["done"] for r in runs)
     ax.set_xlim(0, max(r["target"] for r in runs))
     ax.set_title(f"{env} ({n_seeds(len(runs))}" + (f", {going} unfinished)" if going else ")"), fontsize=10)
     ax.set(xlabel="environment steps", ylabel="average evaluation reward")
-    finish_axes(ax, 7, paper=False, legend="lower right")  # the curves rise: that corner stays empty
 
 
-def plot_suite(by_env: dict[str, list[dict]], path: str) -> None:
-    """One panel per environment, two per row: their rewards differ in scale, so no shared y axis."""
-    title = "TD3 (td3_ant.py) on the Bullet locomotion suite: each seed, mean and +-std band over the finished ones"
-    envs = list(by_env)
-    draw = lambda i, ax: draw_env(ax, envs[i], by_env[envs[i]])
-    figure(path, len(envs), min(len(envs), 2), (5.2, 3.8), draw, title)
+def plot_aggregate(found: list[tuple], path: str) -> None:
+    """The suite's aggregates: each IQM of normalised scores, its stratified bootstrap interval, beside 1."""
+
+    def draw(_, ax):
+        for y, (*_, (value, low, high)) in enumerate(found):  # one seed in a task: no interval, no bar
+            ax.errorbar(value, y, xerr=[[value - low], [high - value]], fmt="o", color="C0", capsize=4)
+        ax.axvline(1.0, color="gray", linestyle="--", linewidth=1)
+        labels = [f"over {name}\n({n} runs, {k} tasks)" for name, _, n, k, _ in found]
+        ax.set_yticks(range(len(found)), labels)
+        ax.set(
+            ylim=(len(found) - 0.5, -0.5), xlabel=f"IQM of our last {LAST}, each over its reference's mean"
+        )
+        ax.set_title("The Bullet suite: the IQM and its 95% stratified bootstrap interval (1: level)")
+        ax.grid(alpha=0.3)
+
+    figure(path, 1, 1, (8, 1.2 + 0.7 * len(found)), draw)
 
 
 def plot_training(by_row: dict[str, list[dict]], path: str, title: str = "") -> None:
@@ -539,17 +529,6 @@ def plot_training(by_row: dict[str, list[dict]], path: str, title: str = "") -> 
     figure(path, width * len(names), width, (13 / width, 2.8), draw, title)
 
 
-def plot_run(folder: str) -> int:
-    """One run, finished or still going, drawn as a row of the suite's training figure (its x axis to the run's
-    max_timesteps, so a run under way shows how far it has come): <run>.png beside its CSV."""
-    if not (r := read_run(folder)):
-        sys.stderr.write(f"plot_results.py: error: no run CSV with evaluations under {folder}/results\n")
-        return 2
-    plot_training({f"{r['name']} ({os.path.basename(r['prefix'])})": [r]}, r["prefix"] + ".png")
-    print(f"wrote {r['prefix']}.png")
-    return 0
-
-
 # ---------------------------------------------------------------------------- the command
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -562,8 +541,15 @@ def main(argv=None) -> int:
     ):
         parser.add_argument(flag, default=default, help=what)
     args = parser.parse_args(argv)
-    if args.run:
-        return plot_run(args.run)
+    if args.run:  # one run, finished or not, as a row of the training figure: <run>.png beside its CSV
+        if not (r := read_run(args.run)):
+            sys.stderr.write(
+                f"plot_results.py: error: no run CSV with evaluations under {args.run}/results\n"
+            )
+            return 2
+        plot_training({f"{r['name']} ({os.path.basename(r['prefix'])})": [r]}, r["prefix"] + ".png")
+        print(f"wrote {r['prefix']}.png")
+        return 0
     for named in (f for f in (args.readme, args.readme_main) if f != "none" and not os.path.isfile(f)):
         sys.stderr.write(f"plot_results.py: error: {named} is not a file (--readme, --readme_main)\n")
         return 2
@@ -573,36 +559,39 @@ def main(argv=None) -> int:
         return 2
     os.makedirs(args.out, exist_ok=True)
     out = lambda name: os.path.join(args.out, name)
-    blocks, groups = {}, {}  # block -> (the file the caller named, its text); the Ant runs by group
+    texts, groups = {}, {}  # block -> its text; the Ant runs by group
     for r in sorted((r for r in found if not r["suite"]), key=lambda r: (r["group"], r["seed"])):
         groups.setdefault(r["group"], []).append(r)
     if groups:
-        text = summary_markdown(groups)
+        texts["summary"] = summary_markdown(groups)
+        texts["ant-readme"] = ant_readme_markdown(groups)
         with open(out("summary.md"), "w") as f:
-            f.write(SUMMARY_HEAD + text)
-        plot_td3(groups, out("ant_td3.png"))
-        plot_ablations(groups, out("ablations.png"))
-        blocks |= {
-            "summary": (args.readme, text),
-            "ant-readme": (args.readme_main, ant_readme_markdown(groups)),
-        }
+            f.write(SUMMARY_HEAD + texts["summary"])
+        plot_ant(groups, out("ant_td3.png"), ["td3"], (8, 4.8))
+        plot_ant(groups, out("ablations.png"), ordered(set(groups) - {"td3"}, GROUP_TITLES), (4.4, 3.4))
         verified = os.path.join(os.path.dirname(os.path.abspath(args.runs)), VERIFIED)
         if os.path.exists(verified):
-            blocks["verified"] = (args.readme_main, verified_markdown(verified))
-        print(text, end="")
+            texts["verified"] = verified_markdown(verified)
+        print(texts["summary"], end="")
     if by_env := suite_runs(found):
-        text = suite_markdown(by_env)
-        plot_suite(by_env, out("suite.png"))
-        plot_training(
-            by_env,
-            out("suite_training.png"),
-            "TD3 on the Bullet suite, seed by seed: evaluations and training statistics",
-        )
-        blocks |= {"suite": (args.readme, text), "suite-readme": (args.readme_main, readme_markdown(by_env))}
-        print("\n" + text, end="")
-    for block, (path, text) in blocks.items():
-        if path != "none":
-            fill(path, block, text)
+        iqms = aggregate(by_env)
+        texts["suite"] = suite_markdown(by_env, iqms)
+        texts["suite-readme"] = readme_markdown(by_env, iqms)
+        plot_suite = lambda i, ax: draw_env(ax, list(by_env)[i], list(by_env.values())[i])
+        title = "TD3 (td3_ant.py) on the Bullet suite: each seed; the finished ones' mean, its 95% interval"
+        figure(out("suite.png"), len(by_env), min(len(by_env), 2), (5.2, 3.8), plot_suite, title)
+        if iqms:
+            plot_aggregate(iqms, out("suite_iqm.png"))
+        title = "TD3 on the Bullet suite, seed by seed: evaluations and training statistics"
+        plot_training(by_env, out("suite_training.png"), title)
+        print("\n" + texts["suite"], end="")
+    for block, text in texts.items():  # the one way a file is written into: what its block's markers hold
+        path = args.readme if block in ("summary", "suite") else args.readme_main
+        start, end = BLOCKS[block]
+        if path != "none" and start in (doc := open(path).read()) and end in doc:  # no markers: no change
+            head, rest = doc.split(start, 1)
+            with open(path, "w") as f:
+                f.write(head + start + "\n" + text + end + rest.split(end, 1)[1])
     return 0
 
 
