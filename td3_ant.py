@@ -31,6 +31,7 @@ import pathlib
 import pickle
 import platform
 import re
+import shlex
 import signal
 import sys
 import time
@@ -39,8 +40,8 @@ from collections import namedtuple
 
 # ============================================================================ numerics
 # MKL, torch, numpy, oneDNN and OpenBLAS pick their kernels by CPU as they load. The portable numerics hold
-# each to one choice and `linear` reshapes the products that still differ, so that a run's log is the same on
-# Intel and AMD x86-64 CPUs with AVX2 and FMA (docs/algorithm.md#reproducibility). Runs record its version.
+# each to one choice and `linear` pads the products that still differ: a run's log is the same on Intel and
+# AMD x86-64 CPUs with AVX2 and FMA (docs/algorithm.md#reproducibility). Records name them portable-v2.
 PORTABLE = {
     "MKL_CBWR": "AVX2,STRICT",  # MKL's strict AVX2 branch on Intel: AMD's bits for all but skinny products
     "ATEN_CPU_CAPABILITY": "avx2",  # torch's own kernels: sums and means, randn, tanh, Adam
@@ -50,26 +51,28 @@ PORTABLE = {
 }
 # --numerics: the variables each sets; "portable" is the short name of portable-v2, the name runs record
 NUMERICS = {"portable": PORTABLE, "portable-v2": PORTABLE, "native": {}}
+# The other variables by which they choose kernels: a command clears these and PORTABLE's, then sets its own
+CLEARED = ("MKL_ENABLE_INSTRUCTIONS", "DNNL_MAX_CPU_ISA", "NPY_ENABLE_CPU_FEATURES")
 
 
 def numerics_asked(argv: list[str]) -> str:
     """The numerics a command line asks for, read before numpy and torch load: --numerics; without it, native
     for --precision bf16 and portable otherwise. An unknown name reads as the default (Config refuses it)."""
     asked = {}
-    for i, arg in enumerate(argv):
+    for arg, following in zip(argv, [*argv[1:], ""]):
         name, equals, value = arg.partition("=")
         if name in ("--numerics", "--precision"):
-            asked[name] = value if equals else " ".join(argv[i + 1 : i + 2])
-    default = "native" if asked.get("--precision") == "bf16" else "portable"
-    return asked["--numerics"] if asked.get("--numerics") in NUMERICS else default
+            asked[name] = value if equals else following
+    if asked.get("--numerics") in NUMERICS:
+        return asked["--numerics"]
+    return "native" if asked.get("--precision") == "bf16" else "portable"  # as Config's default
 
 
 # numpy and torch read these variables once, as they load, so a command sets what its flags ask for first.
 # Only a --resume can learn later (from its checkpoint) that its run needs others: it starts again, once.
-# TD3_ANT_NUMERICS is set by `restart_with_numerics` for the new process
-RESTARTED_WITH = os.environ.pop("TD3_ANT_NUMERICS", None)
+RESTARTED_WITH = os.environ.pop("TD3_ANT_NUMERICS", None)  # set by `restart_with_numerics`
 if __name__ == "__main__":
-    for name in PORTABLE:
+    for name in (*PORTABLE, *CLEARED):
         os.environ.pop(name, None)
     os.environ.update(NUMERICS[RESTARTED_WITH or numerics_asked(sys.argv[1:])])
 import gymnasium as gym  # noqa: E402
@@ -247,8 +250,7 @@ def init_mlp(sizes: tuple, names: tuple) -> dict[str, torch.Tensor]:
 
 
 def mlp(p: dict, x: torch.Tensor, names: tuple) -> torch.Tensor:
-    """input -> ReLU -> middle -> ReLU -> output; the middle product in its weight's dtype: fp32, or bfloat16
-    under --precision bf16 (`in_precision`)."""
+    """input -> ReLU -> middle -> ReLU -> output; the middle product in its weight's dtype (in_precision)."""
     first, middle, last = names
     h = F.relu(linear(p, first, x))
     h = F.relu(linear(p, middle, h.to(p[middle + ".weight"].dtype))).float()
@@ -407,17 +409,18 @@ def train(run: Run) -> None:
 # ---------------------------------------------------------------------------- numerics, products
 def numerics_of(environ) -> str:
     """The numerics numpy and torch load with under `environ`: portable-v2, native, or mixed."""
-    if all(environ.get(k) == v for k, v in PORTABLE.items()):
+    chosen = [name for name in (*PORTABLE, *CLEARED) if name in environ]
+    if not chosen:
+        return "native"
+    if chosen == list(PORTABLE) and all(environ[k] == v for k, v in PORTABLE.items()):
         return "portable-v2"
-    if any(k in environ for k in PORTABLE):
-        return "mixed"
-    return "native"
+    return "mixed"
 
 
 def numerics_env(numerics: str, environ) -> dict:
     """`environ` with the variables of `numerics`, and without the others."""
-    kept = {k: v for k, v in environ.items() if k not in PORTABLE}
-    return kept | NUMERICS[numerics]
+    others = {k: v for k, v in environ.items() if k not in PORTABLE and k not in CLEARED}
+    return others | NUMERICS[numerics]
 
 
 NUMERICS_LOADED = numerics_of(os.environ)  # what numpy and torch loaded with in this process
@@ -433,29 +436,35 @@ def restart_with_numerics(numerics: str, command_line: bool) -> None:
             f"--numerics {numerics}: numpy and torch were loaded with {NUMERICS_LOADED} here; "
             "run td3_ant.py as a command"
         )
+    environ = numerics_env(numerics, os.environ)
+    environ["TD3_ANT_NUMERICS"] = numerics
     sys.stdout.flush()
-    os.execve(
-        sys.executable, sys.orig_argv, numerics_env(numerics, os.environ) | {"TD3_ANT_NUMERICS": numerics}
-    )
+    os.execve(sys.executable, sys.orig_argv, environ)
 
 
-# MKL computes skinny products (few input rows, or few outputs) with other kernels on AMD than on Intel CPUs.
-# Under portable numerics a product with one row or one output is a broadcast multiply and a row sum, torch's
-# own kernels; other products are padded with zeros to at least PAD rows and outputs, where MKL's kernels
-# agree, and the padding is dropped (a zero changes no kept value). Every product of the networks goes
-# through `linear` (tests/test_products.py fails on one that does not).
+# MKL computes skinny products (few rows, or few columns in a factor) with other kernels on AMD than on Intel
+# CPUs. Under portable numerics a product with one row or one output is a broadcast multiply and a row sum,
+# torch's own kernels; other products are padded with zeros to at least PAD rows, inputs and outputs (the
+# backward pass's products have the inputs as columns), where MKL's kernels agree, and the padding is dropped
+# (a zero changes no kept value). Every product of the networks goes through `linear`
+# (tests/test_products.py fails on one that does not).
 PORTABLE_LOADED = NUMERICS_LOADED == "portable-v2"
 PAD = 16
 
 
-def linear(p: dict, name: str, x: torch.Tensor) -> torch.Tensor:
-    """The layer `name` of the parameters `p` (nn.Linear's weight and bias) on x."""
-    w, b = p[name + ".weight"], p[name + ".bias"]
-    rows, outputs = x.shape[0], w.shape[0]
-    if not PORTABLE_LOADED or min(rows, outputs) >= PAD or x.dtype != torch.float32:  # bf16: native only
+def linear(params: dict, name: str, x: torch.Tensor) -> torch.Tensor:
+    """The layer `name` of `params` (nn.Linear's weight and bias by name) on x."""
+    w, b = params[name + ".weight"], params[name + ".bias"]
+    rows, inputs, outputs = x.shape[0], w.shape[1], w.shape[0]
+    if not PORTABLE_LOADED or x.dtype != torch.float32:  # bfloat16 products are native only
+        return F.linear(x, w, b)
+    if min(rows, inputs, outputs) >= PAD:
         return F.linear(x, w, b)
     if min(rows, outputs) == 1:
         return (x.unsqueeze(-2) * w).sum(-1) + b
+    if inputs < PAD:
+        x = F.pad(x, (0, PAD - inputs))
+        w = F.pad(w, (0, PAD - inputs))
     if rows < PAD:
         x = F.pad(x, (0, 0, 0, PAD - rows))
     if outputs < PAD:
@@ -467,19 +476,23 @@ def linear(p: dict, name: str, x: torch.Tensor) -> torch.Tensor:
 MIDDLE_LAYERS = {ACTOR[1], *(q[1] for q in CRITICS)}  # the hidden-by-hidden products, most of the work
 
 
-def in_precision(p: dict, dtype: torch.dtype) -> dict:
+def in_precision(params: dict, dtype: torch.dtype) -> dict:
     """The parameters as the products use them: for bf16, the middle layers cast per use (differentiably).
-    The first layers stay fp32 (a few dozen inputs deep, no faster in bfloat16), and so do the last: Q values
-    of several hundred need more than bfloat16's 8-bit mantissa (steps of 2 at Q = 300)."""
+    The first layers stay fp32 (as wide as the observation, no faster in bfloat16), and so do the last: a Q
+    value's bits beyond bfloat16's 8-bit mantissa matter for its loss."""
     if dtype == torch.float32:
-        return p
-    return {k: v.to(dtype) if k.split(".")[0] in MIDDLE_LAYERS else v for k, v in p.items()}
+        return params
+    cast = {}
+    for name, value in params.items():
+        layer = name.split(".")[0]
+        cast[name] = value.to(dtype) if layer in MIDDLE_LAYERS else value
+    return cast
 
 
 def views(flat: torch.Tensor, shapes: dict) -> dict[str, torch.Tensor]:
     """Views of consecutive stretches of `flat`, by name, in the given shapes."""
-    offsets = np.cumsum([0] + [math.prod(s) for s in shapes.values()])
-    return {name: flat[offsets[i] : offsets[i + 1]].view(s) for i, (name, s) in enumerate(shapes.items())}
+    stretches = flat.split([math.prod(shape) for shape in shapes.values()])
+    return {name: part.view(shape) for (name, shape), part in zip(shapes.items(), stretches)}
 
 
 def row_width(obs_dim: int, act_dim: int) -> int:
@@ -488,20 +501,26 @@ def row_width(obs_dim: int, act_dim: int) -> int:
 
 
 # ---------------------------------------------------------------------------- refusals
-class UsageError(ValueError):  # bad input, refused before anything is written: one line on stderr, exit 2
-    pass
+class UsageError(ValueError):
+    """Bad input, refused before the run writes: one line on stderr, exit 2."""
 
 
-class ExitError(Exception):  # ends the program: `td3_ant.py: <label>: <message>` on stderr, exit `code`
-    code, label = 1, "error"
+class ExitError(Exception):
+    """Ends the program: `td3_ant.py: <label>: <message>` on stderr, exit `code`."""
+
+    code = 1
+    label = "error"
 
 
-class DivergedError(ExitError):  # a loss or an action went non-finite: the last good checkpoint is kept
-    code, label = 3, "diverged"
+class DivergedError(ExitError):
+    """A loss or an action went non-finite: the last good checkpoint is kept."""
+
+    code = 3
+    label = "diverged"
 
 
-class Stopped(BaseException):  # SIGINT or SIGTERM (its number): exit 128 + it; no `except Exception` takes it
-    pass
+class Stopped(BaseException):
+    """SIGINT or SIGTERM (its number): exit 128 + it; a BaseException, which no `except Exception` takes."""
 
 
 def error_line(e: BaseException) -> str:
@@ -510,79 +529,94 @@ def error_line(e: BaseException) -> str:
     return f"{type(e).__name__}: {text[0][:200]}" if text else type(e).__name__
 
 
-POSITIVE = ("start_timesteps", "eval_freq", "max_timesteps", "batch_size", "buffer_size", "eval_episodes")
-POSITIVE += ("policy_freq", "lr", "threads")
+POSITIVE = (
+    "start_timesteps",
+    "eval_freq",
+    "max_timesteps",
+    "batch_size",
+    "buffer_size",
+    "eval_episodes",
+    "policy_freq",
+    "lr",
+    "threads",
+)
 NON_NEGATIVE = ("seed", "expl_noise", "policy_noise", "noise_clip")
 
 
-def check_ranges(c: Config) -> None:
+def check_ranges(cfg: Config) -> None:
     """Config's own checks: the first value out of its range is a UsageError naming its flag."""
     for name in POSITIVE:
-        if not getattr(c, name) > 0:
-            raise UsageError(f"--{name} must be positive, got {getattr(c, name)}")
+        value = getattr(cfg, name)
+        if not value > 0:
+            raise UsageError(f"--{name} must be positive, got {value}")
     for name in NON_NEGATIVE:
-        if not getattr(c, name) >= 0:
-            raise UsageError(f"--{name} must be >= 0, got {getattr(c, name)}")
-    if c.start_timesteps > c.max_timesteps:
+        value = getattr(cfg, name)
+        if not value >= 0:
+            raise UsageError(f"--{name} must be >= 0, got {value}")
+    if cfg.start_timesteps > cfg.max_timesteps:
         raise UsageError(
-            f"--start_timesteps ({c.start_timesteps}) exceeds --max_timesteps ({c.max_timesteps})"
+            f"--start_timesteps ({cfg.start_timesteps}) exceeds --max_timesteps ({cfg.max_timesteps})"
         )
-    if c.batch_size > c.buffer_size:
-        raise UsageError(f"--batch_size ({c.batch_size}) exceeds --buffer_size ({c.buffer_size})")
-    if not 0 < c.tau <= 1:
-        raise UsageError(f"--tau must be in (0, 1], got {c.tau}")
-    if not 0 <= c.discount <= 1:
-        raise UsageError(f"--discount must be in [0, 1], got {c.discount}")
-    if not 0 < min(c.hidden) <= max(c.hidden) <= 100_000:
-        raise UsageError(f"--hidden must be 1..100000, got {c.hidden}")
-    if c.seed >= 2**31:
-        raise UsageError(f"--seed must be 0 to 2**31 - 1, got {c.seed}")
-    if c.numerics not in NUMERICS:
-        raise UsageError(f"--numerics must be portable, portable-v2 or native, got {c.numerics!r}")
-    if c.numerics != "native" and c.precision != "fp32":
+    if cfg.batch_size > cfg.buffer_size:
+        raise UsageError(f"--batch_size ({cfg.batch_size}) exceeds --buffer_size ({cfg.buffer_size})")
+    if not 0 < cfg.tau <= 1:
+        raise UsageError(f"--tau must be in (0, 1], got {cfg.tau}")
+    if not 0 <= cfg.discount <= 1:
+        raise UsageError(f"--discount must be in [0, 1], got {cfg.discount}")
+    if not 0 < min(cfg.hidden) <= max(cfg.hidden) <= 100_000:
+        raise UsageError(f"--hidden must be 1..100000, got {cfg.hidden}")
+    if cfg.seed >= 2**31:
+        raise UsageError(f"--seed must be 0 to 2**31 - 1, got {cfg.seed}")
+    if cfg.numerics not in NUMERICS:
+        raise UsageError(f"--numerics must be portable, portable-v2 or native, got {cfg.numerics!r}")
+    if cfg.numerics != "native" and cfg.precision != "fp32":
         raise UsageError(
             "--numerics portable is for fp32 (bfloat16 products run on each CPU's own kernels): "
             "use --numerics native"
         )
 
 
-CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1  # usable
+CPUS = len(os.sched_getaffinity(0))  # the CPUs this process may use (td3_ant.py runs on Linux)
 
 
-def check_machine(c: Config) -> None:
+def check_machine(cfg: Config) -> None:
     """What a valid Config needs of this machine and its files: a UsageError where it is not so."""
-    if c.threads > CPUS:
-        raise UsageError(f"--threads must be 1 to {CPUS} (the CPUs), got {c.threads}")
-    if os.path.isdir(c.load_model):
-        raise UsageError(f"--load_model {c.load_model} is a folder, not a file prefix")
-    if os.path.exists(c.out) and not os.path.isdir(c.out):
-        raise UsageError(f"--out {c.out} is a file, not a folder")
+    if cfg.threads > CPUS:
+        raise UsageError(f"--threads must be 1 to {CPUS} (the CPUs), got {cfg.threads}")
+    if os.path.isdir(cfg.load_model):
+        raise UsageError(f"--load_model {cfg.load_model} is a folder, not a file prefix")
+    if os.path.exists(cfg.out) and not os.path.isdir(cfg.out):
+        raise UsageError(f"--out {cfg.out} is a file, not a folder")
 
 
 # ---------------------------------------------------------------------------- model files
 def save_models(agent: TD3, prefix: str) -> None:
-    """The TD3 author's layout, from the agent's state: <prefix>_actor.pth and _critic.pth (parameters by
+    """The TD3 author's layout, from the agent's parts: <prefix>_actor.pth and _critic.pth (parameters by
     nn.Linear name), _actor_optimizer.pth and _critic_optimizer.pth."""
-    state = agent.state_dict()
     for name in TD3.NETWORKS:
         for part in (name, name + "_optimizer"):
-            atomic_write(f"{prefix}_{part}.pth", torch_writer(state[part]))
+            state = getattr(agent, part).state_dict()
+            atomic_write(f"{prefix}_{part}.pth", torch_writer(state))
 
 
 def load_models(agent: TD3, prefix: str) -> None:
-    """The networks and optimizers where their files are (the targets copy the networks); ValueError names
-    a file that does not fit."""
+    """save_models' files, of which only the actor's must be there (the TD3 author's main.py saves all four;
+    an actor alone starts the critics afresh); the targets copy the networks. ValueError names a file that
+    does not fit."""
     if not os.path.isfile(prefix + "_actor.pth"):
         raise ValueError(f"no actor file {prefix}_actor.pth")
     for name in TD3.NETWORKS:
-        net, path = getattr(agent, name), f"{prefix}_{name}.pth"
+        net = getattr(agent, name)
+        path = f"{prefix}_{name}.pth"
         if os.path.isfile(path):
             net.load_state_dict(checked_parameters(load_file(path), net.shapes, path))
         path = f"{prefix}_{name}_optimizer.pth"
         if os.path.isfile(path):
+            state = load_file(path)
             try:
-                getattr(agent, name + "_optimizer").load_state_dict(load_file(path))
-            except (KeyError, RuntimeError, TypeError, ValueError) as e:
+                check_adam_state(state, net)
+                getattr(agent, name + "_optimizer").load_state_dict(state)
+            except (AttributeError, KeyError, RuntimeError, TypeError, ValueError) as e:
                 raise ValueError(f"{path} does not fit ({error_line(e)})") from None
         getattr(agent, name + "_target").load_state_dict(net.state_dict())
 
@@ -596,6 +630,16 @@ def checked_parameters(tensors, shapes: dict, path: str) -> dict:
         if found != shape:
             raise ValueError(f"{path}: {name} has shape {found}, this env needs {shape}")
     return tensors
+
+
+def check_adam_state(state: dict, net: FlatParams) -> None:
+    """A ValueError where Adam's moments in `state` are not of `net`'s flat tensor's shape (Adam's own
+    load_state_dict counts parameters, not their sizes)."""
+    for moments in state["state"].values():
+        for key in ("exp_avg", "exp_avg_sq"):
+            found, needed = tuple(moments[key].shape), tuple(net.flat.shape)
+            if found != needed:
+                raise ValueError(f"its {key} has shape {found}, this network needs {needed}")
 
 
 def load_file(path: str):
@@ -614,7 +658,7 @@ def c_output_silenced(fd: int):
     """pybullet's C code prints to fd 1 and 2 (on each connect, on import): keep it out of log and errors."""
     sys.stdout.flush()
     sys.stderr.flush()
-    saved = os.dup(fd)
+    original = os.dup(fd)
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(devnull, fd)
@@ -622,13 +666,14 @@ def c_output_silenced(fd: int):
     finally:
         sys.stdout.flush()
         sys.stderr.flush()
-        os.dup2(saved, fd)
-        os.close(saved)
+        os.dup2(original, fd)
+        os.close(original)
         os.close(devnull)
 
 
 def make_env(env_id: str, render_mode: str | None = None) -> gym.Env:
-    """A fresh environment. Unknown ids and non-Box action spaces are usage errors."""
+    """A fresh environment. Unknown ids, and spaces other than bounded Box actions and Box observations, are
+    usage errors."""
     if env_id not in gym.registry:
         close = difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.6)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
@@ -636,13 +681,25 @@ def make_env(env_id: str, render_mode: str | None = None) -> gym.Env:
     kwargs = {"render_mode": render_mode} if render_mode else {}
     try:
         env = gym.make(env_id, **kwargs)
-    except gym.error.Error as e:  # registered, but its package is missing (MuJoCo's Hopper-v5, Box2D's)
+    except (gym.error.Error, ImportError) as e:  # registered, but its package is missing (MuJoCo's, Box2D's)
         raise UsageError(f"--env {env_id}: {error_line(e)}") from None
-    if not isinstance(env.action_space, gym.spaces.Box):
-        kind = type(env.action_space).__name__
+    refusal = space_refusal(env)
+    if refusal:
         env.close()
-        raise UsageError(f"--env {env_id}: needs a continuous (Box) action space, not {kind}")
+        raise UsageError(f"--env {env_id}: {refusal}")
     return env
+
+
+def space_refusal(env: gym.Env) -> str:
+    """Why TD3 cannot run on the env's spaces, "" where it can: bounded Box actions, Box observations."""
+    actions, observations = env.action_space, env.observation_space
+    if not isinstance(actions, gym.spaces.Box):
+        return f"needs a continuous (Box) action space, not {type(actions).__name__}"
+    if not (np.isfinite(actions.low).all() and np.isfinite(actions.high).all()):
+        return "needs finite action bounds (uniform random actions and the tanh scale are drawn in them)"
+    if not isinstance(observations, gym.spaces.Box):
+        return f"needs a Box observation space, not {type(observations).__name__}"
+    return ""
 
 
 def env_dims(env_id: str) -> tuple[int, int, np.ndarray, np.ndarray]:
@@ -670,6 +727,8 @@ def evaluate_policy(actor: dict, env_id, seed, episodes, precision="fp32", on_st
     env, obs = fresh_env(env_id, seed + 100, render_mode="rgb_array" if on_step else None)
     low = torch.as_tensor(env.action_space.low, dtype=torch.float32)
     high = torch.as_tensor(env.action_space.high, dtype=torch.float32)
+    scale = (high - low) / 2
+    shift = (high + low) / 2
     total = 0.0
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -678,12 +737,15 @@ def evaluate_policy(actor: dict, env_id, seed, episodes, precision="fp32", on_st
             for episode in range(episodes):
                 if episode > 0:
                     obs, _ = env.reset()
-                done, steps = False, 0
-                while not done and not (on_step and on_step(env, steps)):
+                done = False
+                steps = 0
+                while not done:
+                    if on_step is not None and on_step(env, steps):
+                        break
                     if stop is not None:
                         stop()
                     s = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
-                    action = actor_forward(actor, s, (high - low) / 2, (high + low) / 2)[0].numpy()
+                    action = actor_forward(actor, s, scale, shift)[0].numpy()
                     obs, reward, terminated, truncated, _ = env.step(action)
                     total += float(reward)
                     done = terminated or truncated
@@ -792,8 +854,9 @@ def machine_facts(cpuinfo: str = "/proc/cpuinfo") -> dict:
     """What a run's numbers depend on besides config and threads, as the record's fields: the CPU (its ids
     None where a virtual machine hides them), the libraries, the script."""
     info = {}
-    with contextlib.suppress(OSError), open(cpuinfo) as f:
-        for line in f.read().split("\n\n")[0].splitlines():  # the first processor's fields
+    with contextlib.suppress(OSError):
+        first_processor = pathlib.Path(cpuinfo).read_text().split("\n\n")[0]
+        for line in first_processor.splitlines():
             key, _, value = line.partition(":")
             info[key.strip()] = value.strip()
     mkl = re.search(r"Math Kernel Library Version ([\d.]+)", torch.__config__.show())
@@ -823,21 +886,31 @@ def cpu_number(info: dict, key: str) -> int | None:
     return int(value) if value.isdigit() else None
 
 
-def header_lines(facts: dict, cfg: Config) -> list[str]:
-    """The log's first lines, from the record's fields: the script, the CPU, the numerics, the config."""
+def header_lines(facts: dict, name: str, cfg: Config) -> list[str]:
+    """The log's first lines, from the record's fields: script and run, CPU, numerics, config."""
     cpu, libs = facts["cpu"], facts["libraries"]
-    ids = " ".join(f"{k} {cpu[k]}" for k in ("family", "model", "stepping") if cpu[k] is not None)
-    held = " ".join(f"{k}={v.replace(' ', ',')}" for k, v in NUMERICS.get(NUMERICS_LOADED, {}).items())
-    numerics = NUMERICS_LOADED + (f" ({held})" if held else "")
-    config = " ".join(f"{k}={v}" for k, v in dataclasses.asdict(cfg).items() if k != "resume")
+    ids = [f"{key} {cpu[key]}" for key in ("family", "model", "stepping") if cpu[key] is not None]
+    cpu_ids = " ".join(ids) or "model unknown"
+    numerics = NUMERICS_LOADED
+    held = [f"{key}={value.replace(' ', ',')}" for key, value in NUMERICS.get(NUMERICS_LOADED, {}).items()]
+    if held:
+        numerics += f" ({' '.join(held)})"
+    settings = " ".join(f"{key}={value}" for key, value in run_settings(cfg).items())
     return [
-        f"# td3_ant.py sha256:{facts['script_sha256']} {RunPaths(cfg).name}: torch {libs['torch']}",
-        f"# cpu: {cpu['model_name']} ({cpu['vendor']} {ids or 'model unknown'}, {' '.join(cpu['flags'])});"
-        f" torch CPU capability {cpu['torch_capability']}",
+        f"# td3_ant.py sha256:{facts['script_sha256']} {name}: torch {libs['torch']}",
+        f"# cpu: {cpu['model_name']} ({cpu['vendor']} {cpu_ids}, {' '.join(cpu['flags'])}); "
+        f"torch CPU capability {cpu['torch_capability']}",
         f"# numerics: {numerics}; torch {libs['torch']}, MKL {libs['mkl']}, numpy {libs['numpy']}, "
         f"{libs['libc']}",
-        f"# {config}",
+        f"# {settings}",
     ]
+
+
+def run_settings(cfg: Config) -> dict:
+    """The config as the log's header and the record give it: without --resume, which says only how it ran."""
+    settings = dataclasses.asdict(cfg)
+    del settings["resume"]
+    return settings
 
 
 def memory_free(proc: str = "/proc", cgroups: str = "/sys/fs/cgroup") -> int | None:
@@ -848,27 +921,36 @@ def memory_free(proc: str = "/proc", cgroups: str = "/sys/fs/cgroup") -> int | N
         for line in pathlib.Path(proc, "meminfo").read_text().splitlines():
             if line.startswith("MemAvailable:"):
                 free.append(int(line.split()[1]) * 1024)
-        cgroup = pathlib.Path(proc, "self", "cgroup").read_text().split("0::", 1)[1].split()[0]
-        parts = [p for p in cgroup.split("/") if p]
-        for depth in range(len(parts), -1, -1):
+        membership = pathlib.Path(proc, "self", "cgroup").read_text()  # cgroup v2: "0::/path/of/it"
+        cgroup = membership.split("0::", 1)[1].split()[0]
+        parts = [part for part in cgroup.split("/") if part]
+        for depth in range(len(parts), -1, -1):  # this cgroup and each above it
+            limit = pathlib.Path(cgroups, *parts[:depth], "memory.max")
             with contextlib.suppress(OSError, ValueError):  # "max" (no limit), or no such file
-                free.append(int(pathlib.Path(cgroups, *parts[:depth], "memory.max").read_text()))
+                free.append(int(limit.read_text()))
     return min(free, default=None)
+
+
+FLOAT_BYTES = 4
+NETWORK_COPIES = 5  # each parameter's value, gradient, Adam's two moments, target
 
 
 def memory_refusal(cfg: Config, obs_dim: int, act_dim: int) -> str:
     """Why the replay buffer and the networks of `cfg` do not fit in this run's memory ("" if they do)."""
-    nets = 4 * 5 * (mlp_size(cfg, obs_dim, act_dim) + critic_count(cfg) * mlp_size(cfg, obs_dim + act_dim, 1))
-    replay = 4 * cfg.buffer_size * row_width(obs_dim, act_dim)  # bytes; nets: weights, grads, Adam, targets
     free = memory_free()
-    needs = [
-        (replay, f"--buffer_size {cfg.buffer_size} needs {{}} of replay memory"),
-        (nets, f"--hidden {' '.join(map(str, cfg.hidden))} needs {{}} for the networks"),
-        (replay + nets, "the replay buffer and the networks need {} together"),
-    ]
-    for need, what in needs:
-        if free is not None and need > free:
-            return f"{what.format(gigabytes(need))}; this run can have {gigabytes(free)}"
+    if free is None:
+        return ""
+    parameters = mlp_size(cfg, obs_dim, act_dim) + critic_count(cfg) * mlp_size(cfg, obs_dim + act_dim, 1)
+    networks = FLOAT_BYTES * NETWORK_COPIES * parameters
+    replay = FLOAT_BYTES * cfg.buffer_size * row_width(obs_dim, act_dim)
+    can_have = f"this run can have {gigabytes(free)}"
+    if replay > free:
+        return f"--buffer_size {cfg.buffer_size} needs {gigabytes(replay)} of replay memory; {can_have}"
+    hidden = " ".join(map(str, cfg.hidden))
+    if networks > free:
+        return f"--hidden {hidden} needs {gigabytes(networks)} for the networks; {can_have}"
+    if replay + networks > free:
+        return f"the replay buffer and the networks need {gigabytes(replay + networks)} together; {can_have}"
     return ""
 
 
@@ -926,12 +1008,12 @@ class RunPaths:
         self.log = results + ".log"
         self.record = results + ".json"
         self.ckpt_dir = os.path.join(cfg.out, "checkpoints", self.name)
-        self.state = os.path.join(self.ckpt_dir, "state.pt")
-        self.chunks = os.path.join(self.ckpt_dir, "buffer")
+        self.checkpoint = os.path.join(self.ckpt_dir, "state.pt")
+        self.buffer_dir = os.path.join(self.ckpt_dir, "buffer")
         self.lock = os.path.join(cfg.out, f".td3_ant-{self.name}.lock")
 
     def chunk(self, start: int, stop: int) -> str:
-        return os.path.join(self.chunks, f"{start:012d}-{stop:012d}.npy")
+        return os.path.join(self.buffer_dir, f"{start:012d}-{stop:012d}.npy")
 
 
 def take_lock(paths: RunPaths) -> int:
@@ -954,7 +1036,13 @@ CHECKPOINT_FORMAT, RECORD_FORMAT = "td3_ant-checkpoint-v5", "td3_ant-run-v2"
 
 def checkpoint_parts(run: Run) -> dict:
     """The parts a checkpoint holds by name, besides its format and config: each one's state_dict()."""
-    return {"agent": run.agent, "buffer": run.buffer, "stats": run.stats, "run": run}
+    return {
+        "agent": run.agent,
+        "buffer": run.buffer,
+        "buffer_files": run.buffer_files,
+        "stats": run.stats,
+        "run": run,
+    }
 
 
 def save_checkpoint(run: Run, status: str = "running") -> float:
@@ -963,67 +1051,89 @@ def save_checkpoint(run: Run, status: str = "running") -> float:
     the run record says `status`. Returns its seconds."""
     t0 = time.perf_counter()
     run.stats.check(run.t)  # never save diverged weights
-    if run.tensorboard is not None:
-        run.tensorboard.flush()  # what a resume keeps: it purges the steps after this
-    save_buffer_rows(run)
+    run.log.flush_tensorboard()  # what a resume keeps: it purges the steps after this
+    run.buffer_files.save_new_rows()
     state = {"format": CHECKPOINT_FORMAT, "config": dataclasses.asdict(run.cfg)}
     for name, part in checkpoint_parts(run).items():
         state[name] = part.state_dict()
-    atomic_write(run.paths.state, torch_writer(state))
+    atomic_write(run.paths.checkpoint, torch_writer(state))
     run.checkpoint_step = run.t
-    kept = {os.path.basename(run.paths.chunk(*c)) for c in run.chunks}
-    for name in set(os.listdir(run.paths.chunks)) - kept:
-        os.unlink(os.path.join(run.paths.chunks, name))
+    run.buffer_files.remove_unlisted()
     write_record(run, status)
     return time.perf_counter() - t0
 
 
-def restore(run: Run, saved: dict) -> None:
+def restore(run: Run, checkpoint: dict) -> None:
     """save_checkpoint's mirror: each part's load_state_dict(), then the buffer's rows from their chunk
     files. Damaged or incomplete: a UsageError."""
     try:
         for name, part in checkpoint_parts(run).items():
-            part.load_state_dict(saved[name])
-        load_buffer_rows(run)
+            part.load_state_dict(checkpoint[name])
+        run.buffer_files.load_rows()
     except Exception as e:
-        raise UsageError(f"--resume: {run.paths.state} is damaged or incomplete ({error_line(e)})") from None
+        raise UsageError(
+            f"--resume: {run.paths.checkpoint} is damaged or incomplete ({error_line(e)})"
+        ) from None
 
 
-def save_buffer_rows(run: Run) -> None:
-    """The rows added since the last chunk file, to a new one; the chunks the ring has overwritten leave
-    `run.chunks` ((start, stop) of transitions, as files)."""
-    buffer = run.buffer
-    os.makedirs(run.paths.chunks, exist_ok=True)
-    saved = run.chunks[-1][1] if run.chunks else 0
-    if buffer.count > saved:
-        start = max(saved, buffer.count - buffer.capacity)
-        rows = buffer.rows[torch.arange(start, buffer.count) % buffer.capacity].numpy()
-        atomic_write(run.paths.chunk(start, buffer.count), lambda f: np.save(f, rows))
-        run.chunks.append((start, buffer.count))
-    run.chunks = [c for c in run.chunks if c[1] > buffer.count - buffer.capacity]
+class BufferFiles:
+    """The replay buffer's rows in a checkpoint, as chunk files of the rows added between two checkpoints:
+    a checkpoint costs what was added. Its state is the list of chunks the checkpoint needs."""
 
+    NOT_STATE = ("buffer", "paths")  # the run's buffer and files
 
-def load_buffer_rows(run: Run) -> None:
-    buffer = run.buffer
-    for start, stop in run.chunks:
-        rows = np.load(run.paths.chunk(start, stop))
-        if rows.shape != (stop - start, buffer.width):
-            raise ValueError(f"{run.paths.chunk(start, stop)} holds {rows.shape} rows")
-        buffer.rows[torch.arange(start, stop) % buffer.capacity] = torch.from_numpy(rows)
+    def __init__(self, buffer: ReplayBuffer, paths: RunPaths):
+        self.buffer = buffer
+        self.paths = paths
+        self.chunks: list[tuple[int, int]] = []  # (start, stop) of the transitions in each file
+
+    def save_new_rows(self) -> None:
+        """The rows added since the last chunk file, to a new one; chunks the ring has overwritten leave the
+        list (their files go once the checkpoint that no longer lists them is in place)."""
+        buffer = self.buffer
+        os.makedirs(self.paths.buffer_dir, exist_ok=True)
+        saved_through = self.chunks[-1][1] if self.chunks else 0
+        if buffer.count > saved_through:
+            start = max(saved_through, buffer.count - buffer.capacity)
+            rows = buffer.rows[torch.arange(start, buffer.count) % buffer.capacity].numpy()
+            atomic_write(self.paths.chunk(start, buffer.count), lambda f: np.save(f, rows))
+            self.chunks.append((start, buffer.count))
+        oldest_kept = buffer.count - buffer.capacity
+        self.chunks = [chunk for chunk in self.chunks if chunk[1] > oldest_kept]
+
+    def remove_unlisted(self) -> None:
+        listed = {os.path.basename(self.paths.chunk(*chunk)) for chunk in self.chunks}
+        for name in set(os.listdir(self.paths.buffer_dir)) - listed:
+            os.unlink(os.path.join(self.paths.buffer_dir, name))
+
+    def load_rows(self) -> None:
+        buffer = self.buffer
+        for start, stop in self.chunks:
+            path = self.paths.chunk(start, stop)
+            rows = np.load(path)
+            if rows.shape != (stop - start, buffer.width):
+                raise ValueError(f"{path} holds {rows.shape} rows")
+            buffer.rows[torch.arange(start, stop) % buffer.capacity] = torch.from_numpy(rows)
+
+    def state_dict(self) -> dict:
+        return {"chunks": self.chunks}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.chunks = list(state["chunks"])
 
 
 def read_checkpoint(path: str) -> dict:
     try:
-        saved = load_file(path)
+        checkpoint = load_file(path)
     except ValueError as e:
         raise UsageError(f"--resume: {e}") from None
-    found = saved.get("format") if isinstance(saved, dict) else None
+    found = checkpoint.get("format") if isinstance(checkpoint, dict) else None
     if found != CHECKPOINT_FORMAT:
         raise UsageError(
             f"--resume: {path} is not a {CHECKPOINT_FORMAT} checkpoint (format: {found}); the td3_ant.py "
             "that wrote it resumes it"
         )
-    return saved
+    return checkpoint
 
 
 def write_record(run: Run, status: str, reason: str = "") -> None:
@@ -1046,7 +1156,7 @@ def write_record(run: Run, status: str, reason: str = "") -> None:
         "elapsed": round(run.elapsed(), 3),
         "pid": os.getpid(),
         "resume_command": resume_command(run.cfg),
-        "config": {k: v for k, v in dataclasses.asdict(run.cfg).items() if k != "resume"},
+        "config": run_settings(run.cfg),
     }
     record |= run.this_machine  # cpu, libraries, script_sha256
     record["machines"] = run.machines
@@ -1055,23 +1165,93 @@ def write_record(run: Run, status: str, reason: str = "") -> None:
 
 def resume_command(cfg: Config) -> str:
     """The command that continues the run: its folder and its name (--policy only where not TD3)."""
-    flags = f"--out {cfg.out} --env {cfg.env} --seed {cfg.seed}"
+    flags = f"--out {shlex.quote(cfg.out)} --env {cfg.env} --seed {cfg.seed}"
     if cfg.policy != "TD3":
         flags += f" --policy {cfg.policy}"
     return f"python td3_ant.py {flags} --resume"
 
 
 # ---------------------------------------------------------------------------- the run
+class RunLog:
+    """What a run says as it goes: lines for people on stdout and in <run>.log, and with --tensorboard its
+    numbers as TensorBoard events."""
+
+    def __init__(self, path: str):
+        self.path = path
+        self.file = None
+        self.tensorboard = None
+
+    def open(self, cut_at: int | None) -> None:
+        """A new log, or (`cut_at`, a resume's) the run's log without what it said after its checkpoint."""
+        os.makedirs(os.path.dirname(self.path), exist_ok=True)
+        if cut_at is None:
+            self.file = open(self.path, "w")
+        else:
+            self.file = open(self.path, "r+")
+            self.file.truncate(cut_at)
+            self.file.seek(0, os.SEEK_END)
+
+    def open_tensorboard(self, folder: str, purge_step: int | None) -> None:
+        """Events under `folder`; a resume's `purge_step` drops those the run wrote after its checkpoint."""
+        from torch.utils.tensorboard import SummaryWriter  # imported only when asked: slow to import
+
+        self.tensorboard = SummaryWriter(folder, purge_step=purge_step)
+
+    def line(self, text: str) -> None:
+        print(text, flush=True)
+        try:
+            self.file.write(text + "\n")
+            self.file.flush()
+        except OSError as e:  # a full disk: name the file
+            raise OSError(e.errno, e.strerror, self.path) from None
+
+    def scalars(self, values: dict, step: int) -> None:
+        """To TensorBoard, where asked; None (no update gave it) is left out."""
+        if self.tensorboard is None:
+            return
+        for tag, value in values.items():
+            if value is not None:
+                self.tensorboard.add_scalar(tag, value, step)
+
+    def flush_tensorboard(self) -> None:
+        if self.tensorboard is not None:
+            self.tensorboard.flush()
+
+    def offset(self) -> int:
+        return self.file.tell()
+
+    def close(self) -> None:
+        for opened in (self.tensorboard, self.file):
+            if opened is not None:
+                with contextlib.suppress(OSError):  # a full disk was said already
+                    opened.close()
+
+
 class Run:
     """Everything a run is: a checkpoint captures it, a resume continues it exactly. `train` drives it."""
 
     NOT_STATE = (  # outside state_dict():
-        ("cfg", "paths", "obs_dim", "act_dim", "low", "high")  # the config and what it makes
-        + ("agent", "buffer", "stats")  # parts the checkpoint saves on their own (`checkpoint_parts`)
-        + ("env", "obs", "episode_reward")  # a checkpoint is at an episode's end, and a new env follows it
-        + ("this_machine", "started", "log", "lock", "stop_signal", "tensorboard")  # of this process
-        + ("restored_from", "checkpoint_step")  # what the last checkpoint said: a restore sets them
-        + ("checkpoint_due",)  # whether an evaluation asked for a checkpoint: never right after one
+        "cfg",  # the config, and what it makes:
+        "paths",
+        "obs_dim",
+        "act_dim",
+        "low",
+        "high",
+        "agent",  # the parts a checkpoint saves on their own (`checkpoint_parts`)
+        "buffer",
+        "buffer_files",
+        "stats",
+        "env",  # a checkpoint is at an episode's end, and a new env follows it
+        "obs",
+        "episode_reward",
+        "this_machine",  # of this process
+        "started",
+        "log",
+        "lock_fd",
+        "stop_signal",
+        "resumed_from",  # the checkpoint this process resumed from: open_run sets it
+        "checkpoint_step",  # the step of the latest checkpoint, saved or restored
+        "checkpoint_due",  # whether an evaluation asked for a checkpoint: never right after one
     )
 
     def __init__(self, cfg: Config):
@@ -1085,35 +1265,39 @@ class Run:
         self.rng = np.random.default_rng(cfg.seed)  # exploration noise, random actions, episode seeds
         self.agent = TD3(self.obs_dim, self.act_dim, self.low, self.high, cfg)
         self.buffer = ReplayBuffer(self.obs_dim, self.act_dim, cfg.buffer_size)
+        self.buffer_files = BufferFiles(self.buffer, self.paths)
         self.stats = TrainStats(f"; the last good checkpoint is kept in {self.paths.ckpt_dir}")
         self.t = 0  # environment steps done
         self.episode_num = 0  # episodes finished
-        self.env, self.obs, self.episode_reward = None, None, 0.0
+        self.env = None
+        self.obs = None
+        self.episode_reward = 0.0
         self.history: list[Evaluation] = []  # one per evaluation, as the CSV has them
         self.train_rows: list[dict] = []  # one per evaluation, as the train CSV has them (TRAIN_COLUMNS)
-        self.chunks: list[tuple[int, int]] = []  # the buffer's chunk files, as (start, stop) of transitions
         self.this_machine = machine_facts()  # cpu, libraries, script_sha256
         self.machines = [dict(from_step=0) | self.this_machine]  # what ran each stretch; a resume may add one
         self.elapsed_before = 0.0  # seconds the run took before this process
+        self.log_offset = 0  # the log's length at the checkpoint a resume goes on from
         self.started = time.perf_counter()  # this process's start
-        self.log = self.lock = self.stop_signal = self.tensorboard = None
-        self.restored_from = self.checkpoint_step = None
+        self.log = RunLog(self.paths.log)
+        self.lock_fd = None
+        self.stop_signal = None
+        self.resumed_from = None
+        self.checkpoint_step = None
         self.checkpoint_due = False
 
     def state_dict(self) -> dict:
-        """Counters, RNGs, history and files of the run, plain types (a weights-only load refuses classes)."""
+        """Counters, RNGs, history and machines of the run, plain types (a weights-only load refuses classes);
+        the seconds and the log's length so far, which the resumed process goes on from."""
         return {
             "t": self.t,
             "episode_num": self.episode_num,
             "rng": {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state()},
             "history": [tuple(e) for e in self.history],
             "train_rows": self.train_rows,
-            "chunks": self.chunks,
             "machines": self.machines,
-            "elapsed_before": self.elapsed(),  # what a resume counts on from
-            "log_offset": self.log.tell(),  # a resume cuts the log here
-            "threads": torch.get_num_threads(),
-            "max_timesteps": self.cfg.max_timesteps,
+            "elapsed_before": self.elapsed(),
+            "log_offset": self.log.offset(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -1123,10 +1307,9 @@ class Run:
         torch.set_rng_state(state["rng"]["torch"])
         self.history = [Evaluation(*e) for e in state["history"]]
         self.train_rows = list(state["train_rows"])
-        self.chunks = list(state["chunks"])
-        self.machines = state["machines"]
+        self.machines = list(state["machines"])
         self.elapsed_before = state["elapsed_before"]
-        self.restored_from = {k: state[k] for k in ("log_offset", "threads", "max_timesteps")}
+        self.log_offset = state["log_offset"]
         self.checkpoint_step = self.t
 
     def elapsed(self) -> float:
@@ -1148,7 +1331,8 @@ class Run:
         """At an episode end: the checkpoint an evaluation asked for, then a new episode (in a new env)."""
         saving = self.checkpoint_due and self.t < self.cfg.max_timesteps
         if saving:
-            self.log_line(f"# checkpoint at step {self.t} saved in {save_checkpoint(self):.3f} s")
+            seconds = save_checkpoint(self)
+            self.log.line(f"# checkpoint at step {self.t} saved in {seconds:.3f} s")
             self.checkpoint_due = False
         self.new_episode(rebuild_env=saving)
 
@@ -1163,91 +1347,87 @@ class Run:
             raise DivergedError(f"non-finite action at step {self.t + 1}{self.stats.divergence_note}")
         return action
 
-    def log_line(self, text: str) -> None:
-        print(text, flush=True)
-        try:
-            self.log.write(text + "\n")
-            self.log.flush()
-        except OSError as e:  # a full disk: name the file
-            raise OSError(e.errno, e.strerror, self.paths.log) from None
-
     def log_episode(self) -> None:
-        self.log_line(
+        self.log.line(
             f"Total Timesteps: {self.t} Episode Num: {self.episode_num} Reward: {self.episode_reward:.6f}"
         )
-        self.scalars({"train/episode_return": self.episode_reward}, self.t)
+        self.log.scalars({"train/episode_return": self.episode_reward}, self.t)
 
     def evaluate(self) -> None:
-        """The deterministic policy's mean return, here and now, beside the interval's training means."""
-        cfg, step, wall = self.cfg, self.t, self.elapsed()
+        """The deterministic policy's mean return, here and now, beside the interval's training means; a
+        checkpoint follows at the episode's end."""
+        cfg = self.cfg
+        step = self.t
+        wall = self.elapsed()
         means = self.stats.interval(step)  # and checks for divergence
         if cfg.save_model:
             os.makedirs(os.path.dirname(self.paths.model_prefix), exist_ok=True)
             save_models(self.agent, self.paths.model_prefix)
         actor = self.agent.actor.params
-        avg = evaluate_policy(
+        avg_reward = evaluate_policy(
             actor, cfg.env, cfg.seed, cfg.eval_episodes, cfg.precision, stop=self.stop_if_asked
         )
         before = self.history[-1] if self.history else Evaluation(0, None, 0.0)
         rate = None  # steps per second since the last evaluation
         if step > before.timesteps:
             rate = (step - before.timesteps) / max(wall - before.wall_seconds, 1e-9)
-        self.history.append(Evaluation(step, avg, wall))
+        self.history.append(Evaluation(step, avg_reward, wall))
         self.train_rows.append({"timesteps": step, **means, "steps_per_s": rate})
-        write_results(self)
-        average = f"Average Reward over the Evaluation Step: {avg:.6f}"
-        for text in ("-" * 39, average, "-" * 39, progress_line(step, cfg.max_timesteps, wall, rate, means)):
-            self.log_line(text)
-        scalars = {"eval/avg_reward": avg}
-        scalars |= {STATISTICS[name].tag: value for name, value in means.items()}
-        scalars["perf/steps_per_s"] = rate
-        self.scalars(scalars, step)
+        report_evaluation(self, means, rate)
         self.checkpoint_due = True
 
-    def scalars(self, values: dict, step: int) -> None:
-        """To TensorBoard, where asked; None (no update gave it) is left out."""
-        if self.tensorboard is None:
-            return
-        for tag, value in values.items():
-            if value is not None:
-                self.tensorboard.add_scalar(tag, value, step)
+
+def report_evaluation(run: Run, means: dict, rate: float | None) -> None:
+    """The latest evaluation to the CSVs, the log (the TD3 author's lines, then the progress line) and
+    TensorBoard."""
+    latest = run.history[-1]
+    write_results(run)
+    run.log.line("-" * 39)
+    run.log.line(f"Average Reward over the Evaluation Step: {latest.avg_reward:.6f}")
+    run.log.line("-" * 39)
+    run.log.line(progress_line(latest.timesteps, run.cfg.max_timesteps, latest.wall_seconds, rate, means))
+    scalars = {"eval/avg_reward": latest.avg_reward}
+    for name, value in means.items():
+        scalars[STATISTICS[name].tag] = value
+    scalars["perf/steps_per_s"] = rate
+    run.log.scalars(scalars, latest.timesteps)
 
 
 def run_training(run: Run) -> int:
     """Open the log, run `train`, finish with a checkpoint; a stop or a failure says so in the record."""
-    cfg, restored = run.cfg, run.restored_from
+    cfg = run.cfg
+    resuming = run.resumed_from is not None
     run.started = time.perf_counter()
-    os.makedirs(os.path.dirname(run.paths.log), exist_ok=True)
-    run.log = open(run.paths.log, "r+" if restored else "w")
-    run.log.truncate(restored["log_offset"] if restored else 0)  # what the run logged after its checkpoint
-    run.log.seek(0, os.SEEK_END)
+    run.log.open(cut_at=run.log_offset if resuming else None)
 
     def on_signal(number, frame):  # the next step, or evaluation step, stops
         run.stop_signal = number
 
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        previous[sig] = signal.signal(sig, on_signal)
     try:
         if cfg.tensorboard:
-            from torch.utils.tensorboard import SummaryWriter  # imported only when asked: slow to import
-
-            purge = None
-            if restored:  # what came after the checkpoint
-                purge = run.t + 1 if run.history else 0
-            run.tensorboard = SummaryWriter(run.paths.tensorboard, purge_step=purge)
-        if restored:
+            purge_step = None
+            if resuming:  # what came after the checkpoint
+                purge_step = run.t + 1 if run.history else 0
+            run.log.open_tensorboard(run.paths.tensorboard, purge_step)
+        if resuming:
             log_resume(run)
             write_results(run)  # as the checkpoint has them: evaluations after it are made again
             write_record(run, "running")
         else:
-            for line in header_lines(run.this_machine, cfg):
-                run.log_line(line)
-            save_checkpoint(run)  # before anything else is written: from here on, a stop or kill resumes
-        if not run.history:  # the untrained policy, as the reference does (again where a stop cut it)
+            for line in header_lines(run.this_machine, run.paths.name, cfg):
+                run.log.line(line)
+            save_checkpoint(run)  # before training: from here on, a stop or kill resumes
+        if (
+            not run.history
+        ):  # the untrained policy, as the TD3 author's main.py does (again where a stop cut it)
             run.evaluate()
             run.checkpoint_due = False
         train(run)
         seconds = save_checkpoint(run, "finished")
-        run.log_line(f"# finished {run.t} steps in {hms(run.elapsed())}; checkpoint saved in {seconds:.2f} s")
+        run.log.line(f"# finished {run.t} steps in {hms(run.elapsed())}; checkpoint saved in {seconds:.2f} s")
         return 0
     except Stopped as e:  # the run goes on from its last checkpoint, as after a kill
         name = signal.Signals(e.args[0]).name
@@ -1255,47 +1435,42 @@ def run_training(run: Run) -> int:
         stopped = f"stopped by {name} at step {run.t}; --resume goes on from the checkpoint at step {kept}"
         record_failure(run, stopped, "stopped")
         with contextlib.suppress(OSError):
-            run.log_line(f"# {stopped}. Continue with: {resume_command(cfg)}")
+            run.log.line(f"# {stopped}. Continue with: {resume_command(cfg)}")
         return 128 + e.args[0]
     except OSError as e:  # the disk refused a write: every write is atomic, so the last checkpoint is whole
-        failure = ExitError(write_failure(e, cfg))
-        record_failure(run, str(failure))
-        raise failure from None
+        record_failure(run, disk_error_line(e, cfg))
+        raise
     except Exception as e:  # diverged, or the unforeseen (its traceback kept)
         record_failure(run, str(e) if isinstance(e, ExitError) else error_line(e))
         raise
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        for opened in (run.env, run.tensorboard, run.log):
-            if opened is not None:
-                with contextlib.suppress(OSError):  # a full disk was said already
-                    opened.close()
+        if run.env is not None:
+            run.env.close()
+        run.log.close()
 
 
 def log_resume(run: Run) -> None:
     """The log's line where a resume goes on: from which checkpoint, to which step, and what changed."""
-    restored, cfg = run.restored_from, run.cfg
+    saved_config, changed = run.resumed_from["config"], run.resumed_from["machine_changed"]
+    cfg = run.cfg
     more = ""
-    if restored["max_timesteps"] != cfg.max_timesteps:
-        more += f" (extended from {restored['max_timesteps']})"
-    if restored["threads"] != cfg.threads:
-        more += f"; saved with --threads {restored['threads']}, so not bit-identical"
-    changed = [k for k, v in run.this_machine.items() if run.machines[-1].get(k) != v]
+    if saved_config["max_timesteps"] != cfg.max_timesteps:
+        more += f" (extended from {saved_config['max_timesteps']})"
+    if saved_config["threads"] != cfg.threads:
+        more += f"; saved with --threads {saved_config['threads']}, so not bit-identical"
     if changed:
         more += f"; its {', '.join(changed)} changed since the checkpoint, so not necessarily bit-identical"
-        run.machines.append(dict(from_step=run.t) | run.this_machine)
-    run.log_line(f"# resumed at step {run.t} from {run.paths.state}; to step {cfg.max_timesteps}{more}")
+    run.log.line(f"# resumed at step {run.t} from {run.paths.checkpoint}; to step {cfg.max_timesteps}{more}")
 
 
-def write_failure(e: OSError, cfg: Config | None) -> str:
+def disk_error_line(e: OSError, cfg: Config | None) -> str:
     """A refused write (a full disk) as one line. Writes are atomic: the last checkpoint is whole."""
-    resume = cfg is not None and os.path.exists(RunPaths(cfg).state)
-    then = (
-        f"continue with: {resume_command(cfg)}"
-        if resume
-        else "start the run again (it has no checkpoint yet)"
-    )
+    if cfg is not None and os.path.exists(RunPaths(cfg).checkpoint):
+        then = f"continue with: {resume_command(cfg)}"
+    else:
+        then = "start the run again (it has no checkpoint yet)"
     free = "free space there, then " if e.errno == errno.ENOSPC else ""
     return f"cannot write {e.filename or 'a file'}: {(e.strerror or error_line(e)).lower()}; {free}{then}"
 
@@ -1333,26 +1508,30 @@ class OneLineParser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-def config_parser(description: str, prog: str, only: dict | None = None) -> argparse.ArgumentParser:
-    """A flag per field of Config (or per field named in `only`, with the help given there, None: its own):
+NUMBER_TYPES = {"int": parse_whole, "float": parse_real}  # argparse's type of each Config field's type
+
+
+def config_parser(description: str, prog: str, helps: dict | None = None) -> argparse.ArgumentParser:
+    """A flag per field of Config, or per field named in `helps` with the help given there (None: its own):
     bools as --x/--no-x, tuples as that many whole numbers, numbers by `parse_number`. A flag not given is
     absent from the parsed namespace."""
     parser = OneLineParser(prog=prog, description=description, allow_abbrev=False)
     for f in dataclasses.fields(Config):
-        if only is not None and f.name not in only:
+        if helps is not None and f.name not in helps:
             continue
-        shown = " ".join(map(str, f.default)) if isinstance(f.default, tuple) else f.default
-        doc = f.metadata["help"] + ("" if f.default is None else f" (default: {shown})")
-        kw = {"help": (only or {}).get(f.name) or doc}
+        doc = f.metadata["help"]
+        if f.default is not None:
+            shown = " ".join(map(str, f.default)) if isinstance(f.default, tuple) else f.default
+            doc += f" (default: {shown})"
+        if helps is not None and helps[f.name] is not None:
+            doc = helps[f.name]
+        kw = {"help": doc}
         if f.type == "bool":
             kw["action"] = argparse.BooleanOptionalAction
         elif isinstance(f.default, tuple):
             kw.update(type=parse_whole, nargs=len(f.default), metavar=f.metadata.get("metavar"))
         else:
-            kw.update(
-                type={"int": parse_whole, "float": parse_real}.get(f.type, str),
-                choices=f.metadata.get("choices"),
-            )
+            kw.update(type=NUMBER_TYPES.get(f.type, str), choices=f.metadata.get("choices"))
         parser.add_argument(f"--{f.name}", default=argparse.SUPPRESS, **kw)
     return parser
 
@@ -1369,33 +1548,41 @@ def config_from_args(argv: list[str]) -> tuple[Config, dict]:
     given = vars(parser.parse_args(argv))
     if "hidden" in given:
         given["hidden"] = tuple(given["hidden"])
+    if given.get("resume") and given.get("load_model"):
+        raise UsageError("--resume goes on from the run's checkpoint: --load_model is for a new run")
     if given.get("resume"):
         return Config(**{k: v for k, v in given.items() if k in (*RUNTIME, *RUN_NAME)}), given
     return Config(**given), given
 
 
-def config_for_resume(cfg: Config, given: dict, saved_state: dict) -> Config:
-    """The checkpoint's config, with this command's runtime options (load_model aside) and --max_timesteps
-    at least the run's; any other flag given must be what the checkpoint's config says."""
+def config_for_resume(cfg: Config, given: dict, checkpoint: dict) -> Config:
+    """The checkpoint's config, with this command's runtime options and --max_timesteps at least the run's;
+    any other flag given must be what the checkpoint's config says."""
+    runtime = {name: getattr(cfg, name) for name in RUNTIME if name != "load_model"}
     try:
-        saved = dict(saved_state["config"], hidden=tuple(saved_state["config"]["hidden"]))
-        resumed = Config(**(saved | {k: getattr(cfg, k) for k in RUNTIME if k != "load_model"}))
+        run_cfg = Config(**(checkpoint["config"] | runtime))
     except (KeyError, TypeError, ValueError) as e:  # a UsageError among them
         raise UsageError(f"--resume: the checkpoint's config is damaged ({error_line(e)})") from None
     for name, value in given.items():
         if name in RUNTIME or name == "max_timesteps":
             continue
-        try:  # compared as Config reads it: --numerics portable is the run's portable-v2
-            agrees = getattr(dataclasses.replace(resumed, **{name: value}), name) == getattr(resumed, name)
-        except UsageError:
-            agrees = False
-        if not agrees:
-            has = getattr(resumed, name)
+        if not agrees(run_cfg, name, value):
+            has = getattr(run_cfg, name)
             raise UsageError(f"--resume: --{name} is {value!r} but the run under --out has {has!r}")
-    steps = given.get("max_timesteps", resumed.max_timesteps)
-    if steps < resumed.max_timesteps:
-        raise UsageError(f"--resume: --max_timesteps {steps} is below the run's {resumed.max_timesteps}")
-    return dataclasses.replace(resumed, max_timesteps=steps)
+    steps = given.get("max_timesteps", run_cfg.max_timesteps)
+    if steps < run_cfg.max_timesteps:
+        raise UsageError(f"--resume: --max_timesteps {steps} is below the run's {run_cfg.max_timesteps}")
+    return dataclasses.replace(run_cfg, max_timesteps=steps)
+
+
+def agrees(cfg: Config, name: str, value) -> bool:
+    """Whether the flag `name` given as `value` says what `cfg` has, as Config reads it (--numerics portable
+    is the run's portable-v2)."""
+    try:
+        with_value = dataclasses.replace(cfg, **{name: value})
+    except UsageError:
+        return False
+    return getattr(with_value, name) == getattr(cfg, name)
 
 
 def configure_torch(threads: int) -> None:
@@ -1410,61 +1597,77 @@ def main(argv: list[str] | None = None) -> int:
     cfg = run = None
     try:
         cfg, given = config_from_args(argv)
-        saved = None
         if cfg.resume:
-            state = RunPaths(cfg).state
-            if not os.path.isfile(state):
-                raise UsageError(f"--resume: no checkpoint at {state} (see --out, --env, --seed)")
-            saved = read_checkpoint(state)
-            cfg = config_for_resume(cfg, given, saved)
+            path = RunPaths(cfg).checkpoint
+            if not os.path.isfile(path):
+                raise UsageError(f"--resume: no checkpoint at {path} (see --out, --env, --seed)")
+            cfg = config_for_resume(cfg, given, read_checkpoint(path))
         check_machine(cfg)
         restart_with_numerics(cfg.numerics, command_line)  # where this process loaded others
         configure_torch(cfg.threads)
         run = Run(cfg)
-        open_run(run, resume=saved is not None)
-        if saved is not None and run.t >= cfg.max_timesteps:
+        open_run(run)
+        if cfg.resume and run.t >= cfg.max_timesteps:
             print(f"td3_ant.py: the run under {cfg.out} already has {run.t} steps; give more --max_timesteps")
             return 0
         return run_training(run)
-    except UsageError as e:  # bad input: nothing is written
+    except UsageError as e:  # bad input: the run's files are as they were
         sys.stderr.write(f"td3_ant.py: error: {e}\n")
         return 2
     except ExitError as e:
         sys.stderr.write(f"td3_ant.py: {e.label}: {e}\n")
         return e.code
     except OSError as e:  # the disk refused a write: every write is atomic, so the last checkpoint is whole
-        sys.stderr.write(f"td3_ant.py: error: {write_failure(e, cfg)}\n")
+        sys.stderr.write(f"td3_ant.py: error: {disk_error_line(e, cfg)}\n")
         return 1
-    except KeyboardInterrupt:  # before the run's own handlers: nothing written yet
+    except KeyboardInterrupt:  # before the run's own handlers, which stop at the next step
         return 130
     finally:
-        if run is not None and run.lock is not None:
-            os.close(run.lock)
+        if run is not None and run.lock_fd is not None:
+            os.close(run.lock_fd)
 
 
-def open_run(run: Run, resume: bool) -> None:
+def open_run(run: Run) -> None:
     """What can refuse the run comes before its first write: --tensorboard's package, --load_model, --out,
     the lock, a run already there. A resume then restores the checkpoint, read again under the lock."""
     cfg, paths = run.cfg, run.paths
     if cfg.tensorboard and importlib.util.find_spec("tensorboard") is None:
         raise UsageError("--tensorboard needs the tensorboard package (pip install tensorboard)")
-    if not resume and cfg.load_model:
+    if cfg.load_model and not cfg.resume:
         prefix = cfg.load_model.removesuffix("_actor.pth")
+        if prefix == "default":
+            prefix = paths.model_prefix
         try:
-            load_models(run.agent, paths.model_prefix if prefix == "default" else prefix)
+            load_models(run.agent, prefix)
         except ValueError as e:
             raise UsageError(f"--load_model: {e}") from None
     try:
         os.makedirs(cfg.out, exist_ok=True)
     except OSError as e:
         raise UsageError(f"--out {cfg.out} cannot be created ({error_line(e)})") from None
-    run.lock = take_lock(paths)
-    if resume:
-        restore(run, read_checkpoint(paths.state))  # the latest one
+    try:
+        run.lock_fd = take_lock(paths)
+    except OSError as e:  # a folder this user cannot write
+        raise UsageError(f"--out {cfg.out} cannot be written ({error_line(e)})") from None
+    if cfg.resume:
+        resume_from(run, read_checkpoint(paths.checkpoint))  # the latest one
         return
-    found = [p for p in (paths.state, paths.csv) if os.path.exists(p)]
+    found = [path for path in (paths.checkpoint, paths.csv) if os.path.exists(path)]
     if found:
         raise UsageError(f"a run already exists ({found[0]}): --resume it, or choose another --out")
+
+
+def resume_from(run: Run, checkpoint: dict) -> None:
+    """The run as its checkpoint left it, its log there to go on, and a new stretch in its machines where
+    this one differs from the one that saved it."""
+    restore(run, checkpoint)
+    if not os.path.isfile(run.paths.log):
+        raise UsageError(f"--resume: the run's log {run.paths.log} is missing")
+    last = run.machines[-1]
+    changed = [key for key, value in run.this_machine.items() if last.get(key) != value]
+    if changed:
+        run.machines.append(dict(from_step=run.t) | run.this_machine)
+    run.resumed_from = {"config": checkpoint["config"], "machine_changed": changed}
 
 
 with c_output_silenced(2):  # registers AntBulletEnv-v0 and the other Bullet envs; silences pybullet's banner

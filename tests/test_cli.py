@@ -18,6 +18,7 @@ def call(argv, capsys):
 BAD = [
     (["--env", "AntBulletEnv-v9"], "unknown --env 'AntBulletEnv-v9'; did you mean AntBulletEnv-v0"),
     (["--env", "CartPole-v1"], "needs a continuous (Box) action space"),
+    (["--env", "Ant-v2"], "--env Ant-v2: ImportError: "),  # registered, its package gone from gymnasium
     (["--max_timesteps", "0"], "--max_timesteps must be positive"),
     (["--start_timesteps", "-5"], "--start_timesteps must be positive"),
     (["--eval_freq", "0"], "--eval_freq must be positive"),
@@ -35,6 +36,10 @@ BAD = [
     (["--lr", "nan"], "argument --lr: not a finite number"),
     (["--policy", "SAC"], "argument --policy: invalid choice: 'SAC'"),
     (["--load_model", "/nonexistent/TD3_x"], "--load_model: no actor file /nonexistent/TD3_x_actor.pth"),
+    (
+        ["--resume", "--load_model", "x"],
+        "--resume goes on from the run's checkpoint: --load_model is for a new",
+    ),
 ]
 
 
@@ -70,6 +75,22 @@ def test_load_model_of_the_wrong_shapes(tmp_path, capsys):
         ["--load_model", prefix + "_actor.pth", "--out", tmp_path / "run"], capsys
     )  # the file too
     assert code == 2 and "this env needs (400, 28)" in err and not (tmp_path / "run").exists()
+
+
+def test_load_model_of_an_optimizer_for_other_shapes(tmp_path, capsys):
+    """Adam's own load_state_dict counts parameters, not their sizes: the first step would fail instead."""
+    prefix = str(tmp_path / "TD3_Pendulum-v1_0")
+    save_pendulum_models(prefix)
+    ant = td3_ant.TD3(28, 8, -np.ones(8), np.ones(8), td3_ant.Config())
+    ant.critic.grad.fill_(1.0)
+    ant.critic_optimizer.step()  # now it holds moments, of the Ant critic's size
+    td3_ant.atomic_write(
+        prefix + "_critic_optimizer.pth", td3_ant.torch_writer(ant.critic_optimizer.state_dict())
+    )
+    code, err = call(["--env", "Pendulum-v1", "--load_model", prefix, "--out", tmp_path / "run"], capsys)
+    assert code == 2 and err.count("\n") == 1
+    assert f"{prefix}_critic_optimizer.pth does not fit (ValueError: its exp_avg has shape" in err
+    assert not (tmp_path / "run").exists()
 
 
 def test_load_model_of_a_file_that_is_not_a_model(tmp_path, capsys):

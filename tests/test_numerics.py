@@ -36,14 +36,19 @@ def test_portable_sets_every_variable_and_native_removes_them():
     assert td3_ant.numerics_env("native", env) == {"PATH": "/bin"}
     assert td3_ant.numerics_of({"PATH": "/bin"}) == "native"
     assert td3_ant.numerics_of({"MKL_CBWR": "AVX2"}) == "mixed"
+    for name in td3_ant.CLEARED:  # another kernel choice beside the portable ones: not portable, and cleared
+        chosen = {**td3_ant.PORTABLE, name: "AVX512_CORE"}
+        assert td3_ant.numerics_of(chosen) == "mixed"
+        assert td3_ant.numerics_env("portable", chosen) == td3_ant.PORTABLE
     assert td3_ant.NUMERICS_LOADED == "portable-v2"  # conftest set them before numpy and torch loaded here
     assert td3_ant.PORTABLE_LOADED and records.openblas_core() == "Haswell"
 
 
 def test_a_command_started_without_the_variables_sets_them_itself(tmp_path):
-    """The user's shell sets none of them: the run is still portable, and the log says so."""
+    """The user's shell sets none of them, and a kernel choice of its own: the run is still portable, and the
+    log says so."""
     out = str(tmp_path / "run")
-    env = td3_ant.numerics_env("native", os.environ)
+    env = td3_ant.numerics_env("native", os.environ) | {"DNNL_MAX_CPU_ISA": "AVX512_CORE"}
     done = subprocess.run([sys.executable, SCRIPT, *PENDULUM, "--out", out], env=env,
                           capture_output=True, text=True, cwd=ROOT, timeout=300)  # fmt: skip
     assert done.returncode == 0, done.stderr

@@ -11,6 +11,7 @@ from torch.utils._python_dispatch import TorchDispatchMode
 import td3_ant
 
 ANT = dict(obs_dim=28, act_dim=8)  # AntBulletEnv-v0's sizes
+PENDULUM = dict(obs_dim=3, act_dim=1)  # Pendulum-v1's: inputs narrower than PAD
 
 
 class Products(TorchDispatchMode):
@@ -34,16 +35,15 @@ class Products(TorchDispatchMode):
         return [p for p in self.seen if min(p[1], p[2]) < td3_ant.PAD]
 
 
-def agent(cfg=None):
+def agent(cfg=None, dims=ANT):
     cfg = cfg or td3_ant.Config()
-    low, high = -np.ones(ANT["act_dim"], np.float32), np.ones(ANT["act_dim"], np.float32)
-    return td3_ant.TD3(ANT["obs_dim"], ANT["act_dim"], low, high, cfg)
+    low, high = -np.ones(dims["act_dim"], np.float32), np.ones(dims["act_dim"], np.float32)
+    return td3_ant.TD3(dims["obs_dim"], dims["act_dim"], low, high, cfg)
 
 
-def batch(cfg):
-    width = td3_ant.row_width(ANT["obs_dim"], ANT["act_dim"])
-    buffer = td3_ant.ReplayBuffer(ANT["obs_dim"], ANT["act_dim"], cfg.batch_size)
-    return buffer.split(torch.randn(cfg.batch_size, width))
+def batch(cfg, dims=ANT):
+    buffer = td3_ant.ReplayBuffer(dims["obs_dim"], dims["act_dim"], cfg.batch_size)
+    return buffer.split(torch.randn(cfg.batch_size, buffer.width))
 
 
 def test_portable_numerics_are_loaded_here():
@@ -60,12 +60,14 @@ def test_the_recorder_sees_a_skinny_product_that_bypasses_linear():
     assert products.seen == []  # one row: a broadcast multiply and a sum, no product
 
 
-@pytest.mark.parametrize("hidden, batch_size", [((400, 300), 100), ((64, 32), 7)])
-def test_every_product_of_an_update_has_pad_rows_and_outputs(hidden, batch_size):
+@pytest.mark.parametrize(
+    "dims, hidden, batch_size", [(ANT, (400, 300), 100), (ANT, (64, 32), 7), (PENDULUM, (8, 8), 32)]
+)
+def test_every_product_of_an_update_has_pad_rows_and_outputs(dims, hidden, batch_size):
     cfg = td3_ant.Config(hidden=hidden, batch_size=batch_size, policy_freq=1)  # an actor step too
-    td3 = agent(cfg)
+    td3 = agent(cfg, dims)
     with Products() as products:
-        stats = td3.update(batch(cfg))
+        stats = td3.update(batch(cfg, dims))
     assert "actor_loss" in stats
     assert len(products.seen) >= 20 and products.skinny() == []  # forward and backward, every layer
 

@@ -159,14 +159,14 @@ def test_the_checkpoint_keeps_exactly_the_chunk_files_of_its_chunk_list_each_the
     r = run_cli(*TINY, "--env", cfg.env, "--buffer_size", cfg.buffer_size, "--out", cfg.out)
     assert r.returncode == 0, r.stderr
     paths = td3_ant.RunPaths(cfg)
-    st = td3_ant.read_checkpoint(paths.state)
+    st = td3_ant.read_checkpoint(paths.checkpoint)
     periodic = [int(s) for s in re.findall(r"^# checkpoint at step (\d+) ", r.stdout, re.M)]
     assert periodic == [600, 1000, 1600] and st["buffer"]["count"] == 2000
     # each save writes the rows added since the one before that the ring of 500 still holds: at 1600 rows
     # 1100-1599, at 2000 rows 1600-1999; the chunks of 600 and 1000 (rows 100-599, 600-999) are overwritten
     kept = [(1100, 1600), (1600, 2000)]
-    assert st["run"]["chunks"] == kept
-    assert sorted(os.listdir(paths.chunks)) == [os.path.basename(paths.chunk(*c)) for c in kept]
+    assert st["buffer_files"]["chunks"] == kept
+    assert sorted(os.listdir(paths.buffer_dir)) == [os.path.basename(paths.chunk(*c)) for c in kept]
     rows = np.concatenate([np.load(paths.chunk(*c)) for c in kept])
     assert rows.shape == (2000 - kept[0][0], 2 * 3 + 1 + 2)  # [s | a | r | not_done | s'] of Pendulum
     # rows of consecutive steps: each s' is the next row's s, but where an episode ends (every 200 steps)
@@ -196,7 +196,8 @@ def resumed_with_two_threads(tmp_path_factory):
         torch.save(st, state)
         r = run_cli(*PENDULUM, "--out", out, "--threads", "2", "--resume")
         assert r.returncode == 0, r.stderr
-        return out, before, {k: st["run"][k] for k in ("t", "elapsed_before", "threads")}, r.stdout
+        saved = {k: st["run"][k] for k in ("t", "elapsed_before")} | {"threads": st["config"]["threads"]}
+        return out, before, saved, r.stdout
 
     out, before, st, stdout = made_once(tmp_path_factory, "threads", make)
     return out, [tuple(x) for x in before], st, stdout
@@ -268,7 +269,7 @@ def test_resume_refuses_differences(baseline, tmp_path, capsys, change, message)
     assert digest(out) == before
 
 
-@pytest.mark.parametrize("damage", ["truncated", "corrupted", "foreign", "missing chunk"])
+@pytest.mark.parametrize("damage", ["truncated", "corrupted", "foreign", "missing chunk", "missing log"])
 def test_a_bad_checkpoint_is_refused_and_nothing_overwritten(baseline, tmp_path, capsys, damage):
     out = copy_of(baseline, tmp_path)
     state = os.path.join(out, "checkpoints", NAME, "state.pt")
@@ -279,9 +280,11 @@ def test_a_bad_checkpoint_is_refused_and_nothing_overwritten(baseline, tmp_path,
         open(state, "wb").write(data[:100] + bytes(b ^ 0x5A for b in data[100:5000]) + data[5000:])
     elif damage == "foreign":
         torch.save({"model": torch.zeros(3)}, state)
-    else:
+    elif damage == "missing chunk":
         chunks = os.path.join(out, "checkpoints", NAME, "buffer")
         os.unlink(os.path.join(chunks, sorted(os.listdir(chunks))[0]))
+    else:
+        os.unlink(os.path.join(out, "results", NAME + ".log"))
     before = digest(out)
     run = (
         run_cli if damage == "missing chunk" else functools.partial(run_main, capsys)
@@ -292,6 +295,7 @@ def test_a_bad_checkpoint_is_refused_and_nothing_overwritten(baseline, tmp_path,
     expected = {
         "foreign": f"is not a {td3_ant.CHECKPOINT_FORMAT} checkpoint",
         "missing chunk": "damaged or incomplete",
+        "missing log": f"the run's log {os.path.join(out, 'results', NAME + '.log')} is missing",
     }
     assert expected.get(damage, "cannot read") in r.stderr
     assert digest(out) == before

@@ -68,7 +68,7 @@ def test_a_second_run_while_the_first_holds_the_lock_is_refused_naming_the_first
             assert first.poll() is None, "the first run ended before its first write"
             time.sleep(0.05)
         paths = td3_ant.RunPaths(td3_ant.Config(out=out, env="Pendulum-v1"))
-        assert not os.path.exists(paths.state) and not os.path.exists(paths.csv)
+        assert not os.path.exists(paths.checkpoint) and not os.path.exists(paths.csv)
         r = run_cli(*SHORTER, "--out", out)
         assert r.returncode == 2, r.stderr
         assert (

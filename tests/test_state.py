@@ -28,7 +28,7 @@ def trained(tmp_path_factory):
     td3_ant.configure_torch(cfg.threads)
     run = td3_ant.Run(cfg)
     assert td3_ant.run_training(run) == 0
-    run.log = open(run.paths.log, "a")  # open, as in a run: the run's state_dict() holds its offset
+    run.log.file = open(run.paths.log, "a")  # open, as in a run: the run's state_dict() holds its offset
     yield run
     run.log.close()
 
@@ -75,16 +75,16 @@ def test_same_compares_bit_for_bit():
 
 
 def test_a_checkpoint_restored_into_a_fresh_run_gives_back_every_part(trained):
-    saved = td3_ant.read_checkpoint(trained.paths.state)
+    saved = td3_ant.read_checkpoint(trained.paths.checkpoint)
     fresh = td3_ant.Run(trained.cfg)
     assert not same(fresh.agent.state_dict(), saved["agent"])  # what the test must see restored
     td3_ant.restore(fresh, saved)
-    for name in ("agent", "buffer", "stats"):
+    for name in ("agent", "buffer", "buffer_files", "stats"):
         assert same(parts(fresh)[name].state_dict(), saved[name]), name
         assert same(parts(fresh)[name].state_dict(), parts(trained)[name].state_dict()), name
     assert torch.equal(fresh.buffer.rows, trained.buffer.rows)  # from the chunk files
     assert fresh.buffer.count > fresh.buffer.capacity  # the ring had wrapped
-    for name in ("t", "episode_num", "chunks", "machines", "elapsed_before"):
+    for name in ("t", "episode_num", "machines", "elapsed_before", "log_offset"):
         assert same(getattr(fresh, name), saved["run"][name]), name
     assert same(fresh.history, trained.history) and same(fresh.train_rows, trained.train_rows)
     assert fresh.rng.bit_generator.state == trained.rng.bit_generator.state

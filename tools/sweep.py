@@ -108,7 +108,7 @@ class Job:
         record = self.record()
         if record.get("status") == "finished" and record["steps"] >= self.target:
             return "finished"
-        if os.path.exists(self.paths.state):
+        if os.path.exists(self.paths.checkpoint):
             return "resume"
         return "conflict" if os.path.exists(self.paths.csv) else "new"  # as td3_ant.py decides
 
@@ -143,7 +143,7 @@ def run_task(flags: list[str], lock: str, stop_file: str, script: str, sweep_id:
     import td3_ant
 
     cfg, _ = td3_ant.config_from_args(flags)
-    resume = ["--resume"] if os.path.exists(td3_ant.RunPaths(cfg).state) else []
+    resume = ["--resume"] if os.path.exists(td3_ant.RunPaths(cfg).checkpoint) else []
     with tempfile.TemporaryFile() as err:
         # SIGKILL when this Ray worker dies (its node or driver lost): the run ends at once and frees its lock
         # for the retry, which resumes from the last checkpoint, bit for bit
