@@ -467,15 +467,13 @@ def plot_ant(groups: dict[str, list[dict]], path: str, names: list[str], panel: 
 def draw_env(ax, env: str, runs: list[dict]) -> None:
     """One environment's panel: each seed faint, the finished ones' mean and its 95% interval (as in the
     tables; a run still going would cut the mean at its last step), the reference's final value."""
+    faint = {"color": "C0", "linewidth": 0.6, "alpha": 0.3}
     for i, r in enumerate(runs):  # one legend entry for them all ("_" is left out of it)
-        ax.plot(
-            r["steps"], r["rewards"], color="C0", linewidth=0.6, alpha=0.3, label="_" if i else "each seed"
-        )
+        ax.plot(r["steps"], r["rewards"], **faint, label="_" if i else "each seed")
     ref = REFERENCES.get(env, {}).get("fujimoto", {}).get(TOP)
     line = ref and (ref[0], f"TD3 author's code (georgesung/TD3): {ref[0]} at {BUDGETS[TOP]}")
-    draw_means(
-        ax, [(finished_or_all(runs), "C0", "TD3")], line, "lower right"
-    )  # the curves rise: it is empty
+    # the legend lower right: the curves rise, so that corner stays empty
+    draw_means(ax, [(finished_or_all(runs), "C0", "TD3")], line, "lower right")
     going = sum(not r["done"] for r in runs)
     ax.set_xlim(0, max(r["target"] for r in runs))
     ax.set_title(f"{env} ({n_seeds(len(runs))}" + (f", {going} unfinished)" if going else ")"), fontsize=10)
@@ -491,13 +489,11 @@ def plot_aggregate(found: list[tuple], path: str) -> None:
         ax.axvline(1.0, color="gray", linestyle="--", linewidth=1)
         labels = [f"over {name}\n({n} runs, {k} tasks)" for name, _, n, k, _ in found]
         ax.set_yticks(range(len(found)), labels)
-        ax.set(
-            ylim=(len(found) - 0.5, -0.5), xlabel=f"IQM of our last {LAST}, each over its reference's mean"
-        )
-        ax.set_title("The Bullet suite: the IQM and its 95% stratified bootstrap interval (1: level)")
+        ax.set(ylim=(len(found) - 0.5, -0.5), xlabel=f"IQM of our last {LAST} over the reference's mean")
         ax.grid(alpha=0.3)
 
-    figure(path, 1, 1, (8, 1.2 + 0.7 * len(found)), draw)
+    title = "The Bullet suite: the IQM and its 95% stratified bootstrap interval (1: the reference's level)"
+    figure(path, 1, 1, (8, 1.4 + 0.7 * len(found)), draw, title)
 
 
 def plot_training(by_row: dict[str, list[dict]], path: str, title: str = "") -> None:
