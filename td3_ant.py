@@ -121,9 +121,8 @@ class Config:
     hidden: tuple = option((400, 300), "hidden layer sizes of actor and critics", metavar=("H1", "H2"))
     precision: str = option("fp32", "fp32, or bf16 for the middle layers' products", choices=["fp32", "bf16"])
     numerics: str = option(None, "portable: one log on AVX2+FMA x86-64; native (bf16's)", choices=NUMERICS)
-    # Runtime options say how this command runs, not what the run is: a resume takes them from its own
-    # command line, not from the checkpoint (load_model aside: it is the run's start). --threads is one:
-    # a resume with another count goes on, and its log line says it is no longer bit-identical.
+    # Runtime options say how this command runs, not what the run is: a resume takes them from its command
+    # line (--load_model only starts a run); one with other --threads logs that it is no longer bit-identical.
     out: str = option(".", "folder of the run: results/, models/ and checkpoints/ go under it", runtime=True)
     resume: bool = option(False, "continue the run under --out from its latest checkpoint", runtime=True)
     threads: int = option(1, "torch CPU threads, 1 to the CPU count (a log repeats per count)", runtime=True)

@@ -101,7 +101,7 @@ def test_a_native_run_names_its_cpu_exactly_and_its_resume_keeps_its_numerics(tm
     refused = run_cli(*first, "--max_timesteps", "1500", "--resume", "--numerics", "portable")
     assert refused.returncode == 2 and refused.stdout == ""
     assert refused.stderr == (
-        "td3_ant.py: error: --resume: --numerics is 'portable-v2' but the run under --out has 'native'\n"
+        "td3_ant.py: error: --resume: --numerics is 'portable' but the run under --out has 'native'\n"
     )
     assert record(out, PENDULUM_NAME)["steps"] == 1000  # the run is as it was
     assert run_cli(*first, "--max_timesteps", "1500", "--resume").returncode == 0

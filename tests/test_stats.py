@@ -47,6 +47,17 @@ def test_interval_means_equal_a_direct_recomputation_from_the_same_batches():
     }  # a new interval, no update in it yet
 
 
+def test_an_update_returns_every_statistic_and_only_those():
+    """A statistic named in STATISTICS that `update` does not return would log an empty column; one returned
+    but not named there would be summed nowhere."""
+    cfg = td3_ant.Config(hidden=(8, 6), policy_freq=1)  # an actor step in every update
+    agent = td3_ant.TD3(3, 2, -np.ones(2), np.ones(2), cfg)
+    buffer = td3_ant.ReplayBuffer(3, 2, 16)
+    returned = agent.update(buffer.split(torch.randn(16, buffer.width)))
+    assert set(returned) == set(td3_ant.STATISTICS)
+    assert all(value.dim() == 0 for value in returned.values())  # 0-d tensors, summed without a sync
+
+
 def test_a_non_finite_actor_loss_is_named_with_the_steps_since_the_last_check():
     stats = td3_ant.TrainStats("; kept")
     one = torch.tensor(1.0)
