@@ -22,7 +22,6 @@ import difflib
 import errno
 import fcntl
 import hashlib
-import importlib.util
 import io
 import json
 import math
@@ -100,12 +99,12 @@ class Config:
     """Every knob of a run, valid as made: `Config()` is the paper's Table 1 TD3 (TD3's paper where Table 1
     is silent), `Config(policy="DDPG")` the DDPG-style preset; explicit values win over the preset."""
 
-    env: str = option("AntBulletEnv-v0", "gymnasium id of the environment (any Box action space)")
+    env: str = option("AntBulletEnv-v0", "gymnasium id of the environment (flat Box spaces)")
     seed: int = option(0, "random seed of torch, numpy and the environments, 0 to 2**31 - 1")
     start_timesteps: int = option(10_000, "steps of uniform random actions before learning starts")
     eval_freq: int = option(5_000, "evaluate the deterministic policy every this many steps")
     max_timesteps: int = option(500_000, "total environment steps of the run")
-    save_model: bool = option(True, "write the actor/critic weights under models/ at every evaluation")
+    save_model: bool = option(True, "write the networks and optimizers under models/ at every evaluation")
     expl_noise: float = option(0.1, "std of the Gaussian exploration noise, times max_action")
     batch_size: int = option(100, "transitions per update")
     discount: float = option(0.99, "discount factor gamma")
@@ -599,9 +598,10 @@ def save_models(agent: TD3, prefix: str) -> None:
 
 
 def load_models(agent: TD3, prefix: str) -> None:
-    """save_models' files, of which only the actor's must be there (the TD3 author's main.py saves all four;
-    an actor alone starts the critics afresh); the targets copy the networks. ValueError names a file that
-    does not fit."""
+    """save_models' files, of which only the actor's must be there (an actor alone starts the critics
+    afresh); the targets copy the networks. The TD3 author's _actor.pth and _critic.pth load too; its
+    optimizer files, Adam over each tensor, do not fit this one flat tensor's Adam and are refused.
+    ValueError names a file that does not fit."""
     if not os.path.isfile(prefix + "_actor.pth"):
         raise ValueError(f"no actor file {prefix}_actor.pth")
     for name in TD3.NETWORKS:
@@ -612,11 +612,14 @@ def load_models(agent: TD3, prefix: str) -> None:
         path = f"{prefix}_{name}_optimizer.pth"
         if os.path.isfile(path):
             state = load_file(path)
+            optimizer = getattr(agent, name + "_optimizer")
             try:
                 check_adam_state(state, net)
-                getattr(agent, name + "_optimizer").load_state_dict(state)
+                optimizer.load_state_dict(state)
             except (AttributeError, KeyError, RuntimeError, TypeError, ValueError) as e:
                 raise ValueError(f"{path} does not fit ({error_line(e)})") from None
+            for group in optimizer.param_groups:  # the file's moments, this run's --lr
+                group["lr"] = agent.cfg.lr
         getattr(agent, name + "_target").load_state_dict(net.state_dict())
 
 
@@ -636,7 +639,8 @@ def check_adam_state(state: dict, net: FlatParams) -> None:
     load_state_dict counts parameters, not their sizes)."""
     for moments in state["state"].values():
         for key in ("exp_avg", "exp_avg_sq"):
-            found, needed = tuple(moments[key].shape), tuple(net.flat.shape)
+            found = tuple(moments[key].shape)
+            needed = tuple(net.flat.shape)
             if found != needed:
                 raise ValueError(f"its {key} has shape {found}, this network needs {needed}")
 
@@ -671,8 +675,8 @@ def c_output_silenced(fd: int):
 
 
 def make_env(env_id: str, render_mode: str | None = None) -> gym.Env:
-    """A fresh environment. Unknown ids, and spaces other than bounded Box actions and Box observations, are
-    usage errors."""
+    """A fresh environment. Unknown ids, and spaces other than flat Box observations and bounded flat Box
+    actions, are usage errors."""
     if env_id not in gym.registry:
         close = difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.6)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
@@ -693,11 +697,14 @@ def space_refusal(env: gym.Env) -> str:
     """Why TD3 cannot run on the env's spaces, "" where it can: bounded Box actions, Box observations."""
     actions, observations = env.action_space, env.observation_space
     if not isinstance(actions, gym.spaces.Box):
-        return f"needs a continuous (Box) action space, not {type(actions).__name__}"
+        kind = type(actions).__name__
+        return f"needs a continuous (Box) action space, not {kind}"
     if not (np.isfinite(actions.low).all() and np.isfinite(actions.high).all()):
         return "needs finite action bounds (uniform random actions and the tanh scale are drawn in them)"
     if not isinstance(observations, gym.spaces.Box):
         return f"needs a Box observation space, not {type(observations).__name__}"
+    if len(observations.shape) != 1 or len(actions.shape) != 1:
+        return f"needs flat observations and actions, not of shapes {observations.shape} and {actions.shape}"
     return ""
 
 
@@ -705,8 +712,9 @@ def env_dims(env_id: str) -> tuple[int, int, np.ndarray, np.ndarray]:
     """(observation size, action size, action low, action high) of an env, made once to look."""
     probe = make_env(env_id)
     probe.close()
-    obs, act = probe.observation_space, probe.action_space
-    return math.prod(obs.shape), math.prod(act.shape), act.low.astype(np.float32), act.high.astype(np.float32)
+    obs_dim = probe.observation_space.shape[0]
+    actions = probe.action_space
+    return obs_dim, actions.shape[0], actions.low.astype(np.float32), actions.high.astype(np.float32)
 
 
 def fresh_env(env_id: str, seed: int, render_mode: str | None = None) -> tuple[gym.Env, np.ndarray]:
@@ -831,10 +839,14 @@ def progress_line(step: int, total: int, wall: float, rate: float | None, means:
 
 def write_results(run: Run) -> None:
     """The CSV (a row per evaluation), the train CSV (the interval's statistics) and the rewards as .npy."""
-    evaluations = "".join(f"{s},{r!r},{w:.3f}\n" for s, r, w in run.history)
-    train = "".join(",".join(csv_cell(row[c]) for c in TRAIN_COLUMNS) + "\n" for row in run.train_rows)
-    csv_text = ",".join(Evaluation._fields) + "\n" + evaluations
-    train_text = ",".join(TRAIN_COLUMNS) + "\n" + train
+    csv_lines = [",".join(Evaluation._fields)]
+    for step, reward, wall in run.history:
+        csv_lines.append(f"{step},{reward!r},{wall:.3f}")
+    train_lines = [",".join(TRAIN_COLUMNS)]
+    for row in run.train_rows:
+        train_lines.append(",".join(csv_cell(row[column]) for column in TRAIN_COLUMNS))
+    csv_text = "\n".join(csv_lines) + "\n"
+    train_text = "\n".join(train_lines) + "\n"
     rewards = np.array([e.avg_reward for e in run.history])
     atomic_write(run.paths.csv, lambda f: f.write(csv_text.encode()))
     atomic_write(run.paths.train_csv, lambda f: f.write(train_text.encode()))
@@ -1016,7 +1028,8 @@ class RunPaths:
 
 
 def take_lock(paths: RunPaths) -> int:
-    """One writer per run: an exclusive flock, held until this process exits (a SIGKILL releases it too)."""
+    """One writer per run: an exclusive flock on the returned descriptor, held until main closes it or the
+    process ends (a SIGKILL releases it too)."""
     fd = os.open(paths.lock, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -1030,7 +1043,8 @@ def take_lock(paths: RunPaths) -> int:
 
 
 # ---------------------------------------------------------------------------- checkpoint and run record
-CHECKPOINT_FORMAT, RECORD_FORMAT = "td3_ant-checkpoint-v5", "td3_ant-run-v2"
+CHECKPOINT_FORMAT = "td3_ant-checkpoint-v5"
+RECORD_FORMAT = "td3_ant-run-v2"
 
 
 def checkpoint_parts(run: Run) -> dict:
@@ -1064,15 +1078,20 @@ def save_checkpoint(run: Run, status: str = "running") -> float:
 
 def restore(run: Run, checkpoint: dict) -> None:
     """save_checkpoint's mirror: each part's load_state_dict(), then the buffer's rows from their chunk
-    files. Damaged or incomplete: a UsageError."""
+    files; `run.resumed_from` says what the checkpoint's run was: its config, and what of this machine
+    differs from the last one that ran it. Damaged or incomplete: a UsageError."""
     try:
         for name, part in checkpoint_parts(run).items():
             part.load_state_dict(checkpoint[name])
         run.buffer_files.load_rows()
+        saved_config = Config(**checkpoint["config"])
+        last_machine = run.machines[-1]
+        changed = [key for key, value in run.this_machine.items() if last_machine.get(key) != value]
     except Exception as e:
-        raise UsageError(
-            f"--resume: {run.paths.checkpoint} is damaged or incomplete ({error_line(e)})"
-        ) from None
+        message = f"--resume: {run.paths.checkpoint} is damaged or incomplete ({error_line(e)})"
+        raise UsageError(message) from None
+    run.checkpoint_step = run.t
+    run.resumed_from = {"config": saved_config, "machine_changed": changed}
 
 
 class BufferFiles:
@@ -1106,7 +1125,20 @@ class BufferFiles:
             os.unlink(os.path.join(self.paths.buffer_dir, name))
 
     def load_rows(self) -> None:
+        """The rows the ring holds, from the listed chunk files: a ValueError where they do not cover them."""
         buffer = self.buffer
+        needed_from = max(0, buffer.count - buffer.capacity)
+        reached = self.chunks[0][0] if self.chunks else needed_from
+        if reached > needed_from:
+            raise ValueError(
+                f"the chunk files start at transition {reached}, the ring holds {needed_from} on"
+            )
+        for start, stop in self.chunks:
+            if start != reached:
+                raise ValueError(f"no chunk file holds transitions {reached} to {start}")
+            reached = stop
+        if reached != buffer.count:
+            raise ValueError(f"the chunk files end at transition {reached}, the buffer has {buffer.count}")
         for start, stop in self.chunks:
             path = self.paths.chunk(start, stop)
             rows = np.load(path)
@@ -1140,7 +1172,8 @@ def write_record(run: Run, status: str, reason: str = "") -> None:
     failed, `reason` saying why for the last two; `checkpoint`: the step --resume continues from."""
     last = None
     if run.history:
-        last = dict(run.history[-1]._asdict(), wall_seconds=round(run.history[-1].wall_seconds, 3))
+        last = run.history[-1]._asdict()
+        last["wall_seconds"] = round(last["wall_seconds"], 3)
     record = {
         "format": RECORD_FORMAT,
         "name": run.paths.name,
@@ -1159,7 +1192,8 @@ def write_record(run: Run, status: str, reason: str = "") -> None:
     }
     record |= run.this_machine  # cpu, libraries, script_sha256
     record["machines"] = run.machines
-    atomic_write(run.paths.record, lambda f: f.write(json.dumps(record, indent=1).encode() + b"\n"))
+    text = json.dumps(record, indent=1) + "\n"
+    atomic_write(run.paths.record, lambda f: f.write(text.encode()))
 
 
 def resume_command(cfg: Config) -> str:
@@ -1248,9 +1282,9 @@ class Run:
         "log",
         "lock_fd",
         "stop_signal",
-        "resumed_from",  # the checkpoint this process resumed from: open_run sets it
+        "resumed_from",  # what the checkpoint this process resumed from said of its run: restore sets it
         "checkpoint_step",  # the step of the latest checkpoint, saved or restored
-        "checkpoint_due",  # whether an evaluation asked for a checkpoint: never right after one
+        "checkpoint_due",  # set by an evaluation, cleared by the checkpoint that follows it
     )
 
     def __init__(self, cfg: Config):
@@ -1309,7 +1343,6 @@ class Run:
         self.machines = list(state["machines"])
         self.elapsed_before = state["elapsed_before"]
         self.log_offset = state["log_offset"]
-        self.checkpoint_step = self.t
 
     def elapsed(self) -> float:
         return self.elapsed_before + time.perf_counter() - self.started
@@ -1419,9 +1452,8 @@ def run_training(run: Run) -> int:
             for line in header_lines(run.this_machine, run.paths.name, cfg):
                 run.log.line(line)
             save_checkpoint(run)  # before training: from here on, a stop or kill resumes
-        if (
-            not run.history
-        ):  # the untrained policy, as the TD3 author's main.py does (again where a stop cut it)
+        # the untrained policy, as the TD3 author's main.py does (again where a stop cut it)
+        if not run.history:
             run.evaluate()
             run.checkpoint_due = False
         train(run)
@@ -1432,15 +1464,15 @@ def run_training(run: Run) -> int:
         name = signal.Signals(e.args[0]).name
         kept = run.checkpoint_step
         stopped = f"stopped by {name} at step {run.t}; --resume goes on from the checkpoint at step {kept}"
-        record_failure(run, stopped, "stopped")
+        record_end(run, stopped, "stopped")
         with contextlib.suppress(OSError):
             run.log.line(f"# {stopped}. Continue with: {resume_command(cfg)}")
         return 128 + e.args[0]
     except OSError as e:  # the disk refused a write: every write is atomic, so the last checkpoint is whole
-        record_failure(run, disk_error_line(e, cfg))
+        record_end(run, disk_error_line(e, cfg))
         raise
     except Exception as e:  # diverged, or the unforeseen (its traceback kept)
-        record_failure(run, str(e) if isinstance(e, ExitError) else error_line(e))
+        record_end(run, str(e) if isinstance(e, ExitError) else error_line(e))
         raise
     finally:
         for sig, handler in previous.items():
@@ -1452,13 +1484,14 @@ def run_training(run: Run) -> int:
 
 def log_resume(run: Run) -> None:
     """The log's line where a resume goes on: from which checkpoint, to which step, and what changed."""
-    saved_config, changed = run.resumed_from["config"], run.resumed_from["machine_changed"]
+    saved_config = run.resumed_from["config"]
+    changed = run.resumed_from["machine_changed"]
     cfg = run.cfg
     more = ""
-    if saved_config["max_timesteps"] != cfg.max_timesteps:
-        more += f" (extended from {saved_config['max_timesteps']})"
-    if saved_config["threads"] != cfg.threads:
-        more += f"; saved with --threads {saved_config['threads']}, so not bit-identical"
+    if saved_config.max_timesteps != cfg.max_timesteps:
+        more += f" (extended from {saved_config.max_timesteps})"
+    if saved_config.threads != cfg.threads:
+        more += f"; saved with --threads {saved_config.threads}, so not bit-identical"
     if changed:
         more += f"; its {', '.join(changed)} changed since the checkpoint, so not necessarily bit-identical"
     run.log.line(f"# resumed at step {run.t} from {run.paths.checkpoint}; to step {cfg.max_timesteps}{more}")
@@ -1471,11 +1504,14 @@ def disk_error_line(e: OSError, cfg: Config | None) -> str:
     else:
         then = "start the run again (it has no checkpoint yet)"
     free = "free space there, then " if e.errno == errno.ENOSPC else ""
-    return f"cannot write {e.filename or 'a file'}: {(e.strerror or error_line(e)).lower()}; {free}{then}"
+    why = (e.strerror or error_line(e)).lower()
+    return f"cannot write {e.filename or 'a file'}: {why}; {free}{then}"
 
 
-def record_failure(run: Run, reason: str, status: str = "failed") -> None:
-    with contextlib.suppress(OSError):  # unless the disk refuses that too
+def record_end(run: Run, reason: str, status: str = "failed") -> None:
+    """The record says how the run ended; a record that cannot be written (a full disk) leaves the error
+    that ended the run to be said."""
+    with contextlib.suppress(Exception):
         write_record(run, status, reason)
 
 
@@ -1537,6 +1573,7 @@ def config_parser(description: str, prog: str, helps: dict | None = None) -> arg
 
 RUN_NAME = ("policy", "env", "seed")  # with --out, they name the run (RunPaths)
 RUNTIME = tuple(f.name for f in dataclasses.fields(Config) if f.metadata.get("runtime"))
+RESUME_FLAGS = (*RUNTIME, *RUN_NAME)  # what a --resume's own config holds: the rest is the checkpoint's
 
 
 def config_from_args(argv: list[str]) -> tuple[Config, dict]:
@@ -1550,7 +1587,8 @@ def config_from_args(argv: list[str]) -> tuple[Config, dict]:
     if given.get("resume") and given.get("load_model"):
         raise UsageError("--resume goes on from the run's checkpoint: --load_model is for a new run")
     if given.get("resume"):
-        return Config(**{k: v for k, v in given.items() if k in (*RUNTIME, *RUN_NAME)}), given
+        named = {name: value for name, value in given.items() if name in RESUME_FLAGS}
+        return Config(**named), given
     return Config(**given), given
 
 
@@ -1593,7 +1631,8 @@ def configure_torch(threads: int) -> None:
 def main(argv: list[str] | None = None) -> int:
     command_line = argv is None
     argv = sys.argv[1:] if command_line else argv
-    cfg = run = None
+    cfg = None
+    run = None
     try:
         cfg, given = config_from_args(argv)
         if cfg.resume:
@@ -1630,8 +1669,11 @@ def open_run(run: Run) -> None:
     """What can refuse the run comes before its first write: --tensorboard's package, --load_model, --out,
     the lock, a run already there. A resume then restores the checkpoint, read again under the lock."""
     cfg, paths = run.cfg, run.paths
-    if cfg.tensorboard and importlib.util.find_spec("tensorboard") is None:
-        raise UsageError("--tensorboard needs the tensorboard package (pip install tensorboard)")
+    if cfg.tensorboard:
+        try:  # imported only when asked: it is slow to import
+            from torch.utils.tensorboard import SummaryWriter  # noqa: F401
+        except ImportError as e:
+            raise UsageError(f"--tensorboard needs the tensorboard package ({error_line(e)})") from None
     if cfg.load_model and not cfg.resume:
         prefix = cfg.load_model.removesuffix("_actor.pth")
         if prefix == "default":
@@ -1646,7 +1688,9 @@ def open_run(run: Run) -> None:
         raise UsageError(f"--out {cfg.out} cannot be created ({error_line(e)})") from None
     try:
         run.lock_fd = take_lock(paths)
-    except OSError as e:  # a folder this user cannot write
+        for folder in run_folders(run):
+            os.makedirs(folder, exist_ok=True)
+    except OSError as e:  # a folder this user cannot write, or a file where the run's folder goes
         raise UsageError(f"--out {cfg.out} cannot be written ({error_line(e)})") from None
     if cfg.resume:
         resume_from(run, read_checkpoint(paths.checkpoint))  # the latest one
@@ -1656,17 +1700,27 @@ def open_run(run: Run) -> None:
         raise UsageError(f"a run already exists ({found[0]}): --resume it, or choose another --out")
 
 
+def run_folders(run: Run) -> list[str]:
+    """The folders a run writes into under --out."""
+    folders = [os.path.dirname(run.paths.log), run.paths.buffer_dir]
+    if run.cfg.save_model:
+        folders.append(os.path.dirname(run.paths.model_prefix))
+    if run.cfg.tensorboard:
+        folders.append(run.paths.tensorboard)
+    return folders
+
+
 def resume_from(run: Run, checkpoint: dict) -> None:
     """The run as its checkpoint left it, its log there to go on, and a new stretch in its machines where
     this one differs from the one that saved it."""
     restore(run, checkpoint)
-    if not os.path.isfile(run.paths.log):
-        raise UsageError(f"--resume: the run's log {run.paths.log} is missing")
-    last = run.machines[-1]
-    changed = [key for key, value in run.this_machine.items() if last.get(key) != value]
-    if changed:
+    log = run.paths.log
+    if not os.path.isfile(log):
+        raise UsageError(f"--resume: the run's log {log} is missing")
+    if os.path.getsize(log) < run.log_offset:
+        raise UsageError(f"--resume: the run's log {log} is shorter than at its checkpoint")
+    if run.resumed_from["machine_changed"]:
         run.machines.append(dict(from_step=run.t) | run.this_machine)
-    run.resumed_from = {"config": checkpoint["config"], "machine_changed": changed}
 
 
 with c_output_silenced(2):  # registers AntBulletEnv-v0 and the other Bullet envs; silences pybullet's banner

@@ -1,7 +1,11 @@
 """Bad input: one clear line on stderr, exit code 2, no traceback, nothing written."""
 
+import types
+
+import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 import td3_ant
 from conftest import run_cli
@@ -91,6 +95,32 @@ def test_load_model_of_an_optimizer_for_other_shapes(tmp_path, capsys):
     assert code == 2 and err.count("\n") == 1
     assert f"{prefix}_critic_optimizer.pth does not fit (ValueError: its exp_avg has shape" in err
     assert not (tmp_path / "run").exists()
+
+
+def test_load_model_keeps_the_files_adam_moments_and_this_runs_learning_rate(tmp_path):
+    prefix = str(tmp_path / "TD3_Pendulum-v1_0")
+    saved = td3_ant.TD3(3, 1, np.array([-2.0]), np.array([2.0]), td3_ant.Config(env="Pendulum-v1", lr=0.5))
+    saved.actor.grad.fill_(1.0)
+    saved.actor_optimizer.step()
+    td3_ant.save_models(saved, prefix)
+    cfg = td3_ant.Config(env="Pendulum-v1", lr=1e-4)
+    loaded = td3_ant.TD3(3, 1, np.array([-2.0]), np.array([2.0]), cfg)
+    td3_ant.load_models(loaded, prefix)
+    moments = loaded.actor_optimizer.state_dict()["state"][0]["exp_avg"]
+    assert torch.equal(moments, saved.actor_optimizer.state_dict()["state"][0]["exp_avg"])
+    assert [group["lr"] for group in loaded.actor_optimizer.param_groups] == [1e-4]
+
+
+def test_an_env_of_unflat_spaces_or_unbounded_actions_is_refused():
+    image = gym.spaces.Box(0, 255, (96, 96, 3), np.uint8)
+    box = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    unbounded = gym.spaces.Box(-np.inf, np.inf, (3,), np.float32)
+    images_in = types.SimpleNamespace(observation_space=image, action_space=box)
+    unbounded_out = types.SimpleNamespace(observation_space=box, action_space=unbounded)
+    flat = types.SimpleNamespace(observation_space=box, action_space=box)
+    assert "needs flat observations and actions" in td3_ant.space_refusal(images_in)
+    assert "needs finite action bounds" in td3_ant.space_refusal(unbounded_out)
+    assert td3_ant.space_refusal(flat) == ""
 
 
 def test_load_model_of_a_file_that_is_not_a_model(tmp_path, capsys):

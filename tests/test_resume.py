@@ -269,7 +269,10 @@ def test_resume_refuses_differences(baseline, tmp_path, capsys, change, message)
     assert digest(out) == before
 
 
-@pytest.mark.parametrize("damage", ["truncated", "corrupted", "foreign", "missing chunk", "missing log"])
+DAMAGES = ["truncated", "corrupted", "foreign", "missing chunk", "buffer count", "missing log", "short log"]
+
+
+@pytest.mark.parametrize("damage", DAMAGES)
 def test_a_bad_checkpoint_is_refused_and_nothing_overwritten(baseline, tmp_path, capsys, damage):
     out = copy_of(baseline, tmp_path)
     state = os.path.join(out, "checkpoints", NAME, "state.pt")
@@ -283,8 +286,15 @@ def test_a_bad_checkpoint_is_refused_and_nothing_overwritten(baseline, tmp_path,
     elif damage == "missing chunk":
         chunks = os.path.join(out, "checkpoints", NAME, "buffer")
         os.unlink(os.path.join(chunks, sorted(os.listdir(chunks))[0]))
-    else:
+    elif damage == "buffer count":  # a count the chunk files do not hold
+        saved = torch.load(state, weights_only=True)
+        saved["buffer"]["count"] += 10**6
+        torch.save(saved, state)
+    elif damage == "missing log":
         os.unlink(os.path.join(out, "results", NAME + ".log"))
+    else:
+        with open(os.path.join(out, "results", NAME + ".log"), "r+") as log:
+            log.truncate(10)
     before = digest(out)
     run = (
         run_cli if damage == "missing chunk" else functools.partial(run_main, capsys)
@@ -295,6 +305,8 @@ def test_a_bad_checkpoint_is_refused_and_nothing_overwritten(baseline, tmp_path,
     expected = {
         "foreign": f"is not a {td3_ant.CHECKPOINT_FORMAT} checkpoint",
         "missing chunk": "damaged or incomplete",
+        "buffer count": "damaged or incomplete (ValueError: the chunk files end at transition",
+        "short log": f"the run's log {os.path.join(out, 'results', NAME + '.log')} is shorter than at its",
         "missing log": f"the run's log {os.path.join(out, 'results', NAME + '.log')} is missing",
     }
     assert expected.get(damage, "cannot read") in r.stderr

@@ -119,6 +119,17 @@ def test_bad_paths_fail_before_anything_is_written(tmp_path, capsys, case):
     assert sorted(os.listdir(tmp_path)) == ["a_file"] and a_file.read_text() == "x"
 
 
+def test_a_file_where_the_run_writes_a_folder_is_refused_before_its_run_starts(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "models").write_text("x")  # where --save_model writes its files
+    r = run_main(capsys, *PENDULUM, "--out", out)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert f"--out {out} cannot be written (FileExistsError: " in r.stderr
+    assert not (out / "results").exists() or not os.listdir(out / "results")  # no log, no record
+    assert not os.path.exists(td3_ant.RunPaths(td3_ant.Config(env="Pendulum-v1", out=str(out))).checkpoint)
+
+
 FLAGS = [f"--{f.name}" for f in td3_ant.dataclasses.fields(td3_ant.Config) if f.name != "out"]
 FLAGS += [f"--no-{f.name}" for f in td3_ant.dataclasses.fields(td3_ant.Config) if f.type == "bool"]
 VALUES = [
