@@ -1,14 +1,18 @@
 """plot_results.py: the statistics it reports, and byte-for-byte reproducible outputs."""
 
+import ast
 import glob
 import json
 import os
+import re
+import shlex
 
 import numpy as np
 import pytest
 import scipy.stats
 
 import plot_results
+import records
 import references
 
 
@@ -118,12 +122,12 @@ def test_statistics_and_reproducible_files(tmp_path):
     )
     assert (
         "| DDPG-style (`--policy DDPG`: one critic, no smoothing, no delay) | 0 (all unfinished) | "
-        "800.00 [n/a] so far | 800.00 [n/a] so far | 400.00 [n/a] so far | n/a; n/a | n/a; n/a | 0/1 runs |"
-        in summary
-    )  # one seed: no interval, so no verdict
+        "800.00 [n/a] so far | 800.00 [n/a] so far | 400.00 [n/a] so far | n/a; n/a | "
+        "n/a (-1200.00 [n/a]); n/a (-934.00 [n/a]) | 0/1 runs |" in summary
+    )  # one seed: no interval, so no verdict; its means less TD3's (2000 and 1334) without one
     assert (
-        "| no twin critic (`--no-twin`) | 1 | 1200.00 [n/a] | 1100.00 [n/a] | 766.67 [n/a] | n/a; n/a | n/a; n/a | 0/1 runs |"
-        in summary
+        "| no twin critic (`--no-twin`) | 1 | 1200.00 [n/a] | 1100.00 [n/a] | 766.67 [n/a] | n/a; n/a | "
+        "n/a (-900.00 [n/a]); n/a (-567.33 [n/a]) | 0/1 runs |" in summary
     )
     assert (
         "| nodelay_seed0 | 20 | not recorded | 0:00:02 | 1400.00 (14) | 0.00 | 900.00 |" in summary
@@ -274,7 +278,7 @@ def test_the_suite_tables_at_5e5_and_1e6(tmp_path):
     assert table("The four tasks together")[2:] == [
         "| georgesung/TD3's mean last 10 at 5e5 | 5 (3 tasks) | 0.317 [n/a] | n/a |",
         "| georgesung/TD3's mean last 10 at 1e6 | 4 (3 tasks) | 0.436 [n/a] | n/a |",
-        "| stable-baselines3's mean final at 1e6 | 4 (3 tasks) | 0.377 [n/a] | n/a |",
+        "| stable-baselines3's mean final at 1e6 (SB3 gives only the final) | 4 (3 tasks) | 0.377 [n/a] | n/a |",
     ]  # a task of one seed leaves the aggregate without an interval; Walker2D has no seed at either budget
 
 
@@ -349,13 +353,13 @@ def test_the_aggregate_normalises_each_seeds_last_10_by_its_tasks_reference(tmp_
         for seed, scale in enumerate((0.5, 1.0, 1.5)):
             write_suite_run(runs, env, seed, lambda s, v=level * scale: v)
     by_env = plot_results.suite_runs([plot_results.read_run(d) for d in sorted(glob.glob(f"{runs}/*"))])
-    found = {
-        (label, budget): (n, tasks, ci) for label, budget, n, tasks, ci in plot_results.aggregate(by_env)
-    }
-    n, tasks, (iqm, low, high) = found["georgesung/TD3's mean last 10 at 1e6", 1_000_000]
-    assert (n, tasks) == (12, 4) and iqm == pytest.approx(1.0) and low < 1.0 < high
+    found = {(a.label, a.budget): a for a in plot_results.aggregate(by_env)}
+    georgesung = found["georgesung/TD3's mean last 10 at 1e6", 1_000_000]
+    iqm, low, high = georgesung.ci
+    assert (georgesung.runs, georgesung.tasks) == (12, 4) and iqm == pytest.approx(1.0) and low < 1.0 < high
     assert plot_results.verdict((iqm, low, high), 1.0) == "within noise"
-    sb3 = found["stable-baselines3's mean final at 1e6", 1_000_000][2][0]
+    # SB3 gives no last 10: our last 10 over its final, and said so beside it
+    sb3 = found["stable-baselines3's mean final at 1e6 (SB3 gives only the final)", 1_000_000].ci[0]
     ratios = [refs[env]["fujimoto_last10"][1_000_000][0] / refs[env]["sb3"][1_000_000][0] for env in refs]
     scores = np.array([[scale * r for scale in (0.5, 1.0, 1.5)] for r in ratios]).ravel()
     assert sb3 == pytest.approx(scipy.stats.trim_mean(scores, 0.25))  # over the same seeds, SB3's final
@@ -393,10 +397,11 @@ def test_the_readme_block_and_the_suite_figure_come_with_suite_runs_only(tmp_pat
     )
     assert lines[8:14] == [
         "",
-        "| our last 10, each over | runs | IQM [95% interval] | ours against 1 |",
+        "| our last 10 over the reference's mean (not rliable's random-to-reference normalisation) | runs | "
+        "IQM [95% interval] | ours against 1 |",
         "|---|---|---|---|",
         "| georgesung/TD3's mean last 10 at 1e6 | 4 (3 tasks) | 0.436 [n/a] | n/a |",
-        "| stable-baselines3's mean final at 1e6 | 4 (3 tasks) | 0.377 [n/a] | n/a |",
+        "| stable-baselines3's mean final at 1e6 (SB3 gives only the final) | 4 (3 tasks) | 0.377 [n/a] | n/a |",
         plot_results.BLOCKS["suite-readme"][1],
     ]  # the tables alone: what they mean is README.md's own text, below the block
     assert "| AntBulletEnv-v0 | 1e6 | - (0 seeds) | - | 2712 +- 222 | 2704 +- 237 | 3305 +- 43 |" in (
@@ -503,7 +508,7 @@ def test_the_readme_paper_table_and_verified_line(tmp_path):
         '2026-01-02,"Intel Xeon (GenuineIntel family 6 model 143 stepping 8, avx2 fma)",results/runs_portable_v1/td3_seed0,20000,differs,90\n'
         '2026-01-03,"AMD EPYC-Rome Processor (emulated: qemu-user 7.2.22, -cpu EPYC-Rome)",results/runs/td3_seed0,5000,identical through step 5000 (23 lines),2000\n'
     )
-    assert plot_results.verified_markdown(str(verified)) == (
+    assert records.verified_markdown(str(verified)) == (
         "`verify.py` found runs identical on AMD EPYC family 26 model 2: td3_seed0 to step 20,000, x_seed1 to step "
         "500; AMD EPYC-Rome Processor (emulated: qemu-user 7.2.22, -cpu EPYC-Rome): td3_seed0 to step 5,000; "
         "and a difference on Intel Xeon family 6 model 143: runs_portable_v1/td3_seed0.\n"
@@ -527,6 +532,167 @@ def test_bf16_against_fp32_compares_the_finished_seeds_of_both_groups_with_welch
     assert (round(t.statistic, 2), round(t.df, 1)) == (2.12, 2.0)  # Welch's t is scipy's
     groups["td3"][1]["done"] = False  # one finished fp32 seed: no spread, no comparison
     assert plot_results.bf16_against_fp32(groups) == []
+
+
+def ablation_run(value):
+    return {"done": True, "reach2000": None, "max": value, "final": value, "last_mean": value}
+
+
+def test_a_variant_is_read_against_td3_by_the_difference_of_the_two_groups_means():
+    td3 = [ablation_run(v) for v in (1900.0, 2000.0, 2100.0, 2200.0, 2300.0)]  # mean 2100
+    overlapping = [1800.0, 2050.0]  # its seeds overlap TD3's, its mean lies 175 below
+    # read as a fixed number against the variant's interval [1800, 2050], TD3's mean would say "below"
+    assert plot_results.verdict(plot_results.interval([overlapping]), 2100.0) == "below"
+    # the two-sample difference, each group's seeds resampled on their own, holds 0: within noise
+    less = plot_results.interval([overlapping, [r["final"] for r in td3]], plot_results.mean_less)
+    assert less[0] == -175.0 and less[1] < 0 < less[2]
+    row = plot_results.group_row("variant", [ablation_run(v) for v in overlapping], td3)
+    cell = f"within noise ({plot_results.fmt_ci(less, spec='+.2f')})"
+    assert row[6] == f"{cell}; {cell}"  # final; last 10
+    below = plot_results.group_row("variant", [ablation_run(500.0), ablation_run(700.0)], td3)[6]
+    assert below.startswith("below (-1500.00 [") and "; below (-1500.00 [" in below
+    above = plot_results.group_row("variant", [ablation_run(3000.0), ablation_run(3200.0)], td3)[6]
+    assert above.startswith("above (+1000.00 [")
+    head = plot_results.ant_table({})[0]
+    assert "| ours less TD3, against 0: final; last 10 |" in head
+
+
+def test_with_two_or_three_seeds_the_interval_is_their_range_and_the_docs_say_so():
+    rng = np.random.default_rng(1)
+    for n in (2, 3):  # the lowest seed drawn every time is 1 resample in 4 or 27: more than 2.5%
+        for _ in range(5):
+            seeds = rng.normal(2000.0, 300.0, n)
+            _, low, high = plot_results.interval([seeds])
+            assert (low, high) == (pytest.approx(seeds.min()), pytest.approx(seeds.max()))
+    seeds = rng.normal(2000.0, 300.0, 5)  # five: no longer the range
+    _, low, high = plot_results.interval([seeds])
+    assert seeds.min() < low and high < seeds.max()
+    from conftest import ROOT
+
+    with open(os.path.join(ROOT, "docs", "results.md")) as f:
+        protocol = " ".join(f.read().split("## The protocol")[1].split())
+    said = "with 2 or 3 seeds the percentile interval is the range of the seeds, min to max, and its 95% coverage"
+    assert said + " is nominal." in protocol
+    with open(os.path.join(ROOT, "README.md")) as f:
+        readme = " ".join(f.read().split())
+    assert (
+        "95% bootstrap interval over the seeds, [low, high] (with 2 or 3 seeds, their range: the 95% is nominal)"
+        in readme
+    )
+
+
+def test_the_aggregate_says_it_is_a_ratio_to_the_references_mean_in_its_table_and_figure(
+    tmp_path, monkeypatch
+):
+    import matplotlib.figure
+
+    labels = dict(plot_results.NORMALISED_BY)
+    sb3 = labels["sb3", plot_results.TOP]
+    assert sb3 == "stable-baselines3's mean final at 1e6 (SB3 gives only the final)"
+    found = [plot_results.Aggregate(sb3, plot_results.TOP, 12, 4, (0.898, 0.848, 0.936))]
+    head, _, row = plot_results.aggregate_table(found)
+    assert head.startswith(
+        "| our last 10 over the reference's mean (not rliable's random-to-reference normalisation) | runs |"
+    )
+    assert row == f"| {sb3} | 12 (4 tasks) | 0.898 [0.848, 0.936] | below |"
+    drawn = []
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda fig, path, **kw: drawn.append(fig))
+    plot_results.plot_aggregate(found, str(tmp_path / "suite_iqm.png"))
+    ax = drawn[0].axes[0]
+    assert ax.get_xlabel() == (
+        "IQM of our last 10 over the reference's mean\n(a ratio, not rliable's random-to-reference normalisation)"
+    )
+    assert [t.get_text() for t in ax.get_yticklabels()] == [f"over {sb3}\n(12 runs, 4 tasks)"]
+
+
+def test_the_readme_reads_hoppers_final_by_its_interval_and_quotes_seed_0s_csv():
+    from conftest import ROOT
+
+    prefix = os.path.join(ROOT, "results", "runs", "HopperBulletEnv-v0_td3_seed0", "results")
+    final = records.read_csvs(os.path.join(prefix, "TD3_HopperBulletEnv-v0_0"))[0][-1]["avg_reward"]
+    with open(os.path.join(ROOT, "README.md")) as f:
+        readme = f.read()
+    hopper = next(line for line in readme.splitlines() if line.startswith("| HopperBulletEnv-v0 | 1e6 |"))
+    assert "| 2431 +- 249 (ours: within noise) | 2348 +- 244 (ours: above) |" in hopper
+    said = " ".join(readme.split())
+    assert "by the mean alone" not in said
+    assert (
+        f"By the interval Hopper's final is within noise of georgesung/TD3's, seed 0's final ({final:.2f}) being"
+        " one low evaluation; by the last 10 ours is above." in said
+    )
+
+
+def test_the_curve_figures_alt_texts_say_the_band_is_the_bootstrap_interval_over_seeds():
+    from conftest import ROOT
+
+    for doc in ("README.md", os.path.join("docs", "results.md")):
+        with open(os.path.join(ROOT, doc)) as f:
+            alts = dict(re.findall(r"!\[([^\]]*)\]\((?:\.\./)?results/(\w+)\.png\)", f.read())[::-1])
+        figures = {name: alt for alt, name in alts.items()}
+        wanted = ("ant_td3", "ablations") if doc != "README.md" else ("ant_td3",)
+        for name in wanted:
+            assert "shaded with its 95% bootstrap interval over seeds" in figures[name], (doc, name)
+
+
+def test_the_docs_commands_print_the_numbers_they_quote_outside_the_generated_tables(
+    tmp_path, monkeypatch, capsys
+):
+    """docs/results.md's block of commands: each prints numbers its prose quotes (the runs_portable_v1 ones
+    and the step-450,000 interval are in no generated table)."""
+    from conftest import ROOT
+
+    monkeypatch.chdir(ROOT)
+    with open(os.path.join("docs", "results.md")) as f:
+        text = f.read()
+    prose = " ".join(text.split(plot_results.BLOCKS["suite"][0])[0].split())
+    block = text.split("each of these numbers is printed, from the committed CSVs, by:\n\n```\n")[1]
+    block = block.split("```")[0]
+    snippets = re.findall(r"^PYTHONPATH=tools python -c '\n(.*?)'$", block, re.M | re.S)
+    commands = re.findall(r"^python tools/plot_results.py (.*)$", block, re.M)
+    assert len(snippets) == 2 and len(commands) == 1
+    capsys.readouterr()
+    exec(snippets[0], {})
+    at_450000 = capsys.readouterr().out.strip()
+    assert re.fullmatch(r"\d+\.\d\d \[\d+\.\d\d, \d+\.\d\d\]", at_450000)
+    assert f"At step 450,000, where the paper peaked, the five average {at_450000} " in prose
+    exec(snippets[1], {})
+    cell = r"(max|final|last 10) (\S+ \[[^]]+\]), (within noise|above|below) \((Welch's t [^)]+)\)"
+    less = re.findall(cell, capsys.readouterr().out)
+    assert [name for name, *_ in less] == ["max", "final", "last 10"]
+    for name, ci, where, t in less:
+        assert where == "within noise" and f"{name} {ci} ({t})" in prose
+    assert "every interval holds 0" in prose
+    argv = shlex.split(commands[0])
+    argv[argv.index("--out") + 1] = str(tmp_path / "v1")
+    assert plot_results.main(argv) == 0
+    rows = [line.split(" | ") for line in capsys.readouterr().out.splitlines() if line.startswith("| TD3")]
+    (_, seeds, maxima, final, last, *_), (_, _, curve, *_) = rows[:2]
+    assert seeds == "5"
+    assert f"gave a mean of per-seed maxima of {maxima}, a final of {final} and a last 10 of {last};" in prose
+    value, std, step = re.fullmatch(r"(\S+) \[[^]]+\] \+- (\S+) \(step (\S+)\)", curve).groups()
+    assert f"by the paper's convention {value} +- {std} at step {step} " in prose
+
+
+def test_plot_results_is_plain_code_of_at_most_600_lines():
+    """No walrus, no named lambda, no chained ternary, no two values assigned on one line, no two statements
+    on one line, no `# fmt: skip`; 600 lines at most, none over 110 characters."""
+    with open(plot_results.__file__) as f:
+        source = f.read()
+    lines = source.splitlines()
+    assert len(lines) <= 600 and max(map(len, lines)) <= 110
+    assert "fmt: skip" not in source
+    for node in ast.walk(ast.parse(source)):
+        where = getattr(node, "lineno", None)
+        assert not isinstance(node, ast.NamedExpr), where
+        if isinstance(node, ast.Assign):
+            assert not isinstance(node.value, ast.Lambda), where
+            assert not (isinstance(node.targets[0], ast.Tuple) and isinstance(node.value, ast.Tuple)), where
+        if isinstance(node, ast.IfExp):
+            assert not isinstance(node.body, ast.IfExp) and not isinstance(node.orelse, ast.IfExp), where
+        for field in ("body", "orelse", "finalbody"):
+            statements = getattr(node, field, None)
+            if isinstance(statements, list) and statements and isinstance(statements[0], ast.stmt):
+                assert len({s.lineno for s in statements}) == len(statements), where
 
 
 def test_plot_results_run_from_a_checkout_changes_no_tracked_file(tmp_path, monkeypatch):

@@ -7,23 +7,22 @@
 
 A folder <group>_seed<k> is a run of the Ant experiment (group td3: the paper's; the others: ablations), a
 folder <env>_<variant>_seed<k> one of the Bullet suite (`tools/sweep.py --envs`). Each mean over seeds comes
-with its 95% bootstrap interval over seeds, each reference with where it lies against that interval;
-docs/results.md says how, and what each table means.
+with its 95% bootstrap interval over seeds, each reference with where it lies against that interval, each
+difference of two groups' means with where 0 does; docs/results.md says how, and what each table means.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import glob
 import os
-import re
 import sys
+from typing import NamedTuple
 
 import numpy as np
 from scipy import stats
 
-from records import cpu_label, read_csvs, read_record
+from records import figure, fill_block, fmt_machines, load_run, n_seeds, ordered, table, verified_markdown
 from sweep import VARIANTS
 
 PAPER = {"max": 2364.48, "max_step": 450323, "final": 2271.71, "after_random": 139.58}
@@ -32,7 +31,8 @@ SHORT_TITLES = {name: title.split(" (`")[0] for name, title in GROUP_TITLES.item
 LAST = 10  # evaluations averaged for the "last 10" column: one evaluation alone is noisy (see buffer20k)
 STATISTICS = {"max": "max", "final": "final", "last_mean": f"last {LAST}"}  # a run's, as the tables name them
 # LAST, BUDGETS, BOOTSTRAP and SEED are also said in words: docs/results.md, README.md below the suite's block
-BLOCKS = {  # the marked blocks this fills: name -> (start, end); --readme has the first two, --readme_main the rest
+# The marked blocks this fills: name -> (start, end); --readme has the first two, --readme_main the rest
+BLOCKS = {
     name: (f"<!-- {name}:start -->", f"<!-- {name}:end -->")
     for name in ("summary", "suite", "ant-readme", "verified", "suite-readme")
 }
@@ -40,11 +40,11 @@ SUITE_ORDER = ("HalfCheetahBulletEnv-v0", "HopperBulletEnv-v0", "Walker2DBulletE
 BUDGETS = {500_000: "5e5", 1_000_000: "1e6"}  # the suite's tables at each: the run's CSV cut there
 TOP = max(BUDGETS)  # the suite's whole runs, where every reference has a value
 QUARTER = 250_000  # the quarter tables' width: the evaluations at steps in (k * QUARTER, (k + 1) * QUARTER]
-# Published (mean, spread) per (entry, budget) on each task, in SUITE_ORDER's order. fujimoto, fujimoto_last10:
-# the TD3 author's code (sfujim/TD3) with its defaults run on pybullet by github.com/georgesung/TD3 (10 seeds;
-# tools/benchmarks/references.py): the final evaluation and the mean of the last 10, +- the sample std over
-# seeds. sb3: stable-baselines3's docs (modules/td3.rst, "Results", its tuned TD3): the final evaluation over
-# 3 seeds, +- the standard error. Other published results: docs/results.md.
+# Published (mean, spread) per (entry, budget) on each task, in SUITE_ORDER's order. fujimoto and
+# fujimoto_last10: the TD3 author's code (sfujim/TD3) with its defaults run on pybullet by georgesung/TD3 (10
+# seeds; tools/benchmarks/references.py): the final evaluation and the mean of the last 10, +- the sample std
+# over seeds. sb3: stable-baselines3's docs (modules/td3.rst, "Results", its tuned TD3): the final evaluation
+# over 3 seeds, +- the standard error. Other published results: docs/results.md.
 PUBLISHED = {  # HalfCheetah, Hopper, Walker2D, Ant
     ("fujimoto", 500_000): ((1755, 592), (2121, 309), (1394, 459), (1975, 597)),
     ("fujimoto", 1_000_000): ((2165, 528), (2431, 249), (1392, 643), (2712, 222)),
@@ -52,86 +52,75 @@ PUBLISHED = {  # HalfCheetah, Hopper, Walker2D, Ant
     ("fujimoto_last10", 1_000_000): ((2143, 543), (2348, 244), (1556, 409), (2704, 237)),
     ("sb3", 1_000_000): ((2774, 35), (2429, 126), (2063, 185), (3305, 43)),
 }
-REFERENCES = {  # env -> entry -> budget -> (mean, spread), as tools/benchmarks/references.py reads them
-    env: {entry: {b: v[i] for (e, b), v in PUBLISHED.items() if e == entry} for entry, _ in PUBLISHED}
-    for i, env in enumerate(SUITE_ORDER)
-}
+
+
+def published_by_env(published: dict) -> dict[str, dict[str, dict[int, tuple]]]:
+    """PUBLISHED as env -> entry -> budget -> (mean, spread), as tools/benchmarks/references.py reads it."""
+    found: dict[str, dict[str, dict[int, tuple]]] = {}
+    for (entry, budget), values in published.items():
+        for env, value in zip(SUITE_ORDER, values):
+            found.setdefault(env, {}).setdefault(entry, {})[budget] = value
+    return found
+
+
+REFERENCES = published_by_env(PUBLISHED)
 REFERENCE_COLUMNS = (  # the suite table's references: (source, the statistic of ours, its REFERENCES entry)
     ("georgesung/TD3 (10 seeds, +- std)", "final", "fujimoto"),
     ("georgesung/TD3 (10 seeds, +- std)", "last_mean", "fujimoto_last10"),
     ("stable-baselines3 (3 seeds, +- standard error)", "final", "sb3"),
 )
-NORMALISED_BY = {  # the suite's aggregates: our last 10 over this REFERENCES entry's mean at this budget
+# The suite's aggregates: our last 10 over this REFERENCES entry's mean at this budget, a plain ratio (rliable
+# normalises to (score - random) / (reference - random); no random policy's score is subtracted here)
+NORMALISED_BY = {
     ("fujimoto_last10", 500_000): f"georgesung/TD3's mean last {LAST} at 5e5",
     ("fujimoto_last10", TOP): f"georgesung/TD3's mean last {LAST} at 1e6",
-    ("sb3", TOP): "stable-baselines3's mean final at 1e6",
+    ("sb3", TOP): "stable-baselines3's mean final at 1e6 (SB3 gives only the final)",
 }
+RATIO = "not rliable's random-to-reference normalisation"  # said beside every aggregate
 # scipy.stats.bootstrap's settings: percentile intervals, as rliable's (BCa degenerates with 2 or 3 seeds)
 BOOTSTRAP = {"confidence_level": 0.95, "n_resamples": 10_000, "method": "percentile"}
 SEED = 0  # every bootstrap's generator starts from it: the same intervals, so the same bytes, each time
 VERIFIED = os.path.join("measurements", "verified.csv")  # verify.py --append_to's rows, beside --runs
-# verified.csv names each CPU as verify.py printed it, records.cpu_label's long form (an emulated CPU: qemu's
-# name, no ids): the model name, then its vendor and ids, or "model unknown"
-IDS = r"family (?P<family>\d+) model (?P<model>\d+) stepping \d+"
-CPU_SAID = re.compile(rf"(?P<model_name>.+) \((?:\S+ (?:{IDS}|model unknown), [^()]*|model unknown)\)")
 SUMMARY_HEAD = (
     "# Results\n\nMade by `python tools/plot_results.py` from the CSVs under `results/runs/`; what the tables"
     " mean: [../docs/results.md](../docs/results.md#the-generated-tables).\n\n"
 )
 
 
+class Aggregate(NamedTuple):
+    """One of the suite's aggregates: its NORMALISED_BY label and budget, its runs and tasks, the IQM."""
+
+    label: str
+    budget: int
+    runs: int
+    tasks: int
+    ci: tuple
+
+
 # ---------------------------------------------------------------------------- reading the runs
 def summarize(steps: np.ndarray, rewards: np.ndarray) -> dict:
     """The maximum evaluation and its step, the final one, and the mean of the last LAST."""
-    best, last = int(np.argmax(rewards)), float(rewards[-LAST:].mean())
+    best = int(np.argmax(rewards))
+    last = float(rewards[-LAST:].mean())
     return dict(max=float(rewards[best]), max_step=int(steps[best]), final=float(rewards[-1]), last_mean=last)
 
 
 def at_budget(run: dict, budget: int) -> dict | None:
     """The run's statistics with its CSV cut at step `budget`; None if it has not reached it."""
+    if run["final_step"] < budget:
+        return None
     keep = run["steps"] <= budget
-    return summarize(run["steps"][keep], run["rewards"][keep]) if run["final_step"] >= budget else None
+    return summarize(run["steps"][keep], run["rewards"][keep])
 
 
 def read_run(folder: str) -> dict | None:
-    """A run's evaluations (results/<policy>_<env>_<seed>.csv) and their statistics, its training statistics
-    per interval with updates (the train CSV), its target and CPUs (the record); None without evaluations."""
-    found = glob.glob(os.path.join(folder, "results", "*.csv"))
-    prefix = min((p[:-4] for p in found if not p.endswith("_train.csv")), default=None)
-    if prefix is None or not (evaluations := read_csvs(prefix))[0]:
+    """records.load_run's run, with its statistics and its first step at 2000 or more (None: never)."""
+    run = load_run(folder)
+    if run is None:
         return None
-    (rows, train), record = evaluations, read_record(prefix) or {}
-    name = os.path.basename(os.path.abspath(folder))
-    env = os.path.basename(prefix).partition("_")[2].rsplit("_", 1)[0]  # <policy>_<env>_<seed>
-    m = re.fullmatch(r"(.+)_seed(\d+)", name)
-    group = m.group(1) if m else name
-    steps, rewards = (np.array([r[k] for r in rows]) for k in ("timesteps", "avg_reward"))
-    reach = np.nonzero(rewards >= 2000)[0]
-    target = int(record.get("config", {}).get("max_timesteps", steps[-1]))
-    train = [r for r in train if r["critic_loss"] is not None]
-    return summarize(steps, rewards) | {
-        "name": name,
-        "prefix": prefix,
-        "env": env,
-        "suite": group.startswith(env + "_"),  # sweep.py --envs: <env>_<variant>_seed<k>
-        "group": group.removeprefix(env + "_"),
-        "seed": int(m.group(2)) if m else 0,
-        "steps": steps,
-        "rewards": rewards,
-        "final_step": int(steps[-1]),
-        "target": target,
-        "done": int(steps[-1]) >= target,
-        "reach2000": int(steps[reach[0]]) if len(reach) else None,
-        "wall": rows[-1]["wall_seconds"],
-        "machines": record.get("machines", []),  # (from_step, cpu, ...) of each stretch; none: not recorded
-        "train": {k: np.array([r[k] for r in train]) for k in ("timesteps", "critic_loss", "q_mean")},
-    }
-
-
-def ordered(names, known) -> list[str]:
-    """`names` in the order of `known`, then the unknown ones sorted."""
-    known = list(known)
-    return sorted(names, key=lambda n: (known.index(n) if n in known else len(known), n))
+    reach = np.nonzero(run["rewards"] >= 2000)[0]
+    run["reach2000"] = int(run["steps"][reach[0]]) if len(reach) else None
+    return summarize(run["steps"], run["rewards"]) | run
 
 
 def finished_or_all(runs: list[dict]) -> list[dict]:
@@ -141,7 +130,7 @@ def finished_or_all(runs: list[dict]) -> list[dict]:
 
 def reached(runs: list[dict], budget: int) -> list[dict]:
     """The statistics at `budget` of each run that has reached it."""
-    return [s for r in runs if (s := at_budget(r, budget))]
+    return [at_budget(r, budget) for r in runs if r["final_step"] >= budget]
 
 
 # ---------------------------------------------------------------------------- intervals over seeds
@@ -162,27 +151,31 @@ def over_seeds(runs: list[dict], key: str) -> tuple | None:
     return interval([[r[key] for r in runs]]) if runs else None
 
 
+def mean_less(ours, theirs, axis: int = -1):
+    """Our group's mean less theirs: the statistic of a difference's interval, the groups two samples, each
+    resampled on its own (a seed k of one is no pair of the other's: the runs part once updates begin)."""
+    return np.mean(ours, axis=axis) - np.mean(theirs, axis=axis)
+
+
 def iqm(*samples, axis: int = -1):
     """rliable's interquartile mean: the mean of the middle half of the samples' scores pooled."""
     return stats.trim_mean(np.concatenate(samples, axis=axis), 0.25, axis=axis)
 
 
 def verdict(ci: tuple, reference: float) -> str:
-    """Where a reference lies against our interval: inside, "within noise"; below it, ours is "above"; above
-    it, "below"; one seed of ours (no interval): "n/a"."""
+    """Where a reference lies against our interval (0 against a difference's): inside, "within noise"; below
+    it, ours is "above"; above it, "below"; one seed of ours (no interval): "n/a"."""
     _, low, high = ci
     if np.isnan(low):
         return "n/a"
-    return "above" if reference < low else "below" if reference > high else "within noise"
+    if reference < low:
+        return "above"
+    if reference > high:
+        return "below"
+    return "within noise"
 
 
-# ---------------------------------------------------------------------------- markdown: one table, one cell
-def table(head: list, rows: list[list]) -> list[str]:
-    """The one table writer: a markdown table's header, its rule and a line per row (an empty cell: "| |")."""
-    line = lambda cells: ("| " + " | ".join(map(str, cells)) + " |").replace("|  |", "| |")
-    return [line(head), "|---" * len(head) + "|", *map(line, rows)]
-
-
+# ---------------------------------------------------------------------------- markdown: one cell
 def fmt_ci(ci: tuple | None, more: str = "", spec: str = ".2f") -> str:
     """ "2592.14 [2404.86, 2779.42]": a mean and its interval ("[n/a]": one seed; none: "-"), then `more`."""
     if ci is None:
@@ -194,7 +187,12 @@ def fmt_ci(ci: tuple | None, more: str = "", spec: str = ".2f") -> str:
 
 def fmt_ref(ref: tuple | None, ci: tuple | None = None) -> str:
     """A reference's mean +- spread, and given our interval, where ours lies against it."""
-    return "-" if ref is None else f"{ref[0]} +- {ref[1]}" + (f" (ours: {verdict(ci, ref[0])})" if ci else "")
+    if ref is None:
+        return "-"
+    text = f"{ref[0]} +- {ref[1]}"
+    if ci:
+        text += f" (ours: {verdict(ci, ref[0])})"
+    return text
 
 
 def run_values(s: dict | None) -> list[str]:
@@ -204,15 +202,12 @@ def run_values(s: dict | None) -> list[str]:
     return [f"{s['max']:.2f} ({s['max_step']:,})", f"{s['final']:.2f}", f"{s['last_mean']:.2f}"]
 
 
-def n_seeds(n: int) -> str:
-    return f"{n} seed" + ("s" if n != 1 else "")
-
-
 # ---------------------------------------------------------------------------- the Ant experiment
 def group_row(title: str, runs: list[dict], td3: list[dict]) -> list:
     """A group's seeds and statistics, where the paper's max and final lie against its intervals, and (a
-    variant, given TD3's runs) where TD3's mean final and last 10 do."""
-    running, counted = sum(not r["done"] for r in runs), finished_or_all(runs)
+    variant, given TD3's runs) its mean final and last 10 less TD3's, with where 0 lies against each."""
+    running = sum(not r["done"] for r in runs)
+    counted = finished_or_all(runs)
     seeds = f"{len(runs) - running}"
     if running:
         seeds += f" (+{running} unfinished, not counted)" if len(counted) < len(runs) else " (all unfinished)"
@@ -223,77 +218,79 @@ def group_row(title: str, runs: list[dict], td3: list[dict]) -> list:
         when = f", mean step {np.mean(reach):,.0f}"
     cis = {k: over_seeds(counted, k) for k in STATISTICS}
     paper = "; ".join(verdict(cis[k], PAPER[k]) for k in ("max", "final"))
-    theirs = [verdict(cis[k], np.mean([r[k] for r in td3])) for k in ("final", "last_mean")] if td3 else ["-"]
+    against = "-"
+    if td3:
+        sides = []
+        for k in ("final", "last_mean"):
+            ci = interval([[r[k] for r in counted], [r[k] for r in td3]], mean_less)
+            sides.append(f"{verdict(ci, 0.0)} ({fmt_ci(ci, spec='+.2f')})")
+        against = "; ".join(sides)
     cells = [fmt_ci(ci, so_far) for ci in cis.values()]
-    return [title, seeds, *cells, paper, "; ".join(theirs), f"{len(reach)}/{len(counted)} runs{when}"]
+    return [title, seeds, *cells, paper, against, f"{len(reach)}/{len(counted)} runs{when}"]
 
 
 def ant_table(groups: dict[str, list[dict]], columns: int = 8) -> list[str]:
     """The Ant table's first `columns` columns: the paper's row, then each group's (TD3 first, with its mean
     curve's maximum by the TD3 paper's convention, then the variants in sweep.py's order)."""
     td3 = groups.get("td3", [])
+    done = [r for r in td3 if r["done"]]
     paper = f"{PAPER['max']:.2f} (near step {PAPER['max_step']:,})"
     rows = [["the paper (one seed)", 1, paper, f"{PAPER['final']:.2f}", "-", "-", "-", "-"]]
     for g in ordered(groups, GROUP_TITLES):
         rows.append(group_row(GROUP_TITLES.get(g, g), groups[g], finished_or_all(td3) if g != "td3" else []))
-        if g == "td3" and len(done := [r for r in td3 if r["done"]]) > 1:
-            stack = np.stack([r["rewards"][: min(len(r["rewards"]) for r in done)] for r in done])
+        if g == "td3" and len(done) > 1:
+            n = min(len(r["rewards"]) for r in done)
+            stack = np.stack([r["rewards"][:n] for r in done])
             best = int(np.argmax(stack.mean(0)))
-            ci, std = interval([stack[:, best]]), stack[:, best].std(ddof=1)
+            ci = interval([stack[:, best]])
+            std = stack[:, best].std(ddof=1)
             value = f"{fmt_ci(ci)} +- {std:.2f} (step {done[0]['steps'][best]:,})"
             title = "TD3's mean curve at its maximum (the TD3 paper's convention; +- the sample std there)"
             rows.append([title, len(done), value, "-", "-", verdict(ci, PAPER["max"]), "-", "-"])
     head = ["group", "seeds", *(f"{name} avg reward" for name in STATISTICS.values())]
-    head += ["ours against the paper's max; final", f"ours against TD3's final; last {LAST}", "reached 2000"]
+    head += ["ours against the paper's max; final", f"ours less TD3, against 0: final; last {LAST}"]
+    head += ["reached 2000"]
     return table(head[:columns], [row[:columns] for row in rows])
 
 
 def summary_markdown(groups: dict[str, list[dict]]) -> str:
     runs = runs_table([r for g in ordered(groups, GROUP_TITLES) for r in groups[g]], {None: ""})
     lines = [*ant_table(groups), "", "Per run:", "", *runs, *bf16_against_fp32(groups)]
-    if first := [r for r in groups.get("td3", []) if len(r["rewards"]) > 2 and r["steps"][2] == 10000]:
+    first = [r for r in groups.get("td3", []) if len(r["rewards"]) > 2 and r["steps"][2] == 10000]
+    if first:
         per_seed = ", ".join(f"seed {r['seed']}: {r['rewards'][2]:.2f}" for r in first)
         said = "After the 1e4 random steps (evaluation at step 10,000, before any update)"
         lines += ["", f"{said}: {per_seed}; the paper reports {PAPER['after_random']:.2f}."]
     return "\n".join(lines) + "\n"
 
 
-def bf16_against_fp32(groups: dict[str, list[dict]]) -> list[str]:
-    """bf16's means less fp32's (TD3's) over their finished seeds, with intervals and Welch's t: two samples,
-    each resampled on its own (a seed k of one is no pair of the other's: the runs part once updates begin)."""
-    fp32, bf16 = ([r for r in groups.get(g, []) if r["done"]] for g in ("td3", "bf16"))
-    if len(fp32) < 2 or len(bf16) < 2:
-        return []
-    less = lambda a, b, axis: np.mean(a, axis=axis) - np.mean(b, axis=axis)  # bf16's mean less fp32's
+def group_difference(ours: list[dict], theirs: list[dict], who: str) -> str:
+    """`who`, then per statistic our group's mean less theirs [its interval], where 0 lies against it, and
+    Welch's t (scipy's ttest_ind, unequal variances)."""
     cells = []
     for key, name in STATISTICS.items():
-        ours, theirs = [r[key] for r in bf16], [r[key] for r in fp32]
-        ci, welch = interval([ours, theirs], less), stats.ttest_ind(ours, theirs, equal_var=False)
+        a = [r[key] for r in ours]
+        b = [r[key] for r in theirs]
+        ci = interval([a, b], mean_less)
+        welch = stats.ttest_ind(a, b, equal_var=False)
         t = f"Welch's t {welch.statistic:.2f}, {welch.df:.1f} df"
         cells.append(f"{name} {fmt_ci(ci, spec='+.2f')}, {verdict(ci, 0.0)} ({t})")
     said = "the difference of the group means [its 95% interval] against 0"
-    return ["", f"bf16 ({len(bf16)} seeds) less fp32 ({len(fp32)} seeds), {said}: {'; '.join(cells)}."]
+    return f"{who}, {said}: {'; '.join(cells)}."
+
+
+def bf16_against_fp32(groups: dict[str, list[dict]]) -> list[str]:
+    """bf16's means less fp32's (TD3's) over their finished seeds, with intervals and Welch's t."""
+    fp32 = [r for r in groups.get("td3", []) if r["done"]]
+    bf16 = [r for r in groups.get("bf16", []) if r["done"]]
+    if len(fp32) < 2 or len(bf16) < 2:
+        return []
+    return ["", group_difference(bf16, fp32, f"bf16 ({len(bf16)} seeds) less fp32 ({len(fp32)} seeds)")]
 
 
 def ant_readme_markdown(groups: dict[str, list[dict]]) -> str:
     """README.md's paper table: the Ant table's first six columns, its rows of the paper and of TD3."""
     return "\n".join(ant_table({g: runs for g, runs in groups.items() if g == "td3"}, 6)) + "\n"
-
-
-def verified_markdown(path: str) -> str:
-    """README.md's line on where `verify.py` found committed runs identical: verified.csv's rows per CPU model
-    ("AMD EPYC family 26 model 2"; an emulated one as verify.py said it), each run to the step checked."""
-    found: dict[tuple[bool, str], list[str]] = {}
-    for r in csv.DictReader(open(path)):
-        held, cpu = r["result"].startswith("identical"), r["cpu"]
-        if m := CPU_SAID.fullmatch(cpu):
-            ids = {k: int(v) if v else None for k, v in m.groupdict().items() if k != "model_name"}
-            cpu = cpu_label({"model_name": m["model_name"], **ids}, short=True)
-        where = r["run"].rstrip("/").removeprefix("results/").removeprefix("runs/")  # runs_portable_v1/...
-        found.setdefault((held, cpu), []).append(where + (f" to step {int(r['until']):,}" if held else ""))
-    said = lambda held: "; ".join(f"{c}: {', '.join(runs)}" for (h, c), runs in found.items() if h == held)
-    text = f"`verify.py` found runs identical on {said(True) or 'no CPU yet'}"
-    return text + (f"; and a difference on {said(False)}" if said(False) else "") + ".\n"
 
 
 # ---------------------------------------------------------------------------- the Bullet suite
@@ -303,21 +300,9 @@ def suite_runs(found: list[dict]) -> dict[str, list[dict]]:
     return {env: [r for r in td3 if r["env"] == env] for env in ordered({r["env"] for r in td3}, SUITE_ORDER)}
 
 
-def fmt_machines(r: dict) -> str:
-    """The CPU the run ran on; if it ran on several, each with the step it ran from."""
-    cpus = []
-    for m in r["machines"]:
-        label = cpu_label(m["cpu"], short=True) if "cpu" in m else "not recorded"
-        if not cpus or cpus[-1][1] != label:  # a stretch on the same CPU (another torch, script): one
-            cpus.append((m["from_step"], label))
-    if len(cpus) <= 1:
-        return cpus[0][1] if cpus else "not recorded"
-    return ", ".join(f"{cpu} from step {step:,}" for step, cpu in cpus)
-
-
 def runs_table(runs: list[dict], budgets: dict) -> list[str]:
-    """A row per run: its steps, CPU and time, its statistics at each of `budgets` (step -> label; None: at its
-    last evaluation) and its first step at 2000 or more."""
+    """A row per run: its steps, CPU and time, its statistics at each of `budgets` (step -> label; None: at
+    its last evaluation) and its first step at 2000 or more."""
     rows = []
     for r in runs:
         state = f"{r['final_step']:,}" + ("" if r["done"] else f" of {r['target']:,} steps, unfinished")
@@ -335,7 +320,8 @@ def suite_table(by_env: dict[str, list[dict]], budgets: list[int]) -> list[str]:
     interval]; beside each, every reference that gives that statistic, with where ours lies against it."""
     rows = []
     for env in ordered(set(by_env) | set(REFERENCES), SUITE_ORDER):
-        runs, given = by_env.get(env, []), REFERENCES.get(env, {})
+        runs = by_env.get(env, [])
+        given = REFERENCES.get(env, {})
         running = sum(not r["done"] for r in runs)
         for b in budgets:
             cis = {k: over_seeds(reached(runs, b), k) for k in ("final", "last_mean")}
@@ -349,7 +335,9 @@ def suite_table(by_env: dict[str, list[dict]], budgets: list[int]) -> list[str]:
 def quarter_table(runs: list[dict]) -> list[str]:
     """Per seed, how its run went: the mean evaluation of each quarter of the largest budget, the lowest
     evaluation in its second half, and the training statistics of its last quarter ("-": not reached yet)."""
-    starts, half, rows = range(0, TOP, QUARTER), TOP // 2, []
+    starts = range(0, TOP, QUARTER)
+    half = TOP // 2
+    rows = []
 
     def quarter(steps, values, start, run):  # the mean of the values at steps (start, start + QUARTER]
         keep = (steps > start) & (steps <= start + QUARTER)
@@ -358,7 +346,8 @@ def quarter_table(runs: list[dict]) -> list[str]:
     for r in runs:
         low = int(np.argmin(np.where(r["steps"] > half, r["rewards"], np.inf)))
         lowest = f"{r['rewards'][low]:.2f} ({r['steps'][low]:,})" if r["final_step"] >= TOP else "-"
-        t, evaluations = r["train"], [quarter(r["steps"], r["rewards"], a, r) for a in starts]
+        evaluations = [quarter(r["steps"], r["rewards"], a, r) for a in starts]
+        t = r["train"]
         training = [quarter(t["timesteps"], t[k], starts[-1], r) for k in ("critic_loss", "q_mean")]
         rows.append([f"seed {r['seed']}", *evaluations, lowest, *training])
     head = [f"steps {a:,} to {a + QUARTER:,}" for a in starts]
@@ -366,29 +355,36 @@ def quarter_table(runs: list[dict]) -> list[str]:
     return ["", "**Quarter by quarter.**", "", *table(["run", *head], rows)]
 
 
-def aggregate(by_env: dict[str, list[dict]]) -> list[tuple]:
+def aggregate(by_env: dict[str, list[dict]]) -> list[Aggregate]:
     """rliable's aggregate per NORMALISED_BY entry: the IQM of every seed's last 10 over its task's reference
-    mean, all tasks pooled, its interval resampling seeds within tasks: (label, budget, runs, tasks, ci)."""
+    mean (a plain ratio), all tasks pooled, its interval resampling seeds within tasks."""
     found = []
     for (entry, budget), label in NORMALISED_BY.items():
         scores = []
         for env, runs in by_env.items():
-            if (ref := REFERENCES.get(env, {}).get(entry, {}).get(budget)) and (got := reached(runs, budget)):
+            ref = REFERENCES.get(env, {}).get(entry, {}).get(budget)
+            got = reached(runs, budget)
+            if ref and got:
                 scores.append([s["last_mean"] / ref[0] for s in got])
         if scores:
-            found.append((label, budget, sum(map(len, scores)), len(scores), interval(scores, iqm)))
+            pooled = sum(map(len, scores))
+            found.append(Aggregate(label, budget, pooled, len(scores), interval(scores, iqm)))
     return found
 
 
-def aggregate_table(found: list[tuple]) -> list[str]:
-    """The aggregates as a table: the reference each is normalised by, its runs, the IQM, where 1 lies."""
-    rows = [[name, f"{n} ({k} tasks)", fmt_ci(ci, spec=".3f"), verdict(ci, 1)] for name, _, n, k, ci in found]
-    return table([f"our last {LAST}, each over", "runs", "IQM [95% interval]", "ours against 1"], rows)
+def aggregate_table(found: list[Aggregate]) -> list[str]:
+    """The aggregates as a table: the reference each is over, its runs, the IQM, where 1 lies."""
+    rows = []
+    for a in found:
+        rows.append([a.label, f"{a.runs} ({a.tasks} tasks)", fmt_ci(a.ci, spec=".3f"), verdict(a.ci, 1)])
+    head = f"our last {LAST} over the reference's mean ({RATIO})"
+    return table([head, "runs", "IQM [95% interval]", "ours against 1"], rows)
 
 
-def suite_markdown(by_env: dict[str, list[dict]], found: list[tuple]) -> str:
+def suite_markdown(by_env: dict[str, list[dict]], found: list[Aggregate]) -> str:
     """docs/results.md's suite tables (said above them): each seed per task, ours against the references."""
-    lines, budgets = [], {b: f"{label}: " for b, label in BUDGETS.items()}
+    lines = []
+    budgets = {b: f"{label}: " for b, label in BUDGETS.items()}
     for env, runs in by_env.items():
         lines += ["", f"### {env}", "", *runs_table(runs, budgets), *quarter_table(runs)]
     lines += ["", "### The four tasks against the references", "", *suite_table(by_env, list(BUDGETS))]
@@ -397,37 +393,23 @@ def suite_markdown(by_env: dict[str, list[dict]], found: list[tuple]) -> str:
     return "\n".join(lines[1:]) + "\n"
 
 
-def readme_markdown(by_env: dict[str, list[dict]], found: list[tuple] = ()) -> str:
+def readme_markdown(by_env: dict[str, list[dict]], found: list[Aggregate] = ()) -> str:
     """README.md's suite summary: the suite's table and its aggregates at 1e6."""
-    at_top = [row for row in found if row[1] == TOP]
-    return "\n".join(suite_table(by_env, [TOP]) + (["", *aggregate_table(at_top)] if at_top else [])) + "\n"
+    lines = suite_table(by_env, [TOP])
+    at_top = [a for a in found if a.budget == TOP]
+    if at_top:
+        lines += ["", *aggregate_table(at_top)]
+    return "\n".join(lines) + "\n"
 
 
 # ---------------------------------------------------------------------------- figures
-def figure(path: str, n: int, cols: int, panel: tuple, draw, title: str = "", **kw) -> None:
-    """A figure of `n` panels, `cols` a row, each `panel` inches (w, h); draw(i, ax) draws panel i, the
-    rest of the grid stays blank. Saved without a date or version, so the same runs give the same bytes."""
-    from matplotlib.figure import Figure  # here: a tool that imports this module for its tables needs none
-
-    rows = max(1, -(-n // cols))
-    fig = Figure(figsize=(panel[0] * cols, panel[1] * rows), dpi=100)
-    axes = fig.subplots(nrows=rows, ncols=cols, squeeze=False, **kw)
-    for i, ax in enumerate(axes.flat[:n]):
-        draw(i, ax)
-    for ax in axes.flat[n:]:  # the rest of the grid
-        ax.axis("off")
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, metadata={"Software": None})
-
-
 def draw_means(ax, curves: list[tuple], line: tuple | None, legend: str = "upper left") -> None:
     """A panel: for each (runs, color, name) the runs' mean on their common steps, shaded with its 95%
     bootstrap interval over seeds at each step (one seed: no band); `line` (value, label) dashed; the grid."""
     for runs, color, name in curves:
         n = min(len(r["rewards"]) for r in runs)
-        steps, stack = runs[0]["steps"][:n], np.stack([r["rewards"][:n] for r in runs], axis=-1)
+        steps = runs[0]["steps"][:n]
+        stack = np.stack([r["rewards"][:n] for r in runs], axis=-1)
         mean, low, high = interval([stack])
         who = f"mean of {len(runs)} seeds" if len(runs) > 1 else f"seed {runs[0]['seed']}"
         ax.plot(steps, mean, color=color, linewidth=1.2, label=f"{name}: {who}")
@@ -446,8 +428,9 @@ def plot_ant(groups: dict[str, list[dict]], path: str, names: list[str], panel: 
     td3 = finished_or_all(groups.get("td3", []))
 
     def draw(i, ax):
-        for r in [r for r in td3 if r["seed"] == 0 and names[i] == "td3"][:1]:
-            ax.plot(r["steps"], r["rewards"], color="k", linewidth=0.8, label="seed 0")
+        seed0 = [r for r in td3 if r["seed"] == 0]
+        if names[i] == "td3" and seed0:
+            ax.plot(seed0[0]["steps"], seed0[0]["rewards"], color="k", linewidth=0.8, label="seed 0")
         curves = [(td3, "C0", SHORT_TITLES["td3"])] if td3 else []
         if names[i] != "td3":
             curves.append((finished_or_all(groups[names[i]]), "C3", SHORT_TITLES.get(names[i], names[i])))
@@ -471,7 +454,9 @@ def draw_env(ax, env: str, runs: list[dict]) -> None:
     for i, r in enumerate(runs):  # one legend entry for them all ("_" is left out of it)
         ax.plot(r["steps"], r["rewards"], **faint, label="_" if i else "each seed")
     ref = REFERENCES.get(env, {}).get("fujimoto", {}).get(TOP)
-    line = ref and (ref[0], f"TD3 author's code (georgesung/TD3): {ref[0]} at {BUDGETS[TOP]}")
+    line = None
+    if ref:
+        line = (ref[0], f"TD3 author's code (georgesung/TD3): {ref[0]} at {BUDGETS[TOP]}")
     # the legend lower right: the curves rise, so that corner stays empty
     draw_means(ax, [(finished_or_all(runs), "C0", "TD3")], line, "lower right")
     going = sum(not r["done"] for r in runs)
@@ -480,37 +465,41 @@ def draw_env(ax, env: str, runs: list[dict]) -> None:
     ax.set(xlabel="environment steps", ylabel="average evaluation reward")
 
 
-def plot_aggregate(found: list[tuple], path: str) -> None:
-    """The suite's aggregates: each IQM of normalised scores, its stratified bootstrap interval, beside 1."""
+def plot_aggregate(found: list[Aggregate], path: str) -> None:
+    """The suite's aggregates: each IQM of our scores, its stratified bootstrap interval, beside 1."""
 
     def draw(_, ax):
-        for y, (*_, (value, low, high)) in enumerate(found):  # one seed in a task: no interval, no bar
+        for y, a in enumerate(found):  # one seed in a task: no interval, no bar
+            value, low, high = a.ci
             ax.errorbar(value, y, xerr=[[value - low], [high - value]], fmt="o", color="C0", capsize=4)
         ax.axvline(1.0, color="gray", linestyle="--", linewidth=1)
-        labels = [f"over {name}\n({n} runs, {k} tasks)" for name, _, n, k, _ in found]
-        ax.set_yticks(range(len(found)), labels)
-        ax.set(ylim=(len(found) - 0.5, -0.5), xlabel=f"IQM of our last {LAST} over the reference's mean")
+        ax.set_yticks(range(len(found)), [f"over {a.label}\n({a.runs} runs, {a.tasks} tasks)" for a in found])
+        ax.set_ylim(len(found) - 0.5, -0.5)
+        ax.set_xlabel(f"IQM of our last {LAST} over the reference's mean\n(a ratio, {RATIO})")
         ax.grid(alpha=0.3)
 
     title = "The Bullet suite: the IQM and its 95% stratified bootstrap interval (1: the reference's level)"
-    figure(path, 1, 1, (8, 1.4 + 0.7 * len(found)), draw, title)
+    figure(path, 1, 1, (10, 1.6 + 0.7 * len(found)), draw, title)
 
 
 def plot_training(by_row: dict[str, list[dict]], path: str, title: str = "") -> None:
-    """Where seeds differ: a row per name (an environment, or one run), each run's evaluations, critic loss and
-    mean Q1(s, a) over steps (its train CSV's means per evaluation interval), each seed in its own color."""
+    """Where seeds differ: a row per name (an environment, or one run), each run's evaluations, critic loss
+    and mean Q1(s, a) over steps (the train CSV's means per evaluation interval), each seed in one color."""
     columns = (
         ("average evaluation reward", None),
         ("critic loss", "critic_loss"),
         ("mean Q1(s, a)", "q_mean"),
     )
-    names, width = list(by_row), len(columns)
+    names = list(by_row)
+    width = len(columns)
 
     def draw(i, ax):
-        name, (label, key) = names[i // width], columns[i % width]
+        name = names[i // width]
+        label, key = columns[i % width]
         runs = by_row[name]
         for r in runs:
-            xs, ys = (r["steps"], r["rewards"]) if key is None else (r["train"]["timesteps"], r["train"][key])
+            xs = r["steps"] if key is None else r["train"]["timesteps"]
+            ys = r["rewards"] if key is None else r["train"][key]
             ax.plot(xs, ys, color=f"C{r['seed'] % 10}", linewidth=0.9, label=f"seed {r['seed']}")
         if key == "critic_loss" and any(len(r["train"]["timesteps"]) for r in runs):
             ax.set_yscale("log")  # it spans decades as Q grows
@@ -538,7 +527,8 @@ def main(argv=None) -> int:
         parser.add_argument(flag, default=default, help=what)
     args = parser.parse_args(argv)
     if args.run:  # one run, finished or not, as a row of the training figure: <run>.png beside its CSV
-        if not (r := read_run(args.run)):
+        r = read_run(args.run)
+        if not r:
             sys.stderr.write(
                 f"plot_results.py: error: no run CSV with evaluations under {args.run}/results\n"
             )
@@ -546,48 +536,55 @@ def main(argv=None) -> int:
         plot_training({f"{r['name']} ({os.path.basename(r['prefix'])})": [r]}, r["prefix"] + ".png")
         print(f"wrote {r['prefix']}.png")
         return 0
-    for named in (f for f in (args.readme, args.readme_main) if f != "none" and not os.path.isfile(f)):
-        sys.stderr.write(f"plot_results.py: error: {named} is not a file (--readme, --readme_main)\n")
-        return 2
-    found = [r for r in (read_run(d) for d in sorted(glob.glob(os.path.join(args.runs, "*")))) if r]
+    for named in (args.readme, args.readme_main):
+        if named != "none" and not os.path.isfile(named):
+            sys.stderr.write(f"plot_results.py: error: {named} is not a file (--readme, --readme_main)\n")
+            return 2
+    runs = [read_run(d) for d in sorted(glob.glob(os.path.join(args.runs, "*")))]
+    found = [r for r in runs if r]
     if not found:
         sys.stderr.write(f"plot_results.py: error: no run CSVs under {args.runs}\n")
         return 2
     os.makedirs(args.out, exist_ok=True)
-    out = lambda name: os.path.join(args.out, name)
-    texts, groups = {}, {}  # block -> its text; the Ant runs by group
+    texts = {}  # block -> its text
+    groups = {}  # the Ant runs by group
     for r in sorted((r for r in found if not r["suite"]), key=lambda r: (r["group"], r["seed"])):
         groups.setdefault(r["group"], []).append(r)
     if groups:
         texts["summary"] = summary_markdown(groups)
         texts["ant-readme"] = ant_readme_markdown(groups)
-        with open(out("summary.md"), "w") as f:
+        with open(os.path.join(args.out, "summary.md"), "w") as f:
             f.write(SUMMARY_HEAD + texts["summary"])
-        plot_ant(groups, out("ant_td3.png"), ["td3"], (8, 4.8))
-        plot_ant(groups, out("ablations.png"), ordered(set(groups) - {"td3"}, GROUP_TITLES), (4.4, 3.4))
+        plot_ant(groups, os.path.join(args.out, "ant_td3.png"), ["td3"], (8, 4.8))
+        variants = ordered(set(groups) - {"td3"}, GROUP_TITLES)
+        plot_ant(groups, os.path.join(args.out, "ablations.png"), variants, (4.4, 3.4))
         verified = os.path.join(os.path.dirname(os.path.abspath(args.runs)), VERIFIED)
         if os.path.exists(verified):
             texts["verified"] = verified_markdown(verified)
         print(texts["summary"], end="")
-    if by_env := suite_runs(found):
-        iqms = aggregate(by_env)
-        texts["suite"] = suite_markdown(by_env, iqms)
-        texts["suite-readme"] = readme_markdown(by_env, iqms)
-        plot_suite = lambda i, ax: draw_env(ax, list(by_env)[i], list(by_env.values())[i])
+    suite = suite_runs(found)
+    if suite:
+        iqms = aggregate(suite)
+        texts["suite"] = suite_markdown(suite, iqms)
+        texts["suite-readme"] = readme_markdown(suite, iqms)
+        envs = list(suite)
+
+        def draw_suite(i, ax):
+            draw_env(ax, envs[i], suite[envs[i]])
+
         title = "TD3 (td3_ant.py) on the Bullet suite: each seed; the finished ones' mean, its 95% interval"
-        figure(out("suite.png"), len(by_env), min(len(by_env), 2), (5.2, 3.8), plot_suite, title)
+        figure(
+            os.path.join(args.out, "suite.png"), len(envs), min(len(envs), 2), (5.2, 3.8), draw_suite, title
+        )
         if iqms:
-            plot_aggregate(iqms, out("suite_iqm.png"))
+            plot_aggregate(iqms, os.path.join(args.out, "suite_iqm.png"))
         title = "TD3 on the Bullet suite, seed by seed: evaluations and training statistics"
-        plot_training(by_env, out("suite_training.png"), title)
+        plot_training(suite, os.path.join(args.out, "suite_training.png"), title)
         print("\n" + texts["suite"], end="")
-    for block, text in texts.items():  # the one way a file is written into: what its block's markers hold
+    for block, text in texts.items():
         path = args.readme if block in ("summary", "suite") else args.readme_main
-        start, end = BLOCKS[block]
-        if path != "none" and start in (doc := open(path).read()) and end in doc:  # no markers: no change
-            head, rest = doc.split(start, 1)
-            with open(path, "w") as f:
-                f.write(head + start + "\n" + text + end + rest.split(end, 1)[1])
+        if path != "none":
+            fill_block(path, *BLOCKS[block], text)
     return 0
 
 
