@@ -507,7 +507,8 @@ def test_the_readme_paper_table_and_verified_line(tmp_path):
         f'2026-01-01,"{cpu}",results/runs/x_seed1,500,identical through step 500 (9 lines),5\n'
         '2026-01-02,"Intel Xeon (GenuineIntel family 6 model 143 stepping 8, avx2 fma)",results/runs_portable_v1/td3_seed0,20000,differs,90\n'
         '2026-01-03,"AMD EPYC-Rome Processor (emulated: qemu-user 7.2.22, -cpu EPYC-Rome)",results/runs/td3_seed0,5000,identical through step 5000 (23 lines),2000\n'
-    )
+        f'2026-01-04,"{cpu}",results/runs/td3_seed0,20000,identical through step 20000 (51 lines),97\n'
+    )  # the last: td3_seed0 verified again on the same CPU model, said once
     assert records.verified_markdown(str(verified)) == (
         "`verify.py` found runs identical on AMD EPYC family 26 model 2: td3_seed0 to step 20,000, x_seed1 to step "
         "500; AMD EPYC-Rome Processor (emulated: qemu-user 7.2.22, -cpu EPYC-Rome): td3_seed0 to step 5,000; "

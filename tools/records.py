@@ -125,7 +125,8 @@ def fmt_machines(run: dict) -> str:
 
 def verified_markdown(path: str) -> str:
     """README.md's line on where `verify.py` found committed runs identical: verified.csv's rows per CPU model
-    ("AMD EPYC family 26 model 2"; an emulated one as verify.py said it), each run to the step checked."""
+    ("AMD EPYC family 26 model 2"; an emulated one as verify.py said it), each run to the step checked:
+    a run verified again there is said once."""
     found: dict[tuple[bool, str], list[str]] = {}
     with open(path) as f:
         rows = list(csv.DictReader(f))
@@ -139,7 +140,9 @@ def verified_markdown(path: str) -> str:
         where = r["run"].rstrip("/").removeprefix("results/").removeprefix("runs/")  # runs_portable_v1/...
         if held:
             where += f" to step {int(r['until']):,}"
-        found.setdefault((held, cpu), []).append(where)
+        runs = found.setdefault((held, cpu), [])
+        if where not in runs:
+            runs.append(where)
     text = f"`verify.py` found runs identical on {verified_runs(found, True) or 'no CPU yet'}"
     if verified_runs(found, False):
         text += f"; and a difference on {verified_runs(found, False)}"
