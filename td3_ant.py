@@ -694,7 +694,7 @@ def make_env(env_id: str, render_mode: str | None = None) -> gym.Env:
 
 
 def space_refusal(env: gym.Env) -> str:
-    """Why TD3 cannot run on the env's spaces, "" where it can: bounded Box actions, Box observations."""
+    """Why TD3 cannot run on the env's spaces ("" where it can): it needs flat Box spaces, bounded actions."""
     actions, observations = env.action_space, env.observation_space
     if not isinstance(actions, gym.spaces.Box):
         kind = type(actions).__name__
@@ -1266,8 +1266,6 @@ class Run:
     NOT_STATE = (  # outside state_dict():
         "cfg",  # the config, and what it makes:
         "paths",
-        "obs_dim",
-        "act_dim",
         "low",
         "high",
         "agent",  # the parts a checkpoint saves on their own (`checkpoint_parts`)
@@ -1290,14 +1288,14 @@ class Run:
     def __init__(self, cfg: Config):
         self.cfg = cfg
         self.paths = RunPaths(cfg)
-        self.obs_dim, self.act_dim, self.low, self.high = env_dims(cfg.env)
-        refusal = memory_refusal(cfg, self.obs_dim, self.act_dim)
+        obs_dim, act_dim, self.low, self.high = env_dims(cfg.env)
+        refusal = memory_refusal(cfg, obs_dim, act_dim)
         if refusal:  # before allocating
             raise UsageError(refusal)
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)  # exploration noise, random actions, episode seeds
-        self.agent = TD3(self.obs_dim, self.act_dim, self.low, self.high, cfg)
-        self.buffer = ReplayBuffer(self.obs_dim, self.act_dim, cfg.buffer_size)
+        self.agent = TD3(obs_dim, act_dim, self.low, self.high, cfg)
+        self.buffer = ReplayBuffer(obs_dim, act_dim, cfg.buffer_size)
         self.buffer_files = BufferFiles(self.buffer, self.paths)
         self.stats = TrainStats(f"; the last good checkpoint is kept in {self.paths.ckpt_dir}")
         self.t = 0  # environment steps done
